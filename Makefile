@@ -1,0 +1,30 @@
+# Two entry points for a fresh machine with only Python 3 and make:
+#   make demo   set up .venv and run the main job
+#   make test   set up .venv and run the test suite
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+OUT    ?= runs
+
+.PHONY: demo test bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/dualgrasp import arc2017 data/real/arc2017_tote_2cam $(OUT)/arc2017_scene --force
+	$(BIN)/dualgrasp fuse $(OUT)/arc2017_scene --out $(OUT)/arc2017_fused --refine --force
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[bench]"
+	$(BIN)/python benchmarks/fusion.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,0 +1,194 @@
+"""The ``dualgrasp`` command line: a thin shell over the Python API.
+
+Every command maps to library calls documented in docs/; errors caused by input
+are printed as one line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.logging import RichHandler
+from rich.table import Table
+
+from dualgrasp.errors import DualgraspError, InputError
+
+app = typer.Typer(
+    name="dualgrasp",
+    help="Task-aware bimanual grasp planning: which arm grasps which object, where, and how.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+console = Console(stderr=False)
+err_console = Console(stderr=True)
+
+
+class ImportFormat(str, Enum):
+    arc2017 = "arc2017"
+    apc2016 = "apc2016"
+    tum = "tum"
+
+
+def _setup_logging(verbose: bool, quiet: bool) -> None:
+    level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
+    logging.basicConfig(level=level, format="%(message)s", handlers=[RichHandler(console=err_console,
+                        show_time=False, show_path=False, markup=False)], force=True)
+
+
+@app.callback()
+def _main(
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only warnings and errors.")] = False,
+) -> None:
+    _setup_logging(verbose, quiet)
+
+
+def _floats(text: str | None, n: int, option: str) -> np.ndarray | None:
+    if text is None:
+        return None
+    try:
+        vals = np.array([float(x) for x in text.replace(" ", "").split(",")])
+    except ValueError as exc:
+        raise InputError(f"expected {n} comma-separated numbers, got {text!r}", field=option) from exc
+    if vals.shape != (n,) or not np.all(np.isfinite(vals)):
+        raise InputError(f"expected {n} comma-separated finite numbers, got {text!r}", field=option)
+    return vals
+
+
+@app.command("import")
+def import_cmd(
+    fmt: Annotated[ImportFormat, typer.Argument(metavar="FORMAT", help="Source layout: arc2017, apc2016 or tum.")],
+    src: Annotated[Path, typer.Argument(help="Folder in that layout.")],
+    out: Annotated[Path, typer.Argument(help="Scene directory to write.")],
+    frames: Annotated[Optional[str], typer.Option(help="apc2016: comma-separated frame numbers (default all).")] = None,
+    intrinsics: Annotated[Optional[str], typer.Option(help="tum: fx,fy,cx,cy (default 525,525,319.5,239.5).")] = None,
+    depth_scale: Annotated[Optional[float], typer.Option(help="tum: metres per depth unit (default 1/5000).")] = None,
+    workspace: Annotated[Optional[str], typer.Option(help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in metres.")] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
+) -> None:
+    """Convert a published RGB-D sample into a dualgrasp scene directory.
+
+    Example: dualgrasp import arc2017 data/real/arc2017_tote_2cam runs/arc_scene
+    """
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.importers import import_apc2016, import_arc2017, import_tum
+    from dualgrasp.io.scene_format import save_scene
+    from dualgrasp.scene import Workspace
+
+    check_output_dir(out, force=force)
+    box = _floats(workspace, 6, "--workspace")
+    ws = None if box is None else Workspace(box[:3], box[3:])
+    if fmt is ImportFormat.arc2017:
+        imported = import_arc2017(src, workspace=ws)
+    elif fmt is ImportFormat.apc2016:
+        fr = None if frames is None else [int(x) for x in _floats(frames, len(frames.split(",")), "--frames")]
+        imported = import_apc2016(src, frames=fr, workspace=ws)
+    else:
+        K = None
+        vals = _floats(intrinsics, 4, "--intrinsics")
+        if vals is not None:
+            K = np.array([[vals[0], 0, vals[2]], [0, vals[1], vals[3]], [0, 0, 1.0]])
+        kwargs = {} if depth_scale is None else {"depth_scale": depth_scale}
+        imported = import_tum(src, K=K, workspace=ws, **kwargs)
+    save_scene(imported.observation, out, depth_scale=imported.depth_scale, force=force,
+               extra_files=imported.license_files)
+    console.print(f"wrote scene [bold]{out}[/] ({len(imported.observation.views)} cameras, "
+                  f"importer {fmt.value})")
+
+
+@app.command()
+def fuse(
+    scene: Annotated[Path, typer.Argument(help="Scene directory (with scene.json).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
+    refine: Annotated[bool, typer.Option(help="Refine extrinsics by ICP against the reference camera.")] = False,
+    reference: Annotated[Optional[str], typer.Option(help="Reference camera name (default: the first).")] = None,
+    voxel: Annotated[float, typer.Option(help="Voxel size in metres.", min=0.0005, max=0.1)] = 0.005,
+    seed: Annotated[int, typer.Option(help="Seed of the RANSAC plane fit.")] = 0,
+    force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Fuse the views into one cloud in the base frame and propose objects.
+
+    Writes cloud.ply, proposals.json, fusion.json and overview/<camera>.png.
+
+    Example: dualgrasp fuse runs/arc_scene --out runs/arc_fused --refine
+    """
+    from dualgrasp.geometry.fusion import FusionConfig
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.fusion_output import write_fusion
+    from dualgrasp.io.scene_format import load_scene
+    from dualgrasp.perception import PerceptionConfig, perceive
+
+    check_output_dir(out, force=force)
+    with err_console.status("loading scene"):
+        obs = load_scene(scene)
+    if reference is not None and reference not in [v.name for v in obs.views]:
+        raise InputError(f"no camera named {reference!r}; cameras: {[v.name for v in obs.views]}",
+                         field="--reference")
+    config = PerceptionConfig(refine=refine, reference=0 if reference is None else reference,
+                              fusion=FusionConfig(voxel_size=voxel))
+    with err_console.status(f"fusing {len(obs.views)} views"):
+        result = perceive(obs, config, rng=np.random.default_rng(seed))
+        write_fusion(result, out, refine=refine, force=force)
+    _print_fusion_summary(result, out)
+
+
+def _print_fusion_summary(result, out: Path) -> None:
+    table = Table(title=f"fusion -> {out}", show_edge=False)
+    for col in ("camera", "points kept", "disagreement before", "after"):
+        table.add_column(col, justify="right" if col != "camera" else "left")
+    kept = np.bincount(result.cloud.view_ids.astype(np.int64), minlength=len(result.alignment))
+
+    def mm(x):
+        return "-" if x is None else f"{1e3 * x:.1f} mm"
+
+    for a, n in zip(result.alignment, kept):
+        table.add_row(a.name + (" (reference)" if a.reference else ""), str(int(n)), mm(a.disagreement_before_m),
+                      mm(a.disagreement_after_m))
+    console.print(table)
+    plane = result.proposals.plane
+    console.print(f"{len(result.cloud)} points; support plane: "
+                  f"{'none' if plane is None else f'tilt {plane.tilt_deg:.1f} deg'}; "
+                  f"{len(result.proposals.objects)} object proposals")
+    for p in result.proposals.objects:
+        e = p.extent * 100
+        console.print(f"  #{p.id}: {p.num_points} points, {e[0]:.1f} x {e[1]:.1f} x {e[2]:.1f} cm at "
+                      f"({p.center[0]:.3f}, {p.center[1]:.3f}, {p.center[2]:.3f}) m")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Console entry point: input errors exit 2 with one line, never a traceback."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except DualgraspError as exc:
+        err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        err_console.print("aborted")
+        sys.exit(130)
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        sys.exit(130)
+    except Exception as exc:  # noqa: BLE001 - the one place a bug becomes a message
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        logging.getLogger("dualgrasp").debug("internal error", exc_info=True)
+        err_console.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc} "
+                          "(a bug: please report it with the output of --verbose)", highlight=False)
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()

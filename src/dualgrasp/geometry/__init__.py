@@ -1,0 +1,1 @@
+"""Cameras, rigid transforms, multi-view fusion and object proposals."""

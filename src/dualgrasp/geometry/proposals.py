@@ -1,0 +1,351 @@
+"""Object proposals: remove the support plane, cluster what stands on it.
+
+Each proposal carries its points, a gravity-aligned oriented box (axes: longest
+horizontal side, shorter horizontal side, plane normal) and, for every view, a 2-D
+mask and box found by projecting its points into that view with an occlusion check.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.transforms import apply, invert
+from dualgrasp.scene import CameraView, Observation
+
+__all__ = [
+    "ProposalConfig",
+    "SupportPlane",
+    "ViewMask",
+    "ObjectProposal",
+    "SceneProposals",
+    "fit_support_plane",
+    "cluster_points",
+    "oriented_box",
+    "propose_objects",
+]
+
+log = logging.getLogger(__name__)
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class ProposalConfig:
+    """Options of :func:`propose_objects`.
+
+    Attributes:
+        plane_distance: RANSAC inlier distance of the support plane, metres.
+        plane_iterations: RANSAC hypotheses.
+        max_plane_tilt_deg: The support plane's normal must lie within this angle of
+            the base frame's +z (REP-103: z up); a wall is not a table.
+        min_height: Points closer to the plane than this (or below it) are the plane.
+        cluster_tolerance: Points closer than this belong to one object, metres.
+        min_points: Smaller clusters are noise.
+        mask_depth_tolerance: A pixel belongs to a projected object if its measured
+            depth is within this of the object's surface there, metres.
+    """
+
+    plane_distance: float = 0.008
+    plane_iterations: int = 256
+    max_plane_tilt_deg: float = 30.0
+    min_height: float = 0.01
+    cluster_tolerance: float = 0.012
+    min_points: int = 50
+    mask_depth_tolerance: float = 0.015
+
+
+@dataclass(frozen=True)
+class SupportPlane:
+    """The plane ``normal . p + offset = 0`` (normal unit, pointing up).
+
+    Attributes:
+        normal: (3,) unit normal, z component positive.
+        offset: Plane offset, metres.
+        num_inliers: Cloud points within the RANSAC distance.
+    """
+
+    normal: np.ndarray
+    offset: float
+    num_inliers: int
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed height (N,) of points (N, 3) above the plane, metres."""
+        return points @ self.normal + self.offset
+
+    @property
+    def tilt_deg(self) -> float:
+        """Angle between the plane normal and the base +z axis, degrees."""
+        return float(np.degrees(np.arccos(np.clip(self.normal[2], -1.0, 1.0))))
+
+
+@dataclass(frozen=True)
+class ViewMask:
+    """Where a proposal appears in one view.
+
+    Attributes:
+        mask: (H, W) bool, the visible pixels of the object.
+        bbox: ``(u_min, v_min, u_max, v_max)`` inclusive pixel bounds of ``mask``.
+        num_pixels: Pixels in ``mask``.
+    """
+
+    mask: np.ndarray
+    bbox: tuple[int, int, int, int]
+    num_pixels: int
+
+
+@dataclass(frozen=True)
+class ObjectProposal:
+    """One object candidate.
+
+    Attributes:
+        id: 0-based proposal number (stable: sorted by distance from the base origin... see
+            :func:`propose_objects`).
+        indices: (M,) indices of its points in the scene cloud.
+        points: (M, 3) its points, base frame.
+        center: (3,) centre of its oriented box.
+        axes: (3, 3) box axes as columns: longest horizontal, shorter horizontal, up.
+        extent: (3,) full box side lengths along ``axes``, metres.
+        views: Per view (same order as the observation), a :class:`ViewMask` or None
+            where the object is not visible.
+    """
+
+    id: int
+    indices: np.ndarray
+    points: np.ndarray
+    center: np.ndarray
+    axes: np.ndarray
+    extent: np.ndarray
+    views: tuple[ViewMask | None, ...]
+
+    @property
+    def num_points(self) -> int:
+        return len(self.indices)
+
+    def best_view(self) -> int | None:
+        """Index of the view that sees most of the object, or None."""
+        areas = [(-1 if vm is None else vm.num_pixels) for vm in self.views]
+        best = int(np.argmax(areas))
+        return None if areas[best] <= 0 else best
+
+
+@dataclass(frozen=True)
+class SceneProposals:
+    """Output of :func:`propose_objects`.
+
+    Attributes:
+        plane: The support plane, or None if none was found.
+        objects: The proposals.
+        labels: (N,) per cloud point: proposal id, or -1 (plane, below it, background, or noise).
+    """
+
+    plane: SupportPlane | None
+    objects: tuple[ObjectProposal, ...]
+    labels: np.ndarray
+
+
+def fit_support_plane(points: np.ndarray, config: ProposalConfig, rng: np.random.Generator) -> SupportPlane | None:
+    """RANSAC for the largest near-horizontal plane, refined by least squares.
+
+    Hypotheses whose normal is tilted more than ``max_plane_tilt_deg`` from +z are
+    rejected before scoring, so walls and box sides cannot win.
+    """
+    n = len(points)
+    if n < 3:
+        return None
+    pts = points.astype(np.float64)
+    # Score on a fixed random subset: the ranking of hypotheses is what matters.
+    score_idx = rng.choice(n, size=min(n, 4000), replace=False)
+    score_pts = pts[score_idx]
+    tri = rng.integers(0, n, size=(config.plane_iterations, 3))
+    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
+    normals = np.cross(b - a, c - a)
+    norm = np.linalg.norm(normals, axis=1)
+    good = norm > 1e-9
+    normals[good] /= norm[good, None]
+    normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
+    cos_tilt = np.cos(np.radians(config.max_plane_tilt_deg))
+    good &= normals[:, 2] >= cos_tilt
+    if not np.any(good):
+        return None
+    normals, a = normals[good], a[good]
+    offsets = -np.einsum("ij,ij->i", normals, a)
+    dist = np.abs(score_pts @ normals.T + offsets)  # (S, H)
+    counts = (dist < config.plane_distance).sum(axis=0)
+    best = int(np.argmax(counts))
+    normal, offset = normals[best], offsets[best]
+    for _ in range(2):
+        inl = np.abs(pts @ normal + offset) < config.plane_distance
+        if inl.sum() < 3:
+            break
+        centroid = pts[inl].mean(axis=0)
+        _, _, vt = np.linalg.svd(pts[inl] - centroid, full_matrices=False)
+        cand = vt[2] * (1.0 if vt[2][2] >= 0 else -1.0)
+        if cand[2] < cos_tilt:
+            break
+        normal, offset = cand, -float(cand @ centroid)
+    inliers = int((np.abs(pts @ normal + offset) < config.plane_distance).sum())
+    return SupportPlane(normal=normal, offset=float(offset), num_inliers=inliers)
+
+
+def cluster_points(points: np.ndarray, tolerance: float, min_points: int) -> np.ndarray:
+    """Euclidean clustering: labels (N,) with -1 for clusters smaller than ``min_points``.
+
+    Points are binned on a grid of cell ``tolerance`` and occupied cells joined with
+    26-connectivity (two points in touching cells are at most ``2 * sqrt(3) * tolerance``
+    apart, and points closer than ``tolerance`` always land in touching cells). A
+    k-d tree graph takes over when the grid would be too large.
+    """
+    n = len(points)
+    labels = np.full(n, -1, dtype=np.int64)
+    if n == 0:
+        return labels
+    cell = np.floor((points - points.min(axis=0)) / tolerance).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    if np.prod(dims) <= 64_000_000:
+        grid = np.zeros(tuple(dims), dtype=bool)
+        grid[cell[:, 0], cell[:, 1], cell[:, 2]] = True
+        lab, _ = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+        raw = lab[cell[:, 0], cell[:, 1], cell[:, 2]] - 1
+    else:
+        pairs = cKDTree(points).query_pairs(tolerance, output_type="ndarray")
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, raw = connected_components(graph, directed=False)
+    ids, inverse, counts = np.unique(raw, return_inverse=True, return_counts=True)
+    keep = counts >= min_points
+    # Renumber the kept clusters by decreasing size for a stable, meaningful order.
+    order = np.argsort(-counts[keep], kind="stable")
+    new_id = np.full(len(ids), -1, dtype=np.int64)
+    new_id[np.flatnonzero(keep)[order]] = np.arange(keep.sum())
+    return new_id[inverse]
+
+
+def oriented_box(points: np.ndarray, up: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Oriented box of points (N, 3) -> ``(center (3,), axes (3, 3) columns, extent (3,))``.
+
+    With ``up`` (the support normal) the box is gravity-aligned: the minimum-area
+    rectangle of the points projected on the plane, and the height along ``up``.
+    Without it, the principal axes. Axes form a right-handed frame, longest first
+    (horizontal ones first when ``up`` is given).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if up is None:
+        centroid = pts.mean(axis=0)
+        _, _, vt = np.linalg.svd(pts - centroid, full_matrices=False)
+        axes = vt.T
+        if np.linalg.det(axes) < 0:
+            axes[:, 2] *= -1
+        local = (pts - centroid) @ axes
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        return centroid + axes @ ((lo + hi) / 2), axes, hi - lo
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(up, np.cross(ref, up))
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    flat = np.stack([pts @ e1, pts @ e2], axis=1).astype(np.float32)
+    if len(flat) >= 3:
+        (cu, cv), (w, h), angle = cv2.minAreaRect(flat)
+        th = np.radians(angle)
+        d1 = np.array([np.cos(th), np.sin(th)])
+        d2 = np.array([-np.sin(th), np.cos(th)])
+        if h > w:
+            d1, d2, w, h = d2, -d1, h, w
+    else:
+        d1, d2 = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    a1 = d1[0] * e1 + d1[1] * e2
+    a2 = np.cross(up, a1)
+    axes = np.stack([a1, a2, up], axis=1)
+    local = pts @ axes
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    return axes @ ((lo + hi) / 2), axes, hi - lo
+
+
+def _view_masks(objects: list[np.ndarray], view: CameraView, voxel: float, tol: float) -> list[ViewMask | None]:
+    """Project each object's points into ``view``; keep what the view's depth confirms."""
+    H, W = view.height, view.width
+    T_cam_base = invert(view.T_base_cam)
+    depth = view.depth
+    kernel_cache: dict[int, np.ndarray] = {}
+    out: list[ViewMask | None] = []
+    for pts in objects:
+        cam = apply(T_cam_base, pts.astype(np.float64))
+        u, v, inside = view.camera.project_to_pixels(cam)
+        z = cam[:, 2]
+        d = depth[v, u]
+        # Occlusion check: drop points behind what the camera measured at their pixel.
+        visible = inside & ((d <= 0) | (z <= d + tol))
+        if visible.sum() == 0:
+            out.append(None)
+            continue
+        u, v, z = u[visible], v[visible], z[visible]
+        zbuf = np.full((H, W), np.inf, dtype=np.float32)
+        np.minimum.at(zbuf, (v, u), z.astype(np.float32))
+        # Fill the gaps between projected voxels with a min-filter sized to one voxel.
+        radius = int(np.ceil(view.camera.fx * voxel / max(float(np.median(z)), 1e-3))) + 1
+        k = kernel_cache.setdefault(radius, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2))
+        zfill = cv2.erode(zbuf, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
+        mask = np.isfinite(zfill) & (depth > 0) & (np.abs(depth - zfill) < tol)
+        num = int(mask.sum())
+        if num == 0:
+            out.append(None)
+            continue
+        rows = np.flatnonzero(mask.any(axis=1))
+        cols = np.flatnonzero(mask.any(axis=0))
+        mask.setflags(write=False)
+        out.append(ViewMask(mask=mask, bbox=(int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])),
+                            num_pixels=num))
+    return out
+
+
+def propose_objects(
+    cloud: SceneCloud,
+    obs: Observation,
+    config: ProposalConfig = ProposalConfig(),
+    *,
+    rng: np.random.Generator | None = None,
+) -> SceneProposals:
+    """Find the support plane and the objects on it.
+
+    Args:
+        cloud: The fused scene.
+        obs: The observation the cloud came from (for the per-view masks).
+        config: Options.
+        rng: Randomness of RANSAC (default: ``numpy.random.default_rng(0)``).
+
+    Returns:
+        Proposals numbered by decreasing point count.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    plane = fit_support_plane(cloud.points, config, rng)
+    if plane is None:
+        log.warning("no support plane within %.0f deg of horizontal; clustering the whole cloud",
+                    config.max_plane_tilt_deg)
+        above = np.ones(len(cloud), dtype=bool)
+    else:
+        above = plane.height(cloud.points) > config.min_height
+        log.info("support plane: %d inliers, tilt %.1f deg", plane.num_inliers, plane.tilt_deg)
+    # Static background (from background depth images) can support objects but is never one.
+    idx_above = np.flatnonzero(above & ~cloud.background)
+    sub = cluster_points(cloud.points[idx_above], config.cluster_tolerance, config.min_points)
+    labels = np.full(len(cloud), -1, dtype=np.int64)
+    labels[idx_above] = sub
+    num = int(sub.max()) + 1 if len(sub) else 0
+    members = [np.flatnonzero(labels == k) for k in range(num)]
+    member_points = [cloud.points[m] for m in members]
+    per_view = [_view_masks(member_points, v, cloud.voxel_size, config.mask_depth_tolerance) for v in obs.views]
+    objects = []
+    for k, (m, pts) in enumerate(zip(members, member_points)):
+        center, axes, extent = oriented_box(pts, None if plane is None else plane.normal)
+        objects.append(ObjectProposal(id=k, indices=m, points=pts, center=center, axes=axes, extent=extent,
+                                      views=tuple(pv[k] for pv in per_view)))
+    log.info("%d object proposals", len(objects))
+    return SceneProposals(plane=plane, objects=tuple(objects), labels=labels)

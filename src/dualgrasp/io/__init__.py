@@ -1,0 +1,1 @@
+"""File formats: scene directories, images, PLY, atomic output."""

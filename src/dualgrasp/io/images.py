@@ -1,0 +1,112 @@
+"""PNG / NPY image reading and writing with errors that name the file."""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from dualgrasp.errors import SceneError
+
+__all__ = ["read_color", "read_depth", "write_color_png", "write_depth_png", "MAX_PIXELS"]
+
+#: Largest image accepted (pixels), checked from the header before decoding.
+MAX_PIXELS = 64_000_000
+
+
+def _open_png(path: Path, field: str) -> Image.Image:
+    if not path.is_file():
+        raise SceneError("file not found", path=path, field=field)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            img = Image.open(path)
+    except (OSError, Image.DecompressionBombWarning, Image.DecompressionBombError, ValueError) as exc:
+        raise SceneError(f"cannot read image ({exc})", path=path, field=field) from exc
+    if img.format != "PNG":
+        raise SceneError(f"expected a PNG file, got {img.format or 'an unknown format'}", path=path, field=field)
+    w, h = img.size
+    if w * h > MAX_PIXELS:
+        raise SceneError(f"image is {w}x{h}, larger than the {MAX_PIXELS} pixel limit", path=path, field=field)
+    return img
+
+
+def _decode(img: Image.Image, path: Path, field: str) -> np.ndarray:
+    try:
+        img.load()
+        return np.asarray(img)
+    except (OSError, ValueError, SyntaxError) as exc:
+        raise SceneError(f"corrupt or truncated PNG ({exc})", path=path, field=field) from exc
+
+
+def read_color(path: str | Path, *, field: str = "color") -> np.ndarray:
+    """Read an 8-bit RGB (or RGBA, alpha dropped) PNG -> (H, W, 3) uint8."""
+    path = Path(path)
+    img = _open_png(path, field)
+    if img.mode not in ("RGB", "RGBA"):
+        raise SceneError(f"expected an 8-bit RGB PNG, got PIL mode {img.mode!r}", path=path, field=field)
+    arr = _decode(img, path, field)
+    return np.ascontiguousarray(arr[..., :3])
+
+
+def read_depth(path: str | Path, depth_scale: float, *, field: str = "depth") -> np.ndarray:
+    """Read a depth image -> (H, W) float32 metres (0 = unknown, NaN/inf kept for validation).
+
+    ``.png`` must be single-channel 16-bit; values are multiplied by ``depth_scale``.
+    ``.npy`` must be a 2-D float array (float32 or float64) in units of ``depth_scale``
+    metres (1.0 for metres).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        if not path.is_file():
+            raise SceneError("file not found", path=path, field=field)
+        try:
+            arr = np.load(path, allow_pickle=False, mmap_mode="r")
+        except (OSError, ValueError, EOFError) as exc:
+            raise SceneError(f"cannot read .npy ({exc})", path=path, field=field) from exc
+        if arr.ndim != 2 or arr.dtype.kind != "f":
+            raise SceneError(f"expected a 2-D float array of metres, got shape {arr.shape} {arr.dtype}",
+                             path=path, field=field)
+        if arr.size > MAX_PIXELS or arr.size == 0:
+            raise SceneError(f"image has {arr.size} pixels; expected 1..{MAX_PIXELS}", path=path, field=field)
+        return np.asarray(arr, dtype=np.float32) * np.float32(depth_scale)
+    if suffix != ".png":
+        raise SceneError(f"expected a .png (16-bit) or .npy (float metres) depth file, got {suffix or 'no suffix'}",
+                         path=path, field=field)
+    img = _open_png(path, field)
+    if img.mode not in ("I;16", "I;16B", "I;16L", "I"):
+        raise SceneError(f"expected a single-channel 16-bit PNG, got PIL mode {img.mode!r}", path=path, field=field)
+    arr = _decode(img, path, field)
+    if arr.ndim != 2:
+        raise SceneError(f"expected a single-channel depth image, got shape {arr.shape}", path=path, field=field)
+    if img.mode == "I" and (arr.min() < 0 or arr.max() > 65535):
+        raise SceneError("expected 16-bit unsigned depth values", path=path, field=field)
+    return arr.astype(np.float32) * np.float32(depth_scale)
+
+
+def write_color_png(path: str | Path, color: np.ndarray) -> None:
+    """Write an (H, W, 3) uint8 RGB image as PNG, atomically."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    Image.fromarray(np.ascontiguousarray(color), mode="RGB").save(tmp, format="PNG")
+    os.replace(tmp, path)
+
+
+def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -> None:
+    """Write depth in metres as a 16-bit PNG with ``value = round(depth / depth_scale)``.
+
+    Raises:
+        ValueError: if a depth does not fit in 16 bits at this scale.
+    """
+    path = Path(path)
+    d = np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    units = np.rint(d / depth_scale)
+    if units.max(initial=0) > 65535 or units.min(initial=0) < 0:
+        raise ValueError(f"depth up to {d.max():.3f} m does not fit 16 bits at {depth_scale:g} m per unit")
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    Image.fromarray(units.astype(np.uint16)).save(tmp, format="PNG")
+    os.replace(tmp, path)
