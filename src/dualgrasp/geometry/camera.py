@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["PinholeCamera"]
+__all__ = ["PinholeCamera", "look_at", "intrinsics_from_fov"]
 
 
 @dataclass(frozen=True)
@@ -95,3 +95,32 @@ class PinholeCamera:
         ui = np.where(inside, ui, 0).astype(np.int64)
         vi = np.where(inside, vi, 0).astype(np.int64)
         return ui, vi, inside
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """``T_base_cam`` (4, 4) of an OpenCV camera at ``eye`` looking at ``target``.
+
+    The image's "up" (-y) is as close to ``up`` as possible.
+    """
+    eye = np.asarray(eye, dtype=float)
+    f = np.asarray(target, dtype=float) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, up)
+    if np.linalg.norm(r) < 1e-9:
+        raise ValueError("viewing direction is parallel to up")
+    r /= np.linalg.norm(r)
+    d = np.cross(f, r)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([r, d, f], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+def intrinsics_from_fov(width: int, height: int, fov_y_deg: float) -> np.ndarray:
+    """(3, 3) K of a camera with square pixels and vertical field of view ``fov_y_deg``.
+
+    ``fy = fx = H / (2 tan(fov/2))``, principal point at the image centre (pixel-centre
+    convention: ``cx = (W - 1) / 2``).
+    """
+    f = height / (2.0 * np.tan(np.radians(fov_y_deg) / 2.0))
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])

@@ -107,13 +107,13 @@ class ObjectProposal:
     """One object candidate.
 
     Attributes:
-        id: 0-based proposal number (stable: sorted by distance from the base origin... see
-            :func:`propose_objects`).
+        id: 0-based proposal number, by decreasing point count.
         indices: (M,) indices of its points in the scene cloud.
         points: (M, 3) its points, base frame.
         center: (3,) centre of its oriented box.
         axes: (3, 3) box axes as columns: longest horizontal, shorter horizontal, up.
-        extent: (3,) full box side lengths along ``axes``, metres.
+        extent: (3,) full box side lengths along ``axes``, metres. An object resting on
+            the support plane reaches down to the plane.
         views: Per view (same order as the observation), a :class:`ViewMask` or None
             where the object is not visible.
     """
@@ -269,40 +269,68 @@ def oriented_box(points: np.ndarray, up: np.ndarray | None = None) -> tuple[np.n
     return axes @ ((lo + hi) / 2), axes, hi - lo
 
 
+def _extend_to_plane(points: np.ndarray, center: np.ndarray, axes: np.ndarray, extent: np.ndarray,
+                     plane: SupportPlane, config: ProposalConfig) -> tuple[np.ndarray, np.ndarray]:
+    """An object standing on the plane reaches down to it, below the ``min_height`` cut."""
+    bottom = plane.height(points).min()
+    if bottom > config.min_height + config.cluster_tolerance:
+        return center, extent  # floating (held, on a shelf we did not see): keep the measured box
+    top = center @ axes[:, 2] + extent[2] / 2
+    floor = -plane.offset  # the plane in the box's up coordinate (axes[:, 2] is the plane normal)
+    new_extent = extent.copy()
+    new_extent[2] = top - floor
+    new_center = center + axes[:, 2] * ((top + floor) / 2 - center @ axes[:, 2])
+    return new_center, new_extent
+
+
 def _view_masks(objects: list[np.ndarray], view: CameraView, voxel: float, tol: float) -> list[ViewMask | None]:
-    """Project each object's points into ``view``; keep what the view's depth confirms."""
+    """Project each object's points into ``view``; keep the pixels the view's depth confirms.
+
+    A point is visible if it is not behind the depth measured at its pixel (occlusion
+    check). Pixels between the projected points (they are a voxel apart) take the depth
+    of the nearest projected point within one voxel's footprint, and join the mask if
+    the measured depth agrees with it.
+    """
     H, W = view.height, view.width
     T_cam_base = invert(view.T_base_cam)
     depth = view.depth
-    kernel_cache: dict[int, np.ndarray] = {}
     out: list[ViewMask | None] = []
     for pts in objects:
         cam = apply(T_cam_base, pts.astype(np.float64))
         u, v, inside = view.camera.project_to_pixels(cam)
         z = cam[:, 2]
         d = depth[v, u]
-        # Occlusion check: drop points behind what the camera measured at their pixel.
         visible = inside & ((d <= 0) | (z <= d + tol))
-        if visible.sum() == 0:
+        if not np.any(visible):
             out.append(None)
             continue
         u, v, z = u[visible], v[visible], z[visible]
-        zbuf = np.full((H, W), np.inf, dtype=np.float32)
-        np.minimum.at(zbuf, (v, u), z.astype(np.float32))
-        # Fill the gaps between projected voxels with a min-filter sized to one voxel.
         radius = int(np.ceil(view.camera.fx * voxel / max(float(np.median(z)), 1e-3))) + 1
-        k = kernel_cache.setdefault(radius, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2))
-        zfill = cv2.erode(zbuf, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf)
-        mask = np.isfinite(zfill) & (depth > 0) & (np.abs(depth - zfill) < tol)
-        num = int(mask.sum())
+        # Work in the object's window only: the distance transform is per pixel.
+        u0, v0 = max(int(u.min()) - radius, 0), max(int(v.min()) - radius, 0)
+        u1, v1 = min(int(u.max()) + radius, W - 1), min(int(v.max()) + radius, H - 1)
+        h, w = v1 - v0 + 1, u1 - u0 + 1
+        zsplat = np.full((h, w), np.inf, dtype=np.float32)
+        np.minimum.at(zsplat, (v - v0, u - u0), z.astype(np.float32))
+        seeds = np.isfinite(zsplat)
+        dist, lab = cv2.distanceTransformWithLabels((~seeds).astype(np.uint8), cv2.DIST_L2, 5,
+                                                    labelType=cv2.DIST_LABEL_PIXEL)
+        # Labels number the seed pixels in row-major order, starting at 1.
+        seed_z = zsplat[seeds]
+        znear = seed_z[np.clip(lab - 1, 0, len(seed_z) - 1)]
+        win = depth[v0:v1 + 1, u0:u1 + 1]
+        local = (dist <= radius) & (win > 0) & (np.abs(win - znear) < tol)
+        num = int(local.sum())
         if num == 0:
             out.append(None)
             continue
-        rows = np.flatnonzero(mask.any(axis=1))
-        cols = np.flatnonzero(mask.any(axis=0))
+        mask = np.zeros((H, W), dtype=bool)
+        mask[v0:v1 + 1, u0:u1 + 1] = local
+        rows = np.flatnonzero(local.any(axis=1))
+        cols = np.flatnonzero(local.any(axis=0))
         mask.setflags(write=False)
-        out.append(ViewMask(mask=mask, bbox=(int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])),
-                            num_pixels=num))
+        out.append(ViewMask(mask=mask, bbox=(u0 + int(cols[0]), v0 + int(rows[0]), u0 + int(cols[-1]),
+                                             v0 + int(rows[-1])), num_pixels=num))
     return out
 
 
@@ -345,6 +373,8 @@ def propose_objects(
     objects = []
     for k, (m, pts) in enumerate(zip(members, member_points)):
         center, axes, extent = oriented_box(pts, None if plane is None else plane.normal)
+        if plane is not None:
+            center, extent = _extend_to_plane(pts, center, axes, extent, plane, config)
         objects.append(ObjectProposal(id=k, indices=m, points=pts, center=center, axes=axes, extent=extent,
                                       views=tuple(pv[k] for pv in per_view)))
     log.info("%d object proposals", len(objects))

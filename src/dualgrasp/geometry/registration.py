@@ -36,7 +36,7 @@ class RegistrationConfig:
         overlap_band: A point counts as inside the reference's view if its depth along
             the reference ray is within this many metres of what the reference measured
             there (farther means occluded, or not the same surface).
-        workspace_margin: The ICP clouds are the workspace grown by this much, metres.
+        workspace_margin: Measure and ICP use the workspace grown by this much, metres.
         min_overlap: Fewest overlapping points for a disagreement or a refinement.
     """
 
@@ -175,7 +175,9 @@ def align_views(
         raise ValueError(f"reference view {reference} out of range")
     ws = _grow(obs.workspace, config.workspace_margin)
     ref = obs.views[ref_idx]
-    ref_pts = backproject_view(ref, fusion, obs.workspace)
+    # Both the measure and ICP use the workspace grown by a margin: a miscalibrated camera
+    # can push its own view of the table out of the tight box.
+    ref_pts = backproject_view(ref, fusion, ws)
     ref_grid = voxel_downsample(ref_pts.points, fusion.voxel_size).points
     ref_tree = cKDTree(ref_grid)
     ref_icp_pts, ref_icp_normals = _voxel_view(backproject_view(ref, fusion, ws), config.voxel_size)
@@ -186,7 +188,7 @@ def align_views(
         if i == ref_idx:
             report.append(ViewAlignment(view.name, True, len(ref_grid), None, None, view.T_base_cam))
             continue
-        vp = backproject_view(view, fusion, obs.workspace)
+        vp = backproject_view(view, fusion, ws)
         pts = voxel_downsample(vp.points, fusion.voxel_size).points
         before, n_before = measure_disagreement(pts, ref, ref_tree, config.overlap_band, config.min_overlap)
         if not refine:

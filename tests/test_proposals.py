@@ -1,0 +1,150 @@
+"""Support plane and object proposals on synthetic and real scenes."""
+
+import numpy as np
+import pytest
+
+from dualgrasp.geometry.fusion import fuse
+from dualgrasp.geometry.primitives import Box, Plane
+from dualgrasp.geometry.proposals import ProposalConfig, cluster_points, fit_support_plane, oriented_box, \
+    propose_objects
+from dualgrasp.geometry.transforms import make_transform
+
+import synthetic
+
+
+@pytest.fixture(scope="module")
+def tabletop():
+    shapes, obs = synthetic.tabletop()
+    cloud = fuse(obs)
+    return shapes, obs, cloud, propose_objects(cloud, obs, rng=np.random.default_rng(0))
+
+
+def _match(proposals, objects):
+    """Proposal nearest to each true object's centre."""
+    out = {}
+    for name, shape, extent in objects:
+        c = shape.T_base_shape[:3, 3].copy()
+        c[2] = extent[2] / 2
+        d = [np.linalg.norm(p.center - c) for p in proposals.objects]
+        out[name] = (proposals.objects[int(np.argmin(d))], c, extent, min(d))
+    return out
+
+
+def test_plane_and_object_count(tabletop):
+    _, _, _, props = tabletop
+    assert props.plane is not None
+    assert props.plane.tilt_deg < 0.5
+    assert abs(props.plane.offset) < 0.002  # the table is z = 0
+    assert len(props.objects) == 3
+
+
+def test_centres_and_extents_recovered(tabletop):
+    _, _, _, props = tabletop
+    for name, (p, centre, extent, dist) in _match(props, synthetic.tabletop_objects()).items():
+        assert dist < 0.01, name
+        # Horizontal extents sorted (the box axes are longest-first), height along up.
+        got = np.r_[np.sort(p.extent[:2])[::-1], p.extent[2]]
+        if name == "ball":
+            # Both cameras are in front: the back of a sphere is never seen, so its
+            # depth along the viewing direction is short by the hidden cap.
+            assert 0.05 < got[1] <= extent[1] + 0.005
+            got, extent = got[[0, 2]], extent[[0, 2]]
+        np.testing.assert_allclose(got, extent, atol=0.01, err_msg=name)
+        np.testing.assert_allclose(p.axes[:, 2], [0, 0, 1], atol=0.01)
+
+
+def test_box_orientation_recovered(tabletop):
+    _, _, _, props = tabletop
+    p, *_ = _match(props, synthetic.tabletop_objects())["box"]
+    long_axis = p.axes[:, 0]
+    true_long = np.array([np.cos(0.4), np.sin(0.4), 0.0])
+    assert abs(long_axis @ true_long) > np.cos(np.radians(5))
+    assert np.linalg.det(p.axes) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_masks_match_rendered_labels(tabletop):
+    from dualgrasp.geometry.primitives import raycast_depth
+
+    shapes, obs, _, props = tabletop
+    matched = _match(props, synthetic.tabletop_objects())
+    for vi, view in enumerate(obs.views):
+        _, label = raycast_depth(shapes, view.camera.K, view.T_base_cam, view.width, view.height)
+        for k, name in enumerate(["box", "can", "ball"]):
+            p = matched[name][0]
+            truth = label == k + 1
+            vm = p.views[vi]
+            assert vm is not None
+            inter = (vm.mask & truth).sum()
+            iou = inter / (vm.mask | truth).sum()
+            assert iou > 0.8, (view.name, name, iou)
+            rows, cols = np.nonzero(truth)
+            u0, v0, u1, v1 = vm.bbox
+            assert abs(u0 - cols.min()) <= 3 and abs(u1 - cols.max()) <= 3
+            assert abs(v0 - rows.min()) <= 3 and abs(v1 - rows.max()) <= 3
+
+
+def test_occluded_object_gets_no_mask_where_hidden():
+    # A tall box in front of the right camera hides a small one behind it.
+    front = Box(make_transform(t=[0.30, -0.22, 0.15]), np.array([0.04, 0.30, 0.30]))
+    hidden = Box(make_transform(t=[0.45, -0.28, 0.03]), np.array([0.06, 0.06, 0.06]))
+    shapes = [Plane(), front, hidden]
+    obs = synthetic.render(shapes)
+    from dualgrasp.geometry.primitives import raycast_depth
+
+    cloud = fuse(obs)
+    props = propose_objects(cloud, obs, rng=np.random.default_rng(0))
+    small = min(props.objects, key=lambda p: np.linalg.norm(p.center[:2] - [0.45, -0.28]))
+    assert np.linalg.norm(small.center[:2] - [0.45, -0.28]) < 0.01
+    for vi, view in enumerate(obs.views):
+        _, label = raycast_depth(shapes, view.camera.K, view.T_base_cam, view.width, view.height)
+        visible = label == 2
+        vm = small.views[vi]
+        got = np.zeros_like(visible) if vm is None else vm.mask
+        # Never claims pixels where something else is in front.
+        assert (got & (label == 1)).sum() == 0
+        assert (got & ~visible).sum() <= 0.15 * max(visible.sum(), 1)
+        assert (got & visible).sum() >= 0.8 * visible.sum()
+    # Hidden from the right camera entirely, seen by the left one.
+    assert small.views[1] is None or small.views[1].num_pixels < 10
+    assert small.views[0] is not None
+
+
+def test_empty_table_gives_no_proposals():
+    _, obs = synthetic.tabletop(with_objects=False)
+    cloud = fuse(obs)
+    props = propose_objects(cloud, obs)
+    assert props.plane is not None and len(props.objects) == 0
+
+
+def test_ransac_ignores_walls_and_is_seeded():
+    rng = np.random.default_rng(3)
+    floor = np.c_[rng.uniform(0, 1, 3000), rng.uniform(0, 1, 3000), rng.normal(0, 0.001, 3000)]
+    wall = np.c_[rng.normal(0, 0.001, 6000), rng.uniform(0, 1, 6000), rng.uniform(0, 1, 6000)]
+    pts = np.r_[floor, wall]
+    a = fit_support_plane(pts, ProposalConfig(), np.random.default_rng(0))
+    b = fit_support_plane(pts, ProposalConfig(), np.random.default_rng(0))
+    assert a.tilt_deg < 1 and abs(a.offset) < 0.002  # the bigger wall is not a table
+    np.testing.assert_array_equal(a.normal, b.normal)
+
+
+def test_cluster_points_tolerance():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 0.05, (200, 3))
+    b = rng.uniform(0, 0.05, (200, 3)) + [0.08, 0, 0]  # 3 cm gap
+    c = rng.uniform(0, 0.005, (5, 3)) + [0.5, 0.5, 0.5]  # noise
+    labels = cluster_points(np.r_[a, b, c], tolerance=0.01, min_points=20)
+    assert len(set(labels[:200])) == 1 and len(set(labels[200:400])) == 1
+    assert labels[0] != labels[200]
+    assert np.all(labels[400:] == -1)
+
+
+def test_oriented_box_of_rotated_cuboid():
+    rng = np.random.default_rng(0)
+    local = rng.uniform(-0.5, 0.5, (5000, 3)) * [0.2, 0.1, 0.05]
+    th = 0.7
+    R = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+    pts = local @ R.T + [1.0, 2.0, 0.3]
+    center, axes, extent = oriented_box(pts, up=np.array([0, 0, 1.0]))
+    np.testing.assert_allclose(center, [1.0, 2.0, 0.3], atol=0.003)
+    np.testing.assert_allclose(extent, [0.2, 0.1, 0.05], atol=0.003)
+    assert abs(axes[:, 0] @ R[:, 0]) > 0.999
