@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/dualgrasp import arc2017 data/real/arc2017_tote_2cam $(OUT)/arc2017_scene --force
-	$(BIN)/dualgrasp fuse $(OUT)/arc2017_scene --out $(OUT)/arc2017_fused --refine --force
+	$(BIN)/dualgrasp fuse $(OUT)/arc2017_scene --out $(OUT)/arc2017_fused --refine --reference camera-1 --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

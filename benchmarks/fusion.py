@@ -70,6 +70,11 @@ OPEN3D_MISSING_HINT = ("install it with `pip install -e '.[bench]'`; Open3D also
 # --------------------------------------------------------------------------------------------
 
 
+
+#: Open3D estimates normals by k-NN PCA (its standard way); dualgrasp uses per-pixel normals
+#: from the organised depth image, with a voxel-neighbourhood PCA only where those are missing.
+OPEN3D_NORMAL_KNN = 16
+
 def load_observation(data: Path) -> Observation:
     """Read and decode the sample (not timed)."""
     return import_arc2017(data).observation
@@ -136,7 +141,7 @@ def build_open3d_inputs(o3d: Any, obs: Observation, fusion: FusionConfig, propos
         bbox=o3d.geometry.AxisAlignedBoundingBox(ws.min.astype(np.float64), ws.max.astype(np.float64)),
         orient_towards=np.asarray(obs.views[0].camera_position, dtype=np.float64),
         voxel_size=fusion.voxel_size,
-        knn=fusion.normal_neighbours,
+        knn=OPEN3D_NORMAL_KNN,
         depth_trunc=fusion.max_depth,
         plane_distance=proposals.plane_distance,
         plane_iterations=proposals.plane_iterations,
@@ -282,20 +287,24 @@ def profile_dualgrasp(obs: Observation, runs: int) -> dict[str, Any]:
         run_dualgrasp(obs)
     prof.disable()
     stats = pstats.Stats(prof)
+    # (function, file, nesting level in the call tree) in call order.
     wanted = [
-        ("fuse", "fusion.py"), ("backproject_view", "fusion.py"), ("_valid_depth_mask", "fusion.py"),
-        ("_pixel_normals", "fusion.py"), ("_background_mask", "fusion.py"), ("voxel_downsample", "pointcloud.py"),
-        ("mean", "pointcloud.py"), ("estimate_normals", "pointcloud.py"), ("orient_normals_towards", "pointcloud.py"),
-        ("propose_objects", "proposals.py"), ("fit_support_plane", "proposals.py"),
-        ("cluster_points", "proposals.py"), ("_view_masks", "proposals.py"), ("oriented_box", "proposals.py"),
+        ("fuse", "fusion.py", 0),
+        ("backproject_view", "fusion.py", 1),
+        ("_valid_depth_mask", "fusion.py", 2), ("_pixel_normals", "fusion.py", 2), ("_background_mask", "fusion.py", 2),
+        ("voxel_downsample", "pointcloud.py", 1), ("mean", "pointcloud.py", 1),
+        ("estimate_normals", "pointcloud.py", 1), ("orient_normals_towards", "pointcloud.py", 1),
+        ("propose_objects", "proposals.py", 0),
+        ("fit_support_plane", "proposals.py", 1), ("cluster_points", "proposals.py", 1),
+        ("_view_masks", "proposals.py", 1), ("oriented_box", "proposals.py", 1),
     ]
     entries = stats.stats.items()  # type: ignore[attr-defined]  # {(file, line, func): (cc, nc, tt, ct, callers)}
     cumulative: dict[str, float] = {}
-    for name, fname in wanted:
+    for name, fname, level in wanted:
         ct = sum(v[3] for (path, _line, func), v in entries
                  if func == name and path.endswith(fname) and "dualgrasp" in path)
         if ct > 0:
-            cumulative[f"{fname[:-3]}.{name}"] = ct * 1e3 / runs
+            cumulative["  " * level + f"{fname[:-3]}.{name}"] = ct * 1e3 / runs
     total = cumulative.get("fusion.fuse", 0.0) + cumulative.get("proposals.propose_objects", 0.0)
     top = sorted(entries, key=lambda kv: -kv[1][2])[:12]
     return {
@@ -410,7 +419,7 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"Open3D    : {_fmt_stats(peer)}")
         print(f"speed-up  : Open3D / dualgrasp = {peer['median_ms'] / dg['median_ms']:.2f}x (ratio of medians)")
     else:
-        print(f"Open3D    : SKIPPED, open3d could not be imported ({rep['open3d_skipped']}); {OPEN3D_MISSING_HINT}")
+        print(f"Open3D    : peer comparison SKIPPED: {rep['open3d_skipped']}")
     print()
     r = dg["result"]
     print(f"{'':26}{'dualgrasp':>12}{'Open3D':>12}")
@@ -435,6 +444,9 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"            cross-check: child VmHWM {mem['child_vmhwm_mb']:.1f} MB, of which "
               f"{mem['child_vmhwm_after_load_mb']:.1f} MB before the first run; parent RSS at spawn "
               f"{mem['parent_rss_at_spawn_mb']:.1f} MB")
+        if mem["peak_rss_mb"] > mem["child_vmhwm_mb"] + 1.0:
+            print("            WARNING: ru_maxrss exceeds the child's own VmHWM: it includes the parent's "
+                  "footprint at spawn (Linux counts the pre-exec image); trust VmHWM")
     print()
     print("notes:")
     for note in rep["notes"]:
@@ -457,7 +469,9 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"  [{t['status']}] {t['target']:42} measured {val}")
 
 
-def notes(dbscan_min_points: int, min_cluster: int, orient_cam: str) -> list[str]:
+def notes(dbscan_min_points: int, min_cluster: int, orient_cam: str, with_open3d: bool) -> list[str]:
+    if not with_open3d:
+        return ["Peak RSS counts the whole child process: interpreter, imports and the decoded scene included."]
     return [
         "Open3D's clustering is cluster_dbscan (density-based), used as Euclidean clustering: "
         f"eps = dualgrasp's cluster_tolerance, min_points={dbscan_min_points} (every point is a core point, so "
@@ -473,6 +487,7 @@ def notes(dbscan_min_points: int, min_cluster: int, orient_cam: str) -> list[str
         "other floor and the tote walls as 'objects'.",
         "Both use all cores: Open3D through OpenMP, dualgrasp through cKDTree(workers=-1) and BLAS.",
         "Speed-up = Open3D median / dualgrasp median; > 1 means dualgrasp is faster.",
+        "Peak RSS counts the whole child process: interpreter, imports and the decoded scene included.",
     ]
 
 
@@ -515,6 +530,8 @@ def main(argv: list[str] | None = None) -> int:
         o3d, o3d_error = None, "--skip-open3d given"
     else:
         o3d, o3d_error = import_open3d()
+        if o3d_error is not None:
+            o3d_error = f"open3d could not be imported ({o3d_error}); {OPEN3D_MISSING_HINT}"
     machine = machine_info(o3d)
 
     obs = load_observation(args.data)
@@ -539,7 +556,7 @@ def main(argv: list[str] | None = None) -> int:
         "repeats": args.repeats,
         "parameters": {
             "voxel_size": fusion_cfg.voxel_size,
-            "normal_knn": fusion_cfg.normal_neighbours,
+            "open3d_normal_knn": OPEN3D_NORMAL_KNN,
             "depth_trunc": fusion_cfg.max_depth,
             "plane_distance": proposal_cfg.plane_distance,
             "plane_iterations": proposal_cfg.plane_iterations,
@@ -553,7 +570,7 @@ def main(argv: list[str] | None = None) -> int:
         "open3d_skipped": o3d_error,
         "memory": memory,
         "profile": profile,
-        "notes": notes(args.dbscan_min_points, proposal_cfg.min_points, v0.name),
+        "notes": notes(args.dbscan_min_points, proposal_cfg.min_points, v0.name, o3d is not None),
         "load_average_at_end": list(os.getloadavg()),
     }
     report["speedup"] = (None if report["open3d"] is None

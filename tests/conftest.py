@@ -37,13 +37,13 @@ def tiny_pose(index: int = 0) -> np.ndarray:
     return T
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def repo_root() -> Path:
     """The repository root (the parent of this tests/ folder)."""
     return Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def real_data(repo_root: Path) -> Path:
     """data/real: the third-party RGB-D samples."""
     path = repo_root / "data" / "real"
@@ -69,11 +69,13 @@ def tiny_observation() -> Callable[..., Observation]:
             depth = np.full((TINY_HEIGHT, TINY_WIDTH), TINY_PLANE_DEPTH, dtype=np.float32)
         if background is True:
             background = np.full((TINY_HEIGHT, TINY_WIDTH), TINY_PLANE_DEPTH + 0.1, dtype=np.float32)
+        elif background is False:
+            background = None
         views = []
         for i, name in enumerate(cameras):
             color = rng.integers(0, 256, size=(TINY_HEIGHT, TINY_WIDTH, 3), dtype=np.uint8)
             views.append(make_view(name, color=color, depth=depth, K=TINY_K, T_base_cam=tiny_pose(i),
-                                   background_depth=background if background is not None else None))
+                                   background_depth=background))
         if workspace is not None and not isinstance(workspace, Workspace):
             workspace = Workspace(np.asarray(workspace[0], float), np.asarray(workspace[1], float))
         return Observation(tuple(views), workspace, dict(meta or {}))

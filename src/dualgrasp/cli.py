@@ -15,6 +15,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.logging import RichHandler
 from rich.table import Table
 
@@ -63,6 +64,13 @@ def _floats(text: str | None, n: int, option: str) -> np.ndarray | None:
     return vals
 
 
+def _ints(text: str, option: str) -> list[int]:
+    try:
+        return [int(x) for x in text.replace(" ", "").split(",")]
+    except ValueError as exc:
+        raise InputError(f"expected comma-separated integers, got {text!r}", field=option) from exc
+
+
 @app.command("import")
 def import_cmd(
     fmt: Annotated[ImportFormat, typer.Argument(metavar="FORMAT", help="Source layout: arc2017, apc2016 or tum.")],
@@ -89,7 +97,7 @@ def import_cmd(
     if fmt is ImportFormat.arc2017:
         imported = import_arc2017(src, workspace=ws)
     elif fmt is ImportFormat.apc2016:
-        fr = None if frames is None else [int(x) for x in _floats(frames, len(frames.split(",")), "--frames")]
+        fr = None if frames is None else _ints(frames, "--frames")
         imported = import_apc2016(src, frames=fr, workspace=ws)
     else:
         K = None
@@ -163,12 +171,35 @@ def _print_fusion_summary(result, out: Path) -> None:
                       f"({p.center[0]:.3f}, {p.center[1]:.3f}, {p.center[2]:.3f}) m")
 
 
+def _click_exceptions() -> tuple[type, ...]:
+    """ClickException classes: click's, and the copy that recent typer releases vendor."""
+    types: list[type] = []
+    try:
+        import click
+
+        types.append(click.ClickException)
+    except ImportError:  # pragma: no cover - typer without click
+        pass
+    try:
+        from typer._click.exceptions import ClickException as VendoredClickException
+
+        types.append(VendoredClickException)
+    except ImportError:
+        pass
+    return tuple(types)
+
+
+def _error_line(prefix: str, exc: BaseException) -> None:
+    # One line whatever the terminal width, and file names are not rich markup.
+    err_console.print(f"[bold red]{prefix}:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: input errors exit 2 with one line, never a traceback."""
     try:
         app(args=argv, standalone_mode=False)
     except DualgraspError as exc:
-        err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+        _error_line("error", exc)
         sys.exit(2)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
@@ -179,14 +210,12 @@ def main(argv: list[str] | None = None) -> None:
         err_console.print("interrupted")
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - the one place a bug becomes a message
-        import click
-
-        if isinstance(exc, click.ClickException):
+        if isinstance(exc, _click_exceptions()):
             exc.show()
             sys.exit(exc.exit_code)
         logging.getLogger("dualgrasp").debug("internal error", exc_info=True)
-        err_console.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc} "
-                          "(a bug: please report it with the output of --verbose)", highlight=False)
+        _error_line("internal error", RuntimeError(f"{type(exc).__name__}: {exc} (a bug: please report it with "
+                                                   "the output of --verbose)"))
         sys.exit(1)
 
 

@@ -7,13 +7,12 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dualgrasp.errors import SceneError
-from dualgrasp.geometry.pointcloud import estimate_normals, orient_normals_towards, voxel_downsample
+from dualgrasp.geometry.pointcloud import grid_normals, orient_normals_towards, voxel_downsample
 from dualgrasp.scene import CameraView, Observation, Workspace
 
-__all__ = ["FusionConfig", "SceneCloud", "ViewPoints", "backproject_view", "fuse"]
+__all__ = ["FusionConfig", "SceneCloud", "ViewPoints", "backproject_view", "fuse", "pixel_stride"]
 
 log = logging.getLogger(__name__)
 
@@ -25,7 +24,11 @@ class FusionConfig:
     Attributes:
         voxel_size: Edge of the averaging voxel, metres.
         normal_step: Pixel offset of the central differences behind each pixel normal.
-        normal_neighbours: Neighbours of the PCA normal for voxels without a pixel normal.
+        pixel_stride: Use every n-th pixel in each direction (1: all). ``None`` picks,
+            per view, the largest stride that still samples a voxel edge twice at the
+            view's median depth: about twice as fast on 640x480 views at 0.7 m, but
+            surfaces seen at grazing angles and thin objects lose voxels (7-20 % of an
+            object's points on the ARC sample), so it is not the default.
         min_depth: Depth below this (metres) is treated as missing.
         max_depth: Depth beyond this (metres) is treated as missing.
         edge_jump: Drop pixels whose 3x3 neighbourhood spans more depth than
@@ -37,7 +40,7 @@ class FusionConfig:
 
     voxel_size: float = 0.005
     normal_step: int = 2
-    normal_neighbours: int = 16
+    pixel_stride: int | None = 1
     min_depth: float = 0.05
     max_depth: float = 5.0
     edge_jump: float = 0.04
@@ -52,7 +55,6 @@ class ViewPoints:
         points: (N, 3) float32 base-frame points.
         colors: (N, 3) uint8 RGB.
         normals: (N, 3) float32 unit normals towards the camera (0 where unknown).
-        colors: (N, 3) uint8 RGB.
         pixels: (N, 2) int32 ``(u, v)``.
         background: (N,) bool, True where the pixel matches the view's background depth.
     """
@@ -114,31 +116,62 @@ def _valid_depth_mask(depth: np.ndarray, config: FusionConfig) -> np.ndarray:
     return valid
 
 
-def _pixel_normals(points_cam: np.ndarray, valid: np.ndarray, v: np.ndarray, u: np.ndarray,
-                   step: int) -> np.ndarray:
-    """Normals (N, 3) at pixels ``(v, u)`` of an organised cloud, pointing at the camera.
+def _pixel_normals(depth_flat: np.ndarray, valid_flat: np.ndarray, flat: np.ndarray, u: np.ndarray,
+                   v: np.ndarray, camera, step: int) -> np.ndarray:
+    """Camera-frame normals (N, 3) at flat pixel indices, pointing at the camera.
 
-    Central differences ``step`` pixels away (the per-pixel normal of KinectFusion):
-    O(pixels), oriented by construction. Zero where a neighbour is missing.
+    Differences of the organised cloud ``step`` pixels away along each image axis (the
+    per-pixel normal of KinectFusion): O(pixels) and oriented by construction. Central
+    differences where both neighbours have depth, one-sided ones next to a hole or a
+    depth edge; zero where an axis has no neighbour at all. The neighbours' 3-D points
+    are formed from their depth, so no (H, W, 3) image is built.
     """
-    h, w = valid.shape
+    h, w = camera.height, camera.width
     s = step
-    inner = (u >= s) & (u < w - s) & (v >= s) & (v < h - s)
-    # Flat indices with np.take: several times faster than 2-D fancy indexing.
-    flat = np.clip(v, s, h - 1 - s) * w + np.clip(u, s, w - 1 - s)
-    valid_flat = valid.reshape(-1)
-    cloud = points_cam.reshape(-1, 3)
-    right, left, down, up = flat + s, flat - s, flat + s * w, flat - s * w
-    ok = inner & valid_flat.take(right) & valid_flat.take(left) & valid_flat.take(down) & valid_flat.take(up)
-    du = cloud.take(right, axis=0) - cloud.take(left, axis=0)
-    dv = cloud.take(down, axis=0) - cloud.take(up, axis=0)
+    fx, fy, cx, cy = (np.float32(c) for c in (camera.fx, camera.fy, camera.cx, camera.cy))
+    xu = (u.astype(np.float32) - cx) / fx
+    yv = (v.astype(np.float32) - cy) / fy
+    z = depth_flat.take(flat)
+    size = h * w
+
+    def axis(offset: int, ray_step: np.float32, along_x: bool):
+        """Difference vector (3 arrays) along one image axis, and where it exists."""
+        # Central differences everywhere first (indices clipped into the image; pixels on
+        # the border fail the validity test), then one-sided ones where a neighbour is missing.
+        fa = np.minimum(flat + offset, size - 1)
+        fb = np.maximum(flat - offset, 0)
+        coord = u if along_x else v
+        limit = w if along_x else h
+        ok_a = valid_flat.take(fa) & (coord < limit - s)
+        ok_b = valid_flat.take(fb) & (coord >= s)
+        za = depth_flat.take(fa)
+        zb = depth_flat.take(fb)
+        sa = np.full(len(flat), ray_step, dtype=np.float32)
+        sb = sa.copy()
+        one_sided = ~(ok_a & ok_b)
+        if np.any(one_sided):
+            i = np.flatnonzero(one_sided)
+            za[i] = np.where(ok_a[i], za[i], z[i])
+            zb[i] = np.where(ok_b[i], zb[i], z[i])
+            sa[i] = np.where(ok_a[i], ray_step, 0)
+            sb[i] = np.where(ok_b[i], ray_step, 0)
+        if along_x:
+            dx = (xu + sa) * za - (xu - sb) * zb
+            dy = yv * (za - zb)
+        else:
+            dx = xu * (za - zb)
+            dy = (yv + sa) * za - (yv - sb) * zb
+        return dx, dy, za - zb, ok_a | ok_b
+
+    du_x, du_y, du_z, ok_u = axis(s, np.float32(s) / fx, True)
+    dv_x, dv_y, dv_z, ok_v = axis(s * w, np.float32(s) / fy, False)
     # Camera x right, y down: dv x du points back towards the camera (-z).
-    n = np.empty_like(du)
-    n[:, 0] = dv[:, 1] * du[:, 2] - dv[:, 2] * du[:, 1]
-    n[:, 1] = dv[:, 2] * du[:, 0] - dv[:, 0] * du[:, 2]
-    n[:, 2] = dv[:, 0] * du[:, 1] - dv[:, 1] * du[:, 0]
-    norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-    ok &= norm > 1e-12
+    n = np.empty((len(flat), 3), dtype=np.float32)
+    n[:, 0] = dv_y * du_z - dv_z * du_y
+    n[:, 1] = dv_z * du_x - dv_x * du_z
+    n[:, 2] = dv_x * du_y - dv_y * du_x
+    norm = np.sqrt(n[:, 0] ** 2 + n[:, 1] ** 2 + n[:, 2] ** 2)
+    ok = ok_u & ok_v & (norm > 1e-12)
     n /= np.where(ok, norm, 1.0)[:, None]
     n[~ok] = 0.0
     return n
@@ -157,25 +190,52 @@ def _background_mask(view: CameraView, valid: np.ndarray, config: FusionConfig) 
     return valid & ~fg
 
 
+def pixel_stride(view: CameraView, config: FusionConfig) -> int:
+    """Pixel stride used for ``view`` (see ``FusionConfig.pixel_stride``)."""
+    if config.pixel_stride is not None:
+        return max(1, int(config.pixel_stride))
+    sample = view.depth[::8, ::8]
+    sample = sample[sample > 0]
+    if len(sample) == 0:
+        return 1
+    footprint = float(np.median(sample)) / view.camera.fx  # metres per pixel at the median depth
+    return max(1, int(config.voxel_size / 2 / footprint))
+
+
 def backproject_view(view: CameraView, config: FusionConfig = FusionConfig(),
                      workspace: Workspace | None = None) -> ViewPoints:
     """Valid pixels of a view -> base-frame points and normals, cropped to ``workspace``."""
+    cam = view.camera
     valid = _valid_depth_mask(view.depth, config)
-    points_cam = view.camera.backproject(view.depth)
-    v, u = np.nonzero(valid)
+    valid_flat = valid.reshape(-1)
+    depth_flat = view.depth.reshape(-1)
+    stride = pixel_stride(view, config)
+    v, u = np.nonzero(valid[::stride, ::stride] if stride > 1 else valid)
+    if stride > 1:
+        v, u = v * stride, u * stride
+    flat = v * cam.width + u
+    z = depth_flat.take(flat)
+    x = (u.astype(np.float32) - np.float32(cam.cx)) * (z / np.float32(cam.fx))
+    y = (v.astype(np.float32) - np.float32(cam.cy)) * (z / np.float32(cam.fy))
     R = view.T_base_cam[:3, :3].astype(np.float32)
     t = view.T_base_cam[:3, 3].astype(np.float32)
-    pts = points_cam[v, u] @ R.T + t
-    pixels = np.stack([u, v], axis=1).astype(np.int32)
+    # Component-wise on 1-D arrays: cheaper than building (N, 3) and a matmul.
+    px = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+    py = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+    pz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
     if workspace is not None:
-        keep = workspace.contains(pts)
-        pts, pixels, v, u = pts[keep], pixels[keep], v[keep], u[keep]
-    normals = _pixel_normals(points_cam, valid, v, u, config.normal_step) @ R.T
+        lo, hi = workspace.min, workspace.max
+        keep = ((px >= lo[0]) & (px <= hi[0]) & (py >= lo[1]) & (py <= hi[1]) & (pz >= lo[2]) & (pz <= hi[2]))
+        flat, u, v, z, px, py, pz = flat[keep], u[keep], v[keep], z[keep], px[keep], py[keep], pz[keep]
+    pts = np.stack([px, py, pz], axis=1)
+    normals = _pixel_normals(depth_flat, valid_flat, flat, u, v, cam, config.normal_step) @ R.T
+    colors = view.color.reshape(-1, 3).take(flat, axis=0)
+    pixels = np.stack([u, v], axis=1).astype(np.int32)
     if view.background_depth is None:
-        background = np.zeros(len(v), dtype=bool)
+        background = np.zeros(len(flat), dtype=bool)
     else:
-        background = _background_mask(view, valid, config)[v, u]
-    return ViewPoints(points=pts, normals=normals, colors=view.color[v, u], pixels=pixels, background=background)
+        background = _background_mask(view, valid, config).reshape(-1).take(flat)
+    return ViewPoints(points=pts, normals=normals, colors=colors, pixels=pixels, background=background)
 
 
 def fuse(obs: Observation, config: FusionConfig = FusionConfig()) -> SceneCloud:
@@ -185,7 +245,8 @@ def fuse(obs: Observation, config: FusionConfig = FusionConfig()) -> SceneCloud:
     per-pixel normal, transform with ``T_base_cam``, crop to the workspace, average
     positions, colours and normals per voxel, and orient each normal towards the
     camera that saw its voxel. Voxels with no usable pixel normal (isolated pixels)
-    get a PCA normal from their nearest neighbours in the fused cloud.
+    get a PCA normal from the occupied voxels around them; isolated voxels (fewer than
+    three neighbours) face their camera.
 
     Raises:
         SceneError: if no point survives the workspace crop.
@@ -199,7 +260,8 @@ def fuse(obs: Observation, config: FusionConfig = FusionConfig()) -> SceneCloud:
         raise SceneError(f"no point of any camera lies {where}; check the workspace box and T_base_cam",
                          field="workspace" if obs.workspace is not None else "cameras")
     points = np.concatenate([vp.points for vp in per_view])
-    grid = voxel_downsample(points, config.voxel_size)
+    bounds = None if obs.workspace is None else (obs.workspace.min, obs.workspace.max)
+    grid = voxel_downsample(points, config.voxel_size, bounds=bounds)
     fused = grid.points.astype(np.float32)
     colors = np.concatenate([vp.colors for vp in per_view])
     fused_colors = np.clip(np.rint(grid.mean(colors)), 0, 255).astype(np.uint8)
@@ -208,15 +270,19 @@ def fuse(obs: Observation, config: FusionConfig = FusionConfig()) -> SceneCloud:
     view_ids = np.repeat(np.arange(len(per_view), dtype=np.int16), counts)
     fused_views = view_ids[grid.first]
     fused_pixels = pixels[grid.first]
-    background = grid.mean(np.concatenate([vp.background for vp in per_view])[:, None].astype(np.float32))[:, 0] > 0.5
+    background = grid.mean(np.concatenate([vp.background for vp in per_view])[:, None])[:, 0] > 0.5
     cam_pos = np.array([v.camera_position for v in obs.views], dtype=np.float32)
 
     norm = np.linalg.norm(normals, axis=1)
     missing = norm < 0.3  # no valid member normal, or members that disagree wildly
     normals[~missing] /= norm[~missing, None]
     if np.any(missing):
-        tree = cKDTree(fused)
-        normals[missing] = estimate_normals(fused, k=config.normal_neighbours, tree=tree, query=missing)
+        normals[missing] = grid_normals(grid, missing)
+    to_cam = cam_pos[fused_views] - fused
+    isolated = ~np.any(normals != 0, axis=1)
+    if np.any(isolated):
+        # Fewer than 3 occupied voxels around and no pixel normal: noise, facing its camera.
+        normals[isolated] = to_cam[isolated] / np.linalg.norm(to_cam[isolated], axis=1, keepdims=True)
     normals = orient_normals_towards(fused, normals, cam_pos[fused_views])
     log.info("fused %d views: %d points -> %d voxels of %.1f mm (%d PCA normals)", len(obs.views), len(points),
              len(fused), config.voxel_size * 1e3, int(missing.sum()))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from scipy import sparse
 from scipy.spatial import cKDTree
 
-__all__ = ["VoxelGrid", "voxel_downsample", "estimate_normals", "orient_normals_towards"]
+__all__ = ["VoxelGrid", "voxel_downsample", "estimate_normals", "grid_normals", "orient_normals_towards"]
 
 
 @dataclass(frozen=True)
@@ -16,30 +18,65 @@ class VoxelGrid:
 
     Attributes:
         points: (M, 3) mean position of the points in each occupied voxel.
-        first: (M,) index into the input of one member of each voxel (the first in input order).
+        first: (M,) index into the input of one member of each voxel.
         inverse: (N,) voxel index of each input point.
         counts: (M,) number of input points per voxel.
+        keys: (M,) sorted scalar cell key of each voxel (see :meth:`neighbours`).
+        dims: (3,) grid size in cells the keys are computed in.
     """
 
     points: np.ndarray
     first: np.ndarray
     inverse: np.ndarray
     counts: np.ndarray
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    dims: np.ndarray = field(default_factory=lambda: np.ones(3, dtype=np.int64))
+
+    @cached_property
+    def _membership(self) -> sparse.csc_matrix:
+        # (M, N) with a single 1 per column: summing the members of every voxel is one
+        # sparse product, several times faster than one bincount per channel.
+        n = len(self.inverse)
+        index_type = np.int32 if n < 2**31 else np.int64  # scipy's own index type: no conversion copy
+        return sparse.csc_matrix((np.ones(n, dtype=np.float32), self.inverse.astype(index_type, copy=False),
+                                  np.arange(n + 1, dtype=index_type)), shape=(len(self.counts), n))
 
     def mean(self, values: np.ndarray) -> np.ndarray:
-        """Per-voxel mean of per-point ``values`` (N, C) -> (M, C) float."""
-        m = len(self.counts)
-        out = np.empty((m, values.shape[1]), dtype=np.float64)
-        for c in range(values.shape[1]):
-            out[:, c] = np.bincount(self.inverse, weights=values[:, c], minlength=m)
-        return out / self.counts[:, None]
+        """Per-voxel mean of per-point ``values`` (N, C) -> (M, C) float32."""
+        values = np.asarray(values)
+        if values.dtype != np.float32:
+            values = values.astype(np.float32)
+        return (self._membership @ values) / self.counts[:, None].astype(np.float32)
+
+    def neighbours(self, voxels: np.ndarray) -> np.ndarray:
+        """(Q, 27) indices of the occupied voxels in the 3x3x3 block around each voxel, -1 if empty."""
+        key = self.keys[voxels]
+        d1, d2 = self.dims[1], self.dims[2]
+        cz = key % d2
+        cy = (key // d2) % d1
+        cx = key // (d1 * d2)
+        off = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)])
+        nx, ny, nz = cx[:, None] + off[:, 0], cy[:, None] + off[:, 1], cz[:, None] + off[:, 2]
+        inside = (nx >= 0) & (nx < self.dims[0]) & (ny >= 0) & (ny < d1) & (nz >= 0) & (nz < d2)
+        nkey = (nx * d1 + ny) * d2 + nz
+        pos = np.clip(np.searchsorted(self.keys, nkey), 0, len(self.keys) - 1)
+        found = inside & (self.keys[pos] == nkey)
+        return np.where(found, pos, -1)
 
 
-def voxel_downsample(points: np.ndarray, voxel_size: float) -> VoxelGrid:
+def voxel_downsample(points: np.ndarray, voxel_size: float, *, bounds: tuple[np.ndarray, np.ndarray] | None = None
+                     ) -> VoxelGrid:
     """Average the points (N, 3) falling in each cubic voxel of edge ``voxel_size`` metres.
 
-    Deterministic for a given input. ``first`` is one member of each voxel (which one
-    depends on the sort, not on input order).
+    Voxels are cells of the grid anchored at the origin of the frame (so two clouds
+    voxelised separately share cell boundaries). ``first`` is one member of each voxel,
+    deterministic for a given input.
+
+    Args:
+        points: (N, 3) points.
+        voxel_size: Cell edge, metres.
+        bounds: Optional ``(min, max)`` corners known to contain all points (a workspace),
+            which saves two passes over the data.
     """
     if voxel_size <= 0:
         raise ValueError("voxel_size must be positive")
@@ -47,29 +84,46 @@ def voxel_downsample(points: np.ndarray, voxel_size: float) -> VoxelGrid:
     if n == 0:
         e = np.zeros(0, dtype=np.int64)
         return VoxelGrid(np.zeros((0, 3)), e, e, e)
-    idx = np.floor(points / voxel_size).astype(np.int64)
-    idx -= idx.min(axis=0)
-    dims = idx.max(axis=0) + 1
-    # One scalar key per voxel; an unstable argsort of scalars is several times faster
-    # than np.unique (which sorts stably to honour return_index).
-    key = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
-    order = np.argsort(key)
-    sorted_key = key[order]
-    starts = np.empty(n, dtype=bool)
-    starts[0] = True
-    np.not_equal(sorted_key[1:], sorted_key[:-1], out=starts[1:])
-    group = np.cumsum(starts) - 1
-    inverse = np.empty(n, dtype=np.int64)
-    inverse[order] = group
-    first = order[starts]
-    start_pos = np.flatnonzero(starts)
-    counts = np.diff(np.append(start_pos, n))
-    m = len(first)
-    mean = np.empty((m, 3), dtype=np.float64)
-    for c in range(3):
-        mean[:, c] = np.bincount(inverse, weights=points[:, c], minlength=m)
-    mean /= counts[:, None]
-    return VoxelGrid(points=mean, first=first, inverse=inverse, counts=counts)
+    inv = 1.0 / voxel_size
+    if bounds is None:
+        lo_cell = np.floor(points.min(axis=0) * inv).astype(np.int64)
+        hi_cell = np.floor(points.max(axis=0) * inv).astype(np.int64)
+    else:
+        lo_cell = np.floor(np.asarray(bounds[0]) * inv).astype(np.int64)
+        hi_cell = np.floor(np.asarray(bounds[1]) * inv).astype(np.int64)
+    dims = hi_cell - lo_cell + 1
+    cells = int(np.prod(dims))
+    itype = np.int32 if dims.max() < 2**31 else np.int64
+    # Shift to the grid's corner first: the values are then >= 0 (up to rounding), where
+    # truncation is floor, which saves a pass.
+    idx = (points * np.float32(inv) - lo_cell.astype(np.float32)).astype(itype)
+    np.clip(idx, 0, dims - 1, out=idx)  # float32 rounding at the box faces
+    key = (idx[:, 0].astype(np.int64) * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    if cells <= 16_000_000:
+        # Dense path: a counting pass over the grid instead of a sort.
+        counts_all = np.bincount(key, minlength=cells)
+        occupied = counts_all > 0
+        keys = np.flatnonzero(occupied)
+        lut = np.cumsum(occupied, dtype=np.int32 if cells < 2**31 else np.int64)
+        lut -= 1
+        inverse = lut.take(key)
+        counts = counts_all.take(keys)
+        first = np.empty(len(keys), dtype=np.int64)
+        first[inverse[::-1]] = np.arange(n - 1, -1, -1)  # last write wins: the first member
+    else:
+        order = np.argsort(key)
+        sorted_key = key[order]
+        starts = np.empty(n, dtype=bool)
+        starts[0] = True
+        np.not_equal(sorted_key[1:], sorted_key[:-1], out=starts[1:])
+        inverse = np.empty(n, dtype=np.int64)
+        inverse[order] = np.cumsum(starts) - 1
+        first = order[starts]
+        counts = np.diff(np.append(np.flatnonzero(starts), n))
+        keys = sorted_key[starts]
+    grid = VoxelGrid(points=np.zeros((0, 3)), first=first, inverse=inverse, counts=counts, keys=keys, dims=dims)
+    mean = grid.mean(points).astype(np.float64)
+    return VoxelGrid(points=mean, first=first, inverse=inverse, counts=counts, keys=keys, dims=dims)
 
 
 def estimate_normals(
@@ -108,6 +162,31 @@ def estimate_normals(
     normals = v[:, :, 0]
     degenerate = w[:, 1] <= 1e-12
     normals[degenerate] = 0.0
+    return normals.astype(np.float32)
+
+
+def grid_normals(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
+    """PCA normals (Q, 3) of voxels from the occupied voxels of their 3x3x3 block (sign arbitrary).
+
+    A k-d tree free stand-in for k-NN normals, for a few voxels of a large grid: the
+    neighbourhood is the 26 adjacent cells. Zero where fewer than 3 neighbours exist.
+    """
+    voxels = np.asarray(voxels)
+    if voxels.dtype == bool:
+        voxels = np.flatnonzero(voxels)
+    if len(voxels) == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    nb = grid.neighbours(voxels)
+    present = nb >= 0
+    pts = grid.points[np.where(present, nb, 0)]  # (Q, 27, 3)
+    w = present.astype(np.float64)[..., None]
+    cnt = w.sum(axis=1)
+    mean = (pts * w).sum(axis=1) / cnt
+    d = (pts - mean[:, None]) * w
+    cov = np.einsum("qki,qkj->qij", d, d)
+    evals, evecs = np.linalg.eigh(cov)
+    normals = evecs[:, :, 0]
+    normals[(cnt[:, 0] < 3) | (evals[:, 1] <= 1e-12)] = 0.0
     return normals.astype(np.float32)
 
 

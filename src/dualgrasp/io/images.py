@@ -46,8 +46,11 @@ def read_color(path: str | Path, *, field: str = "color") -> np.ndarray:
     """Read an 8-bit RGB (or RGBA, alpha dropped) PNG -> (H, W, 3) uint8."""
     path = Path(path)
     img = _open_png(path, field)
-    if img.mode not in ("RGB", "RGBA"):
-        raise SceneError(f"expected an 8-bit RGB PNG, got PIL mode {img.mode!r}", path=path, field=field)
+    # Pillow opens 16-bit-per-channel RGB as mode "RGB" (keeping the high byte): look at the raw mode.
+    raw_modes = [str(t.args) for t in img.tile]
+    if img.mode not in ("RGB", "RGBA") or any(";16" in m for m in raw_modes):
+        shown = img.mode if not raw_modes else f"{img.mode} (stored as {raw_modes[0]})"
+        raise SceneError(f"expected an 8-bit RGB PNG, got {shown}", path=path, field=field)
     arr = _decode(img, path, field)
     return np.ascontiguousarray(arr[..., :3])
 
