@@ -42,7 +42,7 @@ class RegistrationConfig:
 
     voxel_size: float = 0.01
     max_distances: tuple[float, ...] = (0.20, 0.10, 0.05, 0.03, 0.02, 0.01)
-    iterations: int = 8
+    iterations: int = 20
     overlap_band: float = 0.2
     workspace_margin: float = 0.1
     min_overlap: int = 200
