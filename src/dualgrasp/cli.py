@@ -148,6 +148,79 @@ def fuse(
     _print_fusion_summary(result, out)
 
 
+@app.command()
+def grasps(
+    scene: Annotated[Path, typer.Argument(help="Scene directory (with scene.json).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
+    max_grasps: Annotated[Optional[int], typer.Option("--max", help="Keep at most N grasps (best first).", min=1)] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the contact sampling and the plane fit.")] = 0,
+    friction: Annotated[float, typer.Option(help="Friction coefficient of the antipodal test.", min=0.05, max=2.0)] = 0.5,
+    external: Annotated[Optional[Path], typer.Option("--grasps", help="Use grasps from this graspnet .npy instead of the built-in generator.")] = None,
+    grasps_frame: Annotated[str, typer.Option(help="Frame of --grasps: 'base', or a camera name for camera-frame output (AnyGrasp, Contact-GraspNet).")] = "base",
+    refine: Annotated[bool, typer.Option(help="Refine extrinsics by ICP before fusing.")] = False,
+    reference: Annotated[Optional[str], typer.Option(help="Reference camera for --refine.")] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Generate 6-DoF grasp candidates for the Panda hand on every object of a scene.
+
+    Writes grasps.npy (graspnet format, base frame), grasps.json (summary and the best
+    grasps as Panda TCP poses) and overview/<camera>.png with the best grasps drawn.
+
+    Example: dualgrasp grasps runs/scene --out runs/grasps --max 500 --seed 1
+    """
+    from dataclasses import asdict
+
+    from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+    from dualgrasp.grasps.graspset import load_graspnet_npy
+    from dualgrasp.grasps.objects import assign_objects
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.grasp_output import write_grasps
+    from dualgrasp.io.scene_format import load_scene
+    from dualgrasp.perception import PerceptionConfig, perceive
+
+    check_output_dir(out, force=force)
+    with err_console.status("loading scene"):
+        obs = load_scene(scene)
+    names = [v.name for v in obs.views]
+    for option, value in (("--reference", reference), ("--grasps-frame", None if grasps_frame == "base" else grasps_frame)):
+        if value is not None and value not in names:
+            raise InputError(f"no camera named {value!r}; cameras: {names}", field=option)
+    rng = np.random.default_rng(seed)
+    with err_console.status(f"fusing {len(obs.views)} views"):
+        result = perceive(obs, PerceptionConfig(refine=refine, reference=0 if reference is None else reference),
+                          rng=rng)
+    stats = None
+    config = None
+    if external is not None:
+        T = None if grasps_frame == "base" else result.observation.view(grasps_frame).T_base_cam
+        candidates = load_graspnet_npy(external, T_base_frame=T)
+        candidates = assign_objects(candidates, result.cloud, result.proposals).sorted()
+        if max_grasps is not None:
+            candidates = candidates[:max_grasps]
+        source = str(external)
+    else:
+        cfg = GraspConfig(friction=friction, max_grasps=max_grasps)
+        with err_console.status(f"generating grasps on {len(result.proposals.objects)} objects"):
+            candidates, stats = generate_grasps(result.cloud, result.proposals, cfg, rng=rng,
+                                                views=result.observation)
+        config = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()}
+        source = "builtin"
+    write_grasps(result, candidates, out, source=source, stats=stats, config=config, force=force)
+    _print_grasp_summary(result, candidates, out, stats)
+
+
+def _print_grasp_summary(result, candidates, out: Path, stats) -> None:
+    ids, counts = np.unique(candidates.object_ids, return_counts=True)
+    per = dict(zip(ids.tolist(), counts.tolist()))
+    console.print(f"{len(candidates)} grasps -> {out}" + ("" if stats is None else
+                  f" ({stats.hypotheses} hand poses evaluated in {stats.seconds:.2f} s)"))
+    for p in result.proposals.objects:
+        e = p.extent * 100
+        console.print(f"  object #{p.id} ({e[0]:.0f} x {e[1]:.0f} x {e[2]:.0f} cm): {per.get(p.id, 0)} grasps")
+    if per.get(-1):
+        console.print(f"  on no object: {per[-1]}")
+
+
 def _print_fusion_summary(result, out: Path) -> None:
     table = Table(title=f"fusion -> {out}", show_edge=False)
     for col in ("camera", "points kept", "disagreement before", "after"):

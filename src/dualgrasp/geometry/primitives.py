@@ -18,7 +18,7 @@ import numpy as np
 
 from dualgrasp.geometry.transforms import apply, invert
 
-__all__ = ["Shape", "Box", "Sphere", "Cylinder", "Plane", "raycast_depth", "scene_sdf"]
+__all__ = ["Shape", "Box", "Sphere", "Cylinder", "Plane", "raycast_depth", "scene_sdf", "sample_surface"]
 
 _EPS = 1e-12
 
@@ -177,3 +177,61 @@ def raycast_depth(shapes: list[Shape], K: np.ndarray, T_base_cam: np.ndarray, wi
     depth = np.where(hit, t, 0.0).reshape(height, width).astype(np.float32)
     label = np.where(hit, idx, -1).reshape(height, width)
     return depth, label
+
+
+def _grid(a: float, b: float, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cell-centred grid over [-a/2, a/2] x [-b/2, b/2] with about ``spacing`` between points."""
+    na, nb = max(1, int(np.ceil(a / spacing))), max(1, int(np.ceil(b / spacing)))
+    u = (np.arange(na) + 0.5) / na * a - a / 2
+    v = (np.arange(nb) + 0.5) / nb * b - b / 2
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    return uu.ravel(), vv.ravel()
+
+
+def sample_surface(shape: Shape, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points (N, 3) about ``spacing`` apart on the surface of a closed shape, and their
+    outward normals (N, 3), base frame. Deterministic."""
+    if isinstance(shape, Box):
+        sx, sy, sz = np.asarray(shape.size, dtype=float)
+        pts, nrm = [], []
+        for axis, (a, b), half in ((0, (sy, sz), sx / 2), (1, (sx, sz), sy / 2), (2, (sx, sy), sz / 2)):
+            u, v = _grid(a, b, spacing)
+            others = [k for k in range(3) if k != axis]
+            for sign in (-1.0, 1.0):
+                p = np.zeros((len(u), 3))
+                p[:, others[0]], p[:, others[1]], p[:, axis] = u, v, sign * half
+                n = np.zeros_like(p)
+                n[:, axis] = sign
+                pts.append(p)
+                nrm.append(n)
+        p, n = np.concatenate(pts), np.concatenate(nrm)
+    elif isinstance(shape, Sphere):
+        count = max(8, int(4 * np.pi * shape.radius**2 / spacing**2))
+        k = np.arange(count) + 0.5
+        phi = np.arccos(1 - 2 * k / count)
+        th = np.pi * (1 + 5**0.5) * k
+        n = np.stack([np.cos(th) * np.sin(phi), np.sin(th) * np.sin(phi), np.cos(phi)], axis=1)
+        p = n * shape.radius
+    elif isinstance(shape, Cylinder):
+        r, h = shape.radius, shape.height
+        na = max(8, int(np.ceil(2 * np.pi * r / spacing)))
+        nz = max(1, int(np.ceil(h / spacing)))
+        ang = (np.arange(na) + 0.5) / na * 2 * np.pi
+        z = (np.arange(nz) + 0.5) / nz * h - h / 2
+        aa, zz = np.meshgrid(ang, z, indexing="ij")
+        side_n = np.stack([np.cos(aa.ravel()), np.sin(aa.ravel()), np.zeros(aa.size)], axis=1)
+        side_p = side_n * r
+        side_p[:, 2] = zz.ravel()
+        u, v = _grid(2 * r, 2 * r, spacing)
+        disc = (u**2 + v**2) <= r**2
+        u, v = u[disc], v[disc]
+        caps_p, caps_n = [], []
+        for sign in (-1.0, 1.0):
+            caps_p.append(np.stack([u, v, np.full(len(u), sign * h / 2)], axis=1))
+            caps_n.append(np.tile([0.0, 0.0, sign], (len(u), 1)))
+        p = np.concatenate([side_p] + caps_p)
+        n = np.concatenate([side_n] + caps_n)
+    else:
+        raise TypeError(f"cannot sample the surface of {type(shape).__name__}")
+    R, t = shape.T_base_shape[:3, :3], shape.T_base_shape[:3, 3]
+    return p @ R.T + t, n @ R.T

@@ -8,7 +8,8 @@ Dimensions are read off pybullet_data's ``franka_panda/panda.urdf`` and its mesh
 - a finger is 0.0538 m long: a proximal block (first 0.02 m: 0.021 m wide in x,
   y from 0.0025 to 0.0264 m outwards of its inner face) and a distal part (0.018 m
   wide, 0.0144 m thick), so the fingertips are 0.1122 m from the flange;
-- the hand body spans x +-0.0316, y +-0.104, z -0.026..0.066 m;
+- the hand body spans x +-0.0316, y +-0.104, z -0.026..0.066 m, narrowing to x +-0.02
+  from z = 0.03 m up to the finger mounts;
 - the TCP (Franka's "centre between the fingertips") is 0.1034 m from the flange.
 
 Hand frame (``panda_hand``): z out of the flange (the approach), y the closing axis,
@@ -52,6 +53,8 @@ class PandaHand:
         proximal_length: Length of the wider proximal finger block.
         proximal_width, proximal_y: Its x extent and y range (from the inner face).
         palm_half: Hand body half extents (x, y) and its z range ``palm_z``.
+        palm_top_half_x, palm_top_z: The narrower top of the hand body (next to the
+            fingers): its x half extent and z range.
         corridor_half: Half extents (x, y) of the approach corridor behind the hand
             (the wrist and forearm), which reaches ``corridor_length`` back from the flange.
         finger_height: Extent of the finger along x, written as graspnet's ``height``.
@@ -68,7 +71,9 @@ class PandaHand:
     proximal_width: float = 0.021
     proximal_y: tuple[float, float] = (0.0025, 0.0264)
     palm_half: tuple[float, float] = (0.0316, 0.104)
-    palm_z: tuple[float, float] = (-0.026, 0.066)
+    palm_z: tuple[float, float] = (-0.026, 0.03)
+    palm_top_half_x: float = 0.02
+    palm_top_z: tuple[float, float] = (0.03, 0.066)
     corridor_half: tuple[float, float] = (0.045, 0.045)
     corridor_length: float = 0.12
 
@@ -98,6 +103,8 @@ class PandaHand:
             HandBox("proximal_left", np.array([-pw, h + py0, z0]), np.array([pw, h + py1, zp])),
             HandBox("proximal_right", np.array([-pw, -h - py1, z0]), np.array([pw, -h - py0, zp])),
             HandBox("palm", np.array([-px, -pyh, self.palm_z[0]]), np.array([px, pyh, self.palm_z[1]])),
+            HandBox("palm_top", np.array([-self.palm_top_half_x, -pyh, self.palm_top_z[0]]),
+                    np.array([self.palm_top_half_x, pyh, self.palm_top_z[1]])),
             HandBox("corridor", np.array([-cx, -cy, -self.corridor_length]), np.array([cx, cy, self.palm_z[0]])),
         ]
 

@@ -1,0 +1,520 @@
+"""The built-in 6-DoF antipodal grasp generator for the Panda hand (CPU, numpy/scipy).
+
+For every object proposal:
+
+1. **Antipodal pairs.** Sample contact points on the object; pair each with the object
+   points within the gripper's reach that pass Nguyen's test: both contact normals
+   within ``arctan(mu)`` of the line between the contacts. The pair's antipodal quality
+   is GraspNet's: ``mu_needed = tan(max angle)``, the smallest friction that still closes.
+2. **Hand poses.** The closing axis is the line between the contacts; the approach
+   turns around it in ``orientations`` steps; for each, the hand is pushed in along the
+   approach through ``insertions`` (how far the fingertips pass the contacts) and the
+   deepest collision-free one is kept (GPD's hand search does the same).
+3. **Collisions** against the whole scene cloud, background and other objects included:
+   the fingers and the top of the hand (exact point-in-box tests on the fused points,
+   boxes inflated by ``collision_margin``), the rest of the hand body and the approach
+   corridor behind it (covering spheres against the exact nearest point: conservative),
+   the support plane (every box corner must stay above it), and, given the views, the
+   space no camera has seen: a point of the fingers or the top of the hand that lies
+   behind the measured surface in every view that covers it is in an object's shadow,
+   where the unseen back of that object may be, and counts as a collision.
+4. **Score** = antipodal quality x (0.5 + 0.5 x how full the space between the fingers
+   is, from the number of object points there).
+
+Grasps carry the id of their proposal. Everything is vectorised over all hypotheses.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.proposals import SceneProposals, SupportPlane
+from dualgrasp.grasps.graspset import GraspSet
+from dualgrasp.grasps.gripper import PANDA, PandaHand
+from dualgrasp.geometry.transforms import invert
+from dualgrasp.scene import Observation
+
+__all__ = ["GraspConfig", "GenerationStats", "generate_grasps", "antipodal_pairs"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GraspConfig:
+    """Options of :func:`generate_grasps`.
+
+    Attributes:
+        friction: Friction coefficient ``mu`` of the antipodal test.
+        samples_per_object: Contact points sampled per object.
+        partners_per_sample: Best antipodal partners kept per sampled contact.
+        orientations: Approach directions around each closing axis (over 360 deg).
+        insertions: How far the fingertips pass the contacts, metres, shallow to deep.
+        clearance: Opening beyond the contact distance on each side, metres.
+        min_width: Contacts closer than this are not a grasp, metres.
+        collision_margin: Finger boxes are inflated by this, metres (half a voxel covers
+            the surface between the fused points).
+        palm_margin: The top of the hand body is inflated by this, metres: the hand is
+            wide, and an object edge it meets is often just out of view of the cameras.
+        plane_margin: Every hand box corner must stay this far above the support plane.
+        table_band: Points on no object closer than this to the plane are the table,
+            left to the plane test (real depth spreads a table over several millimetres).
+        nms_translation: NMS distance, metres (0 disables NMS).
+        nms_rotation_deg: NMS angle, degrees.
+        max_grasps: Keep at most this many grasps (best first); None keeps all.
+        box_fallback: Objects on which no antipodal grasp survives (thin or dark objects
+            whose sides the cameras barely saw, so their normals cannot be trusted) get
+            grasps from their oriented box instead: closing across the box's shorter
+            horizontal side, approach from above (tilted up to 30 deg), the same collision
+            checks, scored ``box_quality`` x fill.
+        box_quality: Quality given to those box grasps (antipodal grasps score 0-1).
+        shadow_tolerance: A point is in a view's shadow when it is this far (metres)
+            behind the depth measured at its pixel.
+        shadow_spacing: Spacing of the test points inside the hand boxes for the shadow test.
+    """
+
+    friction: float = 0.5
+    samples_per_object: int = 300
+    partners_per_sample: int = 2
+    orientations: int = 8
+    insertions: tuple[float, ...] = (0.003, 0.009, 0.018, 0.027)
+    clearance: float = 0.008
+    min_width: float = 0.004
+    collision_margin: float = 0.0025
+    palm_margin: float = 0.005
+    plane_margin: float = 0.005
+    table_band: float = 0.01
+    nms_translation: float = 0.005
+    nms_rotation_deg: float = 10.0
+    max_grasps: int | None = None
+    box_fallback: bool = True
+    box_quality: float = 0.25
+    shadow_tolerance: float = 0.01
+    shadow_spacing: float = 0.008
+
+
+@dataclass(frozen=True)
+class GenerationStats:
+    """What :func:`generate_grasps` did (for logs and benchmarks).
+
+    Attributes:
+        hypotheses: Hand poses evaluated (pairs x orientations x insertions).
+        pairs: Antipodal contact pairs found.
+        collision_free: Hand poses (pair x orientation) with a collision-free insertion.
+        returned: Grasps returned after NMS and the cap.
+        per_object: Returned grasps per proposal id.
+        seconds: Wall time.
+    """
+
+    hypotheses: int = 0
+    pairs: int = 0
+    collision_free: int = 0
+    returned: int = 0
+    per_object: dict[int, int] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def antipodal_pairs(points: np.ndarray, normals: np.ndarray, samples: np.ndarray, tree: cKDTree, *,
+                    max_distance: float, min_distance: float, friction: float, partners: int
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Antipodal contact pairs from sampled contacts.
+
+    Args:
+        points, normals: (N, 3) object points and outward unit normals.
+        samples: (S,) indices of the sampled first contacts.
+        tree: k-d tree of ``points``.
+        max_distance, min_distance: Range of the contact distance.
+        friction: ``mu``; both normals must lie within ``arctan(mu)`` of the contact line.
+        partners: Best partners kept per sample (lowest ``mu_needed``).
+
+    Returns:
+        ``(i, j, mu_needed)``: first and second contact indices into ``points`` and the
+        smallest friction coefficient for which the pair is in force closure.
+    """
+    if len(samples) == 0:
+        e = np.zeros(0, dtype=np.int64)
+        return e, e, np.zeros(0)
+    sample_tree = cKDTree(points[samples])
+    sdm = sample_tree.sparse_distance_matrix(tree, max_distance, output_type="ndarray")
+    si, j, d = sdm["i"], sdm["j"], sdm["v"]
+    keep = d >= min_distance
+    si, j, d = si[keep], j[keep], d[keep]
+    i = samples[si]
+    line = (points[j] - points[i]) / d[:, None]
+    # The first finger pushes along -n_i, the second along -n_j: -n_i and +line, +n_j and
+    # +line must each be within the friction cone.
+    cos_i = -np.einsum("ij,ij->i", normals[i], line)
+    cos_j = np.einsum("ij,ij->i", normals[j], line)
+    cos_min = np.minimum(cos_i, cos_j)
+    ok = cos_min >= 1.0 / np.sqrt(1.0 + friction**2)
+    i, j, si, cos_min = i[ok], j[ok], si[ok], cos_min[ok]
+    mu_needed = np.sqrt(np.maximum(1.0 - cos_min**2, 0.0)) / np.maximum(cos_min, 1e-9)
+    # Best partners per sample: sort by (sample, mu) and keep the first few of each run.
+    order = np.lexsort((mu_needed, si))
+    si, i, j, mu_needed = si[order], i[order], j[order], mu_needed[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(si)) + 1]
+    rank = np.arange(len(si)) - np.repeat(starts, np.diff(np.r_[starts, len(si)]))
+    best = rank < partners
+    return i[best], j[best], mu_needed[best]
+
+
+def _perpendicular_basis(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors (N, 3) e1, e2 with (b, e1, e2) right-handed; e1 as close to +z as possible.
+
+    Approach k = 0 then points along -e1... see :func:`_approach`: starting near "from above"
+    makes the orientation set symmetric about the vertical.
+    """
+    up = np.array([0.0, 0.0, 1.0])
+    e1 = up - (b @ up)[:, None] * b
+    small = np.linalg.norm(e1, axis=1) < 1e-6
+    e1[small] = np.cross(b[small], [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(b, e1)
+    return e1, e2
+
+
+def _box_grasps(pts, cloud, proposals: SceneProposals, ids: list[int], config: GraspConfig, hand: PandaHand,
+                views: Observation | None):
+    """Grasps across the shorter horizontal side of each object's box, from above."""
+    p1s, p2s, owners = [], [], []
+    for oid in ids:
+        prop = next(p for p in proposals.objects if p.id == oid)
+        minor = prop.axes[:, 1]
+        if prop.extent[1] + 2 * config.clearance > hand.max_width:
+            continue
+        major = prop.axes[:, 0]
+        n = max(1, int(prop.extent[0] / 0.01))
+        along = (np.arange(n) + 0.5) / n * prop.extent[0] - prop.extent[0] / 2
+        # Hold it at half its height, or as low as the fingertips may go above the plane.
+        centre = prop.center + along[:, None] * major
+        half = prop.extent[1] / 2
+        p1s.append(centre - half * minor)
+        p2s.append(centre + half * minor)
+        owners.append(np.full(n, oid))
+    if not p1s:
+        return GraspSet.empty(), (0, 0)
+    p1, p2, oid = np.concatenate(p1s), np.concatenate(p2s), np.concatenate(owners)
+    # Orientations about the closing axis near "from above": the approach basis starts
+    # at e1 (closest to +z), so pi is straight down.
+    tilt = np.radians([-30.0, -15.0, 0.0, 15.0, 30.0])
+    grasps, stats = _hand_search(pts, cloud, proposals.plane, proposals.labels, oid, p1, p2,
+                                 np.full(len(p1), config.box_quality), config, hand, views,
+                                 orientations=np.pi + tilt)
+    log.info("box grasps for %d objects without antipodal grasps: %d", len(ids), len(grasps))
+    return grasps, stats
+
+
+def _shadow_probes(hand: PandaHand, spacing: float) -> np.ndarray:
+    """Test points (Q, 4) inside the fingers and the top of the hand: x, y, z in the hand
+    frame at max width, and 1 for finger points (which move with the opening) else 0."""
+    out = []
+    for bx in hand.boxes(hand.max_width):
+        if bx.name.startswith(("finger", "proximal", "palm_top")):
+            # The wide top of the hand gets half the density: it is 20 cm long.
+            step = 2 * spacing if bx.name == "palm_top" else spacing
+            n = np.maximum(1, np.ceil((bx.hi - bx.lo) / step).astype(int))
+            axes = [bx.lo[k] + (bx.hi[k] - bx.lo[k]) * (np.arange(n[k]) + 0.5) / n[k] for k in range(3)]
+            g = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            moves = 0.0 if bx.name == "palm_top" else 1.0
+            out.append(np.c_[g, np.full(len(g), moves)])
+    return np.concatenate(out)
+
+
+def _in_shadow(points: np.ndarray, views: Observation, tolerance: float) -> np.ndarray:
+    """(N,) True where every view that sees a point's pixel measured a surface in front of it.
+
+    Pixels outside an image or without depth say nothing (out of view, out of range, or a
+    transparent surface): only a measured surface in front of the point is evidence.
+    """
+    seen_free = np.zeros(len(points), dtype=bool)
+    behind_any = np.zeros(len(points), dtype=bool)
+    for view in views.views:
+        T = invert(view.T_base_cam)
+        cam = points @ T[:3, :3].T + T[:3, 3]
+        u, v, inside = view.camera.project_to_pixels(cam)
+        d = view.depth[v, u]
+        valid = inside & (d > 0)
+        behind = valid & (cam[:, 2] > d + tolerance)
+        seen_free |= valid & ~behind
+        behind_any |= behind
+    return behind_any & ~seen_free
+
+
+def _body_spheres(hand: PandaHand) -> tuple[np.ndarray, np.ndarray]:
+    """Spheres (centres (S, 3) in the hand frame, radii (S,)) covering the hand body and corridor."""
+    cen, rad = [], []
+    for bx in hand.boxes(hand.max_width):
+        spacing = {"palm": 0.03, "corridor": 0.045}.get(bx.name)
+        if spacing is not None:
+            c, r = _sphere_cover(bx.lo, bx.hi, spacing)
+            cen.append(c)
+            rad.append(np.full(len(c), r))
+    return np.concatenate(cen), np.concatenate(rad)
+
+
+def _sphere_cover(lo: np.ndarray, hi: np.ndarray, spacing: float) -> tuple[np.ndarray, float]:
+    """Centres (K, 3) and radius of spheres that cover the box [lo, hi]."""
+    size = hi - lo
+    n = np.maximum(1, np.ceil(size / spacing).astype(int))
+    step = size / n
+    axes = [lo[k] + step[k] * (np.arange(n[k]) + 0.5) for k in range(3)]
+    centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return centres, float(np.linalg.norm(step) / 2)
+
+
+def generate_grasps(
+    cloud: SceneCloud,
+    proposals: SceneProposals,
+    config: GraspConfig = GraspConfig(),
+    *,
+    rng: np.random.Generator,
+    hand: PandaHand = PANDA,
+    objects: list[int] | None = None,
+    views: Observation | None = None,
+) -> tuple[GraspSet, GenerationStats]:
+    """Antipodal grasps on every (or the given) proposal, collision-checked against the scene.
+
+    Args:
+        cloud: Fused scene cloud (normals required).
+        proposals: Its object proposals and support plane.
+        config: Options.
+        rng: Randomness of the contact sampling.
+        hand: Gripper geometry.
+        objects: Proposal ids to generate for (default: all).
+        views: The observation the cloud came from. With it, hand poses that reach into
+            space no camera has seen (the shadow behind objects) are rejected.
+
+    Returns:
+        Grasps in the base frame (best first) and statistics.
+    """
+    t0 = time.perf_counter()
+    ids = [p.id for p in proposals.objects] if objects is None else list(objects)
+    if len(cloud) == 0 or not ids:
+        log.warning("no object points: no grasp candidates")
+        return GraspSet.empty(), GenerationStats(seconds=time.perf_counter() - t0)
+    normals = cloud.normals.astype(np.float64)
+    if not np.all(np.isfinite(normals)) or np.any(np.abs(np.linalg.norm(normals, axis=1) - 1) > 1e-3):
+        raise ValueError("generate_grasps needs unit normals on every cloud point")
+    pts = cloud.points.astype(np.float64)
+    max_reach = hand.max_width - 2 * config.clearance
+    groups = []
+    for oid in ids:
+        members = np.flatnonzero(proposals.labels == oid)
+        if len(members) < 10:
+            log.debug("proposal %d: %d points, too few to grasp", oid, len(members))
+            continue
+        obj_pts = pts[members]
+        tree = cKDTree(obj_pts)
+        n_samples = min(config.samples_per_object, len(members))
+        samples = rng.choice(len(members), size=n_samples, replace=False)
+        i, j, mu = antipodal_pairs(obj_pts, normals[members], samples, tree, max_distance=max_reach,
+                                   min_distance=config.min_width, friction=config.friction,
+                                   partners=config.partners_per_sample)
+        groups.append((oid, members[i], members[j], mu))
+    if not groups or sum(len(g[1]) for g in groups) == 0:
+        log.info("no antipodal contact pair at mu=%.2f on any object", config.friction)
+    empty = np.zeros(0, dtype=np.int64)
+    oid = np.concatenate([np.full(len(g[1]), g[0]) for g in groups] + [empty])
+    ci = np.concatenate([g[1] for g in groups] + [empty])
+    cj = np.concatenate([g[2] for g in groups] + [empty])
+    mu = np.concatenate([g[3] for g in groups] + [np.zeros(0)])
+    grasps, stats = _hand_search(pts, cloud, proposals.plane, proposals.labels, oid, pts[ci], pts[cj],
+                                 1.0 - mu / config.friction, config, hand, views)
+    if config.box_fallback:
+        missing = sorted(set(ids) - set(np.unique(grasps.object_ids).tolist()))
+        if missing:
+            extra, extra_stats = _box_grasps(pts, cloud, proposals, missing, config, hand, views)
+            grasps = GraspSet.concatenate([grasps, extra])
+            stats = (stats[0] + extra_stats[0], stats[1] + extra_stats[1])
+    if config.nms_translation > 0:
+        grasps = GraspSet.concatenate([grasps.for_object(o).nms(config.nms_translation, config.nms_rotation_deg)
+                                       for o in np.unique(grasps.object_ids)])
+    grasps = grasps.sorted()
+    if config.max_grasps is not None:
+        grasps = grasps[: config.max_grasps]
+    per_object = {int(o): int(c) for o, c in zip(*np.unique(grasps.object_ids, return_counts=True))}
+    stats = GenerationStats(hypotheses=stats[0], pairs=len(ci), collision_free=stats[1], returned=len(grasps),
+                            per_object=per_object, seconds=time.perf_counter() - t0)
+    log.info("grasps: %d pairs, %d hand poses, %d collision-free, %d returned in %.2f s", stats.pairs,
+             stats.hypotheses, stats.collision_free, stats.returned, stats.seconds)
+    return grasps, stats
+
+
+def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, quality, config: GraspConfig,
+                 hand: PandaHand, views: Observation | None, orientations: np.ndarray | None = None):
+    """Collision-free deepest insertion per (pair, orientation) -> GraspSet, (hypotheses, free).
+
+    ``p1``, ``p2`` (P, 3) are the contacts, ``quality`` (P,) their grasp quality in [0, 1];
+    ``orientations`` (K,) approach angles about the closing axis (default: a full turn).
+    """
+    d = np.linalg.norm(p2 - p1, axis=1)
+    b = (p2 - p1) / d[:, None]
+    c = (p1 + p2) / 2
+    width = np.minimum(d + 2 * config.clearance, hand.max_width)
+    e1, e2 = _perpendicular_basis(b)
+    theta = 2 * np.pi * np.arange(config.orientations) / config.orientations if orientations is None \
+        else np.asarray(orientations, dtype=float)
+    K = len(theta)
+    ins = np.asarray(config.insertions, dtype=float)
+    D = len(ins)
+    P = len(c)
+    m = config.collision_margin
+    tip = hand.fingertip_offset
+
+    # The support plane is tested analytically (box corners), so points on it or within
+    # the plane margin need not be tested again: that removes the table from the search.
+    # Table points (on no object, within ``table_band`` of the plane: depth noise spreads
+    # a real table over several millimetres) are left to the analytic plane test too.
+    if plane is None:
+        obstacle_idx = np.arange(len(pts))
+    else:
+        h = plane.height(pts)
+        table = (labels < 0) & (h < config.table_band)
+        obstacle_idx = np.flatnonzero((h >= config.plane_margin - m) & ~table)
+    obstacles = pts[obstacle_idx]
+
+    # --- fingers and the top of the hand: exact point-in-box tests ----------------------
+    # In a pair's frame (y along the closing axis b, the approach at angle theta in the
+    # plane of e1, e2), a point at approach coordinate z lies inside a box spanning
+    # [z0, z1] behind the fingertips exactly for insertions s in [z + z0, z + z1]: each
+    # point blocks a range of insertions, gathered with a difference array.
+    half_w = width / 2
+    dist_len = hand.finger_length - hand.proximal_length
+    mp = config.palm_margin
+    boxes = [  # (name, |x| bound, insertion range offsets from a point's z, margin)
+        ("distal", hand.finger_width / 2, (-m, dist_len + m), m),
+        ("proximal", hand.proximal_width / 2, (dist_len - m, hand.finger_length + m), m),
+        ("palm_top", hand.palm_top_half_x, (tip - hand.palm_top_z[1] - mp, tip - hand.palm_top_z[0] + mp), mp),
+    ]
+    reach = tip - hand.palm_top_z[0] + ins.max() + config.palm_margin
+    radius = np.sqrt(reach**2 + (hand.palm_half[1] + config.palm_margin) ** 2 + (hand.palm_half[0] + m) ** 2)
+    blocked = np.zeros((P, K, D), dtype=bool)
+    fill = np.zeros((P, K, D), dtype=np.int64)
+    if len(obstacles):
+        tree = cKDTree(obstacles)
+        nbrs = tree.query_ball_point(c, radius, return_sorted=False)
+        counts = np.fromiter((len(n) for n in nbrs), dtype=np.int64, count=P)
+        flat = np.fromiter((k for n in nbrs for k in n), dtype=np.int64, count=int(counts.sum()))
+        owner = np.repeat(np.arange(P), counts)
+        rel = obstacles[flat] - c[owner]
+        ay = np.abs(np.einsum("ij,ij->i", rel, b[owner]))
+        u1 = np.einsum("ij,ij->i", rel, e1[owner])
+        u2 = np.einsum("ij,ij->i", rel, e2[owner])
+        hw = half_w[owner]
+        ft = hand.finger_thickness
+        py0, py1 = hand.proximal_y
+        y_ok = {
+            "distal": (ay >= hw - m) & (ay <= hw + ft + m),
+            "proximal": (ay >= hw + py0 - m) & (ay <= hw + py1 + m),
+            "palm_top": ay <= hand.palm_half[1] + mp,
+        }
+        # Points of the grasped object inside the opening: how well the fingers are filled.
+        between = (ay < hw - m) & (labels[obstacle_idx[flat]] == oid[owner])
+        for k in range(K):
+            ct, st = np.cos(theta[k]), np.sin(theta[k])
+            z = u1 * ct + u2 * st    # along the approach, from the contact centre
+            ax = np.abs(-u1 * st + u2 * ct)  # along the hand x axis
+            diff = np.zeros((P, D + 1), dtype=np.int64)
+            for name, xmax, (s0, s1), margin in boxes:
+                sel = y_ok[name] & (ax <= xmax + margin)
+                if not np.any(sel):
+                    continue
+                lo = np.searchsorted(ins, z[sel] + s0, side="left")
+                hi = np.searchsorted(ins, z[sel] + s1, side="right")
+                hit = hi > lo
+                o = owner[sel][hit]
+                np.add.at(diff, (o, lo[hit]), 1)
+                np.add.at(diff, (o, hi[hit]), -1)
+            blocked[:, k, :] = np.cumsum(diff, axis=1)[:, :D] > 0
+            grip = between & (ax <= hand.finger_width / 2)
+            for di, s in enumerate(ins):
+                inside = grip & (z >= s - hand.finger_length) & (z <= s)
+                if np.any(inside):
+                    fill[:, k, di] = np.bincount(owner[inside], minlength=P)
+
+    log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
+              int(blocked.sum()))
+
+    # --- the support plane: every box corner above it ----------------------------------
+    if plane is not None:
+        for k in range(K):
+            a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
+            xh = np.cross(b, a)
+            for di, s in enumerate(ins):
+                flange = c + (s - tip) * a
+                blocked[:, k, di] |= _lowest_corner(plane, flange, xh, b, a, width, hand) < config.plane_margin
+
+    log.debug("hand search: %d blocked after the plane test", int(blocked.sum()))
+
+    # --- hand body and approach corridor: covering spheres, exact nearest-point distance --
+    # Only for the poses that survived the cheaper tests; a sphere is free if the nearest
+    # obstacle point is farther than its radius (plus the margin).
+    pk = np.argwhere(~blocked)
+    if len(pk) and len(obstacles):
+        cen, rad = _body_spheres(hand)
+        p_, k_, d_ = pk[:, 0], pk[:, 1], pk[:, 2]
+        a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
+        xh = np.cross(b[p_], a)
+        flange = c[p_] + (ins[d_] - tip)[:, None] * a
+        w = (flange[:, None, :] + cen[None, :, 0, None] * xh[:, None, :] + cen[None, :, 1, None] * b[p_][:, None, :]
+             + cen[None, :, 2, None] * a[:, None, :])
+        dist, _ = tree.query(w.reshape(-1, 3), k=1, distance_upper_bound=float(rad.max() + m), workers=-1)
+        hit = (dist.reshape(len(pk), -1) < rad[None, :] + m).any(axis=1)
+        blocked[p_[hit], k_[hit], d_[hit]] = True
+
+    log.debug("hand search: %d blocked after the hand body test", int(blocked.sum()))
+
+    # --- space no camera has seen --------------------------------------------------------
+    pk = np.argwhere(~blocked)
+    if views is not None and len(pk):
+        local = _shadow_probes(hand, config.shadow_spacing)  # (Q, 3) at max width, hand frame
+        p_, k_, d_ = pk[:, 0], pk[:, 1], pk[:, 2]
+        a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
+        xh = np.cross(b[p_], a)
+        flange = c[p_] + (ins[d_] - tip)[:, None] * a
+        ly = local[None, :, 1] + np.sign(local[None, :, 1]) * ((width[p_] - hand.max_width) / 2)[:, None] \
+            * local[None, :, 3]
+        w = (flange[:, None, :] + local[None, :, 0, None] * xh[:, None, :] + ly[..., None] * b[p_][:, None, :]
+             + local[None, :, 2, None] * a[:, None, :])
+        shadow = _in_shadow(w.reshape(-1, 3), views, config.shadow_tolerance).reshape(len(pk), -1).any(axis=1)
+        blocked[p_[shadow], k_[shadow], d_[shadow]] = True
+
+    log.debug("hand search: %d blocked after the shadow test", int(blocked.sum()))
+
+    # --- the deepest collision-free insertion per (pair, orientation) -------------------
+    free = ~blocked
+    has = free.any(axis=2)
+    deepest = D - 1 - np.argmax(free[:, :, ::-1], axis=2)
+    pi, ki = np.nonzero(has)
+    di = deepest[pi, ki]
+    a = np.cos(theta[ki])[:, None] * e1[pi] + np.sin(theta[ki])[:, None] * e2[pi]
+    bb = b[pi]
+    R = np.stack([a, bb, np.cross(a, bb)], axis=-1)
+    quality = quality[pi]
+    # Object points inside the closing region, against what a fully covered finger would see.
+    n_ref = max(1.0, hand.finger_width * hand.finger_length / cloud.voxel_size**2 / 4)
+    same = fill[pi, ki, di]
+    score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref))
+    grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
+                      depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
+    return grasps, (P * K * D, len(pi))
+
+
+def _lowest_corner(plane: SupportPlane, flange, xh, b, a, width, hand: PandaHand) -> np.ndarray:
+    """(P,) lowest height above the plane of any corner of any hand box."""
+    lowest = np.full(len(flange), np.inf)
+    shift = (width - hand.max_width) / 2  # finger boxes are built at max_width
+    for bx in hand.boxes(hand.max_width):
+        side = {"left": 1.0, "right": -1.0}.get(bx.name.rsplit("_", 1)[-1], 0.0)
+        for cx in (bx.lo[0], bx.hi[0]):
+            for cy in (bx.lo[1], bx.hi[1]):
+                for cz in (bx.lo[2], bx.hi[2]):
+                    y = cy + side * shift  # (P,)
+                    corner = flange + cx * xh + y[:, None] * b + cz * a
+                    lowest = np.minimum(lowest, plane.height(corner))
+    return lowest

@@ -1,0 +1,39 @@
+"""Attach external grasps to object proposals."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.proposals import SceneProposals
+from dualgrasp.grasps.graspset import GraspSet
+from dualgrasp.grasps.gripper import PANDA, PandaHand
+
+__all__ = ["assign_objects"]
+
+
+def assign_objects(grasps: GraspSet, cloud: SceneCloud, proposals: SceneProposals, *, max_distance: float = 0.02,
+                   hand: PandaHand = PANDA) -> GraspSet:
+    """Set each grasp's ``object_id`` to the proposal nearest to the point between its finger pads.
+
+    External generators (AnyGrasp, graspnet-baseline) do not know our proposals. A grasp
+    whose pad centre is farther than ``max_distance`` from every object point gets -1.
+    """
+    if len(grasps) == 0:
+        return grasps
+    on_object = proposals.labels >= 0
+    if not np.any(on_object):
+        ids = np.full(len(grasps), -1)
+    else:
+        tree = cKDTree(cloud.points[on_object])
+        labels = proposals.labels[on_object]
+        # Whichever is nearer: the pad centre or the grasp point (deep grasps reach past thin parts).
+        d1, i1 = tree.query(hand.contact_centers(grasps), k=1)
+        d2, i2 = tree.query(grasps.translations, k=1)
+        use2 = d2 < d1
+        d = np.where(use2, d2, d1)
+        idx = np.where(use2, i2, i1)
+        ids = np.where(d <= max_distance, labels[idx], -1)
+    return GraspSet(grasps.scores, grasps.widths, grasps.heights, grasps.depths, grasps.rotations,
+                    grasps.translations, ids.astype(np.int64))
