@@ -185,16 +185,19 @@ def grasps(
     for option, value in (("--reference", reference), ("--grasps-frame", None if grasps_frame == "base" else grasps_frame)):
         if value is not None and value not in names:
             raise InputError(f"no camera named {value!r}; cameras: {names}", field=option)
+    # Read the external file before the expensive work, so a bad file fails at once.
+    loaded = None if external is None else load_graspnet_npy(external)
     rng = np.random.default_rng(seed)
     with err_console.status(f"fusing {len(obs.views)} views"):
         result = perceive(obs, PerceptionConfig(refine=refine, reference=0 if reference is None else reference),
                           rng=rng)
     stats = None
     config = None
-    if external is not None:
-        T = None if grasps_frame == "base" else result.observation.view(grasps_frame).T_base_cam
-        candidates = load_graspnet_npy(external, T_base_frame=T)
-        candidates = assign_objects(candidates, result.cloud, result.proposals).sorted()
+    if loaded is not None:
+        if grasps_frame != "base":
+            # The refined calibration, if --refine ran: grasps follow the camera they came from.
+            loaded = loaded.transformed(result.observation.view(grasps_frame).T_base_cam)
+        candidates = assign_objects(loaded, result.cloud, result.proposals).sorted()
         if max_grasps is not None:
             candidates = candidates[:max_grasps]
         source = str(external)

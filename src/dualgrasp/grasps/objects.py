@@ -15,10 +15,13 @@ __all__ = ["assign_objects"]
 
 def assign_objects(grasps: GraspSet, cloud: SceneCloud, proposals: SceneProposals, *, max_distance: float = 0.02,
                    hand: PandaHand = PANDA) -> GraspSet:
-    """Set each grasp's ``object_id`` to the proposal nearest to the point between its finger pads.
+    """Set each grasp's ``object_id`` to the proposal it holds.
 
-    External generators (AnyGrasp, graspnet-baseline) do not know our proposals. A grasp
-    whose pad centre is farther than ``max_distance`` from every object point gets -1.
+    External generators (AnyGrasp, graspnet-baseline) do not know our proposals. The held
+    object is the one with the point nearest to the grasp point or to the point between the
+    finger pads (deep grasps reach past thin parts); it must lie within half the opening plus
+    ``max_distance`` (the surface of a held object is at most half the opening from the
+    middle of the fingers). Otherwise the grasp gets -1.
     """
     if len(grasps) == 0:
         return grasps
@@ -34,6 +37,6 @@ def assign_objects(grasps: GraspSet, cloud: SceneCloud, proposals: SceneProposal
         use2 = d2 < d1
         d = np.where(use2, d2, d1)
         idx = np.where(use2, i2, i1)
-        ids = np.where(d <= max_distance, labels[idx], -1)
+        ids = np.where(d <= max_distance + grasps.widths / 2, labels[idx], -1)
     return GraspSet(grasps.scores, grasps.widths, grasps.heights, grasps.depths, grasps.rotations,
                     grasps.translations, ids.astype(np.int64))
