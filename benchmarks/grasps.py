@@ -138,6 +138,8 @@ def build_scenes(synthetic: ModuleType, names: list[str]) -> tuple[dict[str, Sce
     """The requested scenes, and whether :func:`render_views` reproduces ``synthetic.render``
     exactly at the helper's own size (so the 640x480 scene differs only in resolution)."""
     shapes = synthetic.four_objects()
+    if len(shapes) != 1 + len(OBJECT_NAMES):
+        raise SystemExit(f"four_objects() returned {len(shapes)} shapes; expected the table and {OBJECT_NAMES}")
     helper = synthetic.render(shapes)
     own = render_views(shapes, synthetic.CAMERA_POSES, helper.views[0].width, helper.views[0].height,
                        helper.workspace)
@@ -603,7 +605,7 @@ def print_report(rep: dict[str, Any]) -> None:
     print(f"protocol  : {rep['warmup']} warm-up + {rep['repeats']} timed runs per series, alternating seed "
           f"{FIXED_SEED} / a new seed; views given (shadow test on); GC before each run, untimed")
     cfg = rep["grasp_config"]
-    print(f"config    : default GraspConfig: " + ", ".join(f"{k}={v}" for k, v in cfg.items()))
+    print("config    : default GraspConfig: " + ", ".join(f"{k}={v}" for k, v in cfg.items()))
     print()
     for name, sc in rep["scenes"].items():
         print_scene(name, sc, name == rep["main_scene"])
@@ -701,7 +703,7 @@ def main(argv: list[str] | None = None) -> int:
         "renderer_matches_helper": renderer_ok,
         "warmup": args.warmup,
         "repeats": args.repeats,
-        "grasp_config": {k: v for k, v in dataclasses.asdict(GraspConfig()).items()},
+        "grasp_config": dataclasses.asdict(GraspConfig()),
         "exact_check": {"mu": MU, "surface_spacing_m": SURFACE_SPACING},
         "peer": {"name": "GPD hand search", "hand_orientations_per_s": GPD_HANDS_PER_SECOND,
                  "source": "published figure, not measured here"},

@@ -271,9 +271,10 @@ def test_cluttered_rendered_scene_gets_grasps_on_every_object():
     assert set(stats.per_object) == {p.id for p in props.objects}
     assert min(stats.per_object.values()) >= 5
     # Against the exact shapes, of which the cameras saw only the front and top: a few
-    # grasps clip an edge that no camera saw (measured: 2.5 % meet a surface at least 8 mm from
-    # every fused point), and normals estimated from real-ish depth are a few degrees off
-    # (measured: about 90 % hold at mu = 0.5 on the exact normals; benchmarks/grasps.py).
+    # grasps clip an edge that no camera saw (measured on these 320x240 views: 2.5 % meet a
+    # surface at least 8 mm from every fused point), and normals estimated from the coarse
+    # depth are a few degrees off (about 90 % hold at mu = 0.5 on the exact normals; at
+    # 640x480 benchmarks/grasps.py measures 100 % and 98.7 %).
     check_all(grasps, shapes[1:], min_free=0.95, min_closure=0.85)
 
 

@@ -212,6 +212,41 @@ def grasps(
     _print_grasp_summary(result, candidates, out, stats)
 
 
+@app.command()
+def simulate(
+    task: Annotated[str, typer.Argument(help="Task id: stir, pick_pot, open_pot, open_bottle, pour, sweep, drill, tray, stool.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Scene directory to write.")],
+    seed: Annotated[int, typer.Option(help="Placement and dimension seed (the benchmark uses 0-9).")] = 0,
+    depth_noise: Annotated[float, typer.Option(help="Relative Gaussian depth noise (0: exact).", min=0.0, max=0.2)] = 0.0,
+    dropout: Annotated[float, typer.Option(help="Fraction of pixels without depth.", min=0.0, max=0.95)] = 0.0,
+    force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
+) -> None:
+    """Simulate one of the nine tasks in the dual-arm world and write it as a scene.
+
+    Writes the scene (scene.json and images: what the planner reads), truth.json (objects,
+    parts as primitives in the base frame, the ground-truth strategy) and labels/ (part
+    label images).
+
+    Example: dualgrasp simulate open_bottle --seed 3 --out runs/open_bottle_3
+    """
+    from dataclasses import replace
+
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.sim.tasks import load_task
+    from dualgrasp.sim.world import WorldConfig, save_simulated
+    from dualgrasp.sim.world import simulate as run_simulation
+
+    spec = load_task(task)
+    check_output_dir(out, force=force)
+    config = WorldConfig()
+    config = replace(config, rig=replace(config.rig, depth_noise=depth_noise, dropout=dropout))
+    with err_console.status(f"simulating {task} (seed {seed})"):
+        scene = run_simulation(spec, seed, config)
+        save_simulated(scene, out, force=force)
+    names = ", ".join(f"{o['name']}" for o in scene.truth["objects"] if o["target"])
+    console.print(f"wrote {out}: task {task!r} ({spec.sentence!r}), seed {seed}, objects: {names}")
+
+
 def _print_grasp_summary(result, candidates, out: Path, stats) -> None:
     ids, counts = np.unique(candidates.object_ids, return_counts=True)
     per = dict(zip(ids.tolist(), counts.tolist()))

@@ -104,7 +104,7 @@ class GenerationStats:
 
     Attributes:
         hypotheses: Hand poses evaluated (pairs x orientations x insertions).
-        pairs: Antipodal contact pairs found.
+        pairs: Contact pairs searched (antipodal pairs, plus box-fallback pairs).
         collision_free: Hand poses (pair x orientation) with a collision-free insertion.
         returned: Grasps returned after NMS and the cap.
         per_object: Returned grasps per proposal id.
@@ -197,7 +197,7 @@ def _box_grasps(pts, cloud, proposals: SceneProposals, ids: list[int], config: G
         p2s.append(centre + half * minor)
         owners.append(np.full(n, oid))
     if not p1s:
-        return GraspSet.empty(), (0, 0)
+        return GraspSet.empty(), (0, 0, 0)
     p1, p2, oid = np.concatenate(p1s), np.concatenate(p2s), np.concatenate(owners)
     # Orientations about the closing axis near "from above": the approach basis starts
     # at e1 (closest to +z), so pi is straight down.
@@ -330,7 +330,7 @@ def generate_grasps(
         if missing:
             extra, extra_stats = _box_grasps(pts, cloud, proposals, missing, config, hand, views)
             grasps = GraspSet.concatenate([grasps, extra])
-            stats = (stats[0] + extra_stats[0], stats[1] + extra_stats[1])
+            stats = (stats[0] + extra_stats[0], stats[1] + extra_stats[1], stats[2] + extra_stats[2])
     if config.nms_translation > 0:
         grasps = GraspSet.concatenate([grasps.for_object(o).nms(config.nms_translation, config.nms_rotation_deg)
                                        for o in np.unique(grasps.object_ids)])
@@ -338,7 +338,7 @@ def generate_grasps(
     if config.max_grasps is not None:
         grasps = grasps[: config.max_grasps]
     per_object = {int(o): int(c) for o, c in zip(*np.unique(grasps.object_ids, return_counts=True))}
-    stats = GenerationStats(hypotheses=stats[0], pairs=len(ci), collision_free=stats[1], returned=len(grasps),
+    stats = GenerationStats(hypotheses=stats[0], pairs=stats[2], collision_free=stats[1], returned=len(grasps),
                             per_object=per_object, seconds=time.perf_counter() - t0)
     log.info("grasps: %d pairs, %d hand poses, %d collision-free, %d returned in %.2f s", stats.pairs,
              stats.hypotheses, stats.collision_free, stats.returned, stats.seconds)
@@ -397,10 +397,9 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     fill = np.zeros((P, K, D), dtype=np.int64)
     if len(obstacles):
         tree = cKDTree(obstacles)
-        nbrs = tree.query_ball_point(c, radius, return_sorted=False)
-        counts = np.fromiter((len(n) for n in nbrs), dtype=np.int64, count=P)
-        flat = np.fromiter((k for n in nbrs for k in n), dtype=np.int64, count=int(counts.sum()))
-        owner = np.repeat(np.arange(P), counts)
+        # All (pair, nearby point) index pairs at once, in C: no Python list per pair.
+        near = cKDTree(c).sparse_distance_matrix(tree, float(radius), output_type="ndarray")
+        owner, flat = near["i"].astype(np.int64), near["j"].astype(np.int64)
         rel = obstacles[flat] - c[owner]
         ay = np.abs(np.einsum("ij,ij->i", rel, b[owner]))
         u1 = np.einsum("ij,ij->i", rel, e1[owner])
@@ -502,7 +501,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref))
     grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
                       depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
-    return grasps, (P * K * D, len(pi))
+    return grasps, (P * K * D, len(pi), P)
 
 
 def _lowest_corner(plane: SupportPlane, flange, xh, b, a, width, hand: PandaHand) -> np.ndarray:

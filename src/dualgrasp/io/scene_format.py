@@ -34,7 +34,7 @@ from dualgrasp.io.atomic import atomic_output_dir, safe_stem, write_json
 from dualgrasp.io.images import read_color, read_depth, write_color_png, write_depth_png
 from dualgrasp.scene import CameraView, Observation, Workspace, make_view
 
-__all__ = ["SCHEMA", "load_scene", "save_scene", "SceneFile", "CameraSpec"]
+__all__ = ["SCHEMA", "load_scene", "save_scene", "write_scene_files", "SceneFile", "CameraSpec"]
 
 SCHEMA = "dualgrasp.scene/1"
 SCENE_FILE = "scene.json"
@@ -216,38 +216,49 @@ def save_scene(
         raise ValueError(f"depth_format must be 'png' or 'npy', got {depth_format!r}")
     out = Path(out)
     with atomic_output_dir(out, force=force, kind="scene") as tmp:
-        cameras = []
-        for i, view in enumerate(obs.views):
-            # The index keeps two names that sanitise alike ("a b", "a_b") apart.
-            stem = f"{i:02d}_{safe_stem(view.name)}"
-            color_name = f"{stem}.color.png"
-            write_color_png(tmp / color_name, view.color)
-            depth_name = _write_depth(tmp, f"{stem}.depth", view.depth, depth_format, depth_scale)
-            scale = depth_scale if depth_format == "png" else 1.0
-            entry = {
-                "name": view.name,
-                "width": view.width,
-                "height": view.height,
-                "K": np.asarray(view.camera.K).tolist(),
-                "T_base_cam": np.asarray(view.T_base_cam).tolist(),
-                "depth_scale": scale,
-                "color": color_name,
-                "depth": depth_name,
-            }
-            if view.background_depth is not None:
-                entry["background_depth"] = _write_depth(tmp, f"{stem}.background", view.background_depth,
-                                                         depth_format, depth_scale)
-            cameras.append(entry)
-        doc: dict[str, Any] = {"schema": SCHEMA, "cameras": cameras}
-        if obs.workspace is not None:
-            doc["workspace"] = {"min": obs.workspace.min.tolist(), "max": obs.workspace.max.tolist()}
-        merged = {**obs.meta, **(meta or {})}
-        if merged:
-            doc["meta"] = merged
-        for name, src in (extra_files or {}).items():
-            shutil.copyfile(src, tmp / name)
-        write_json(tmp / SCENE_FILE, doc)
+        write_scene_files(obs, tmp, depth_format=depth_format, depth_scale=depth_scale, meta=meta,
+                          extra_files=extra_files)
     return out
+
+
+def write_scene_files(obs: Observation, root: Path, *, depth_format: str = "png", depth_scale: float = 1e-4,
+                      meta: dict[str, Any] | None = None, extra_files: dict[str, Path] | None = None) -> None:
+    """Write ``scene.json`` and the images into an existing directory (no atomicity: see
+    :func:`save_scene`, which calls this inside a temporary directory)."""
+    if depth_format not in ("png", "npy"):
+        raise ValueError(f"depth_format must be 'png' or 'npy', got {depth_format!r}")
+    tmp = Path(root)
+    cameras = []
+    for i, view in enumerate(obs.views):
+        # The index keeps two names that sanitise alike ("a b", "a_b") apart.
+        stem = f"{i:02d}_{safe_stem(view.name)}"
+        color_name = f"{stem}.color.png"
+        write_color_png(tmp / color_name, view.color)
+        depth_name = _write_depth(tmp, f"{stem}.depth", view.depth, depth_format, depth_scale)
+        scale = depth_scale if depth_format == "png" else 1.0
+        entry = {
+            "name": view.name,
+            "width": view.width,
+            "height": view.height,
+            "K": np.asarray(view.camera.K).tolist(),
+            "T_base_cam": np.asarray(view.T_base_cam).tolist(),
+            "depth_scale": scale,
+            "color": color_name,
+            "depth": depth_name,
+        }
+        if view.background_depth is not None:
+            entry["background_depth"] = _write_depth(tmp, f"{stem}.background", view.background_depth,
+                                                     depth_format, depth_scale)
+        cameras.append(entry)
+    doc: dict[str, Any] = {"schema": SCHEMA, "cameras": cameras}
+    if obs.workspace is not None:
+        doc["workspace"] = {"min": obs.workspace.min.tolist(), "max": obs.workspace.max.tolist()}
+    merged = {**obs.meta, **(meta or {})}
+    if merged:
+        doc["meta"] = merged
+    for name, src in (extra_files or {}).items():
+        shutil.copyfile(src, tmp / name)
+    write_json(tmp / SCENE_FILE, doc)
 
 
 def _write_depth(root: Path, stem: str, depth: np.ndarray, depth_format: str, depth_scale: float) -> str:
@@ -258,4 +269,3 @@ def _write_depth(root: Path, stem: str, depth: np.ndarray, depth_format: str, de
         name = f"{stem}.npy"
         np.save(root / name, np.asarray(depth, dtype=np.float32))
     return name
-
