@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: demo test bench clean
+.PHONY: demo real-demo test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,6 +16,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(BIN)/dualgrasp simulate open_bottle --seed 0 --out $(OUT)/demo_scene --force
+	$(BIN)/dualgrasp grasps $(OUT)/demo_scene --out $(OUT)/demo_grasps --force
+
+real-demo: $(STAMP)
 	$(BIN)/dualgrasp import arc2017 data/real/arc2017_tote_2cam $(OUT)/arc2017_scene --force
 	$(BIN)/dualgrasp fuse $(OUT)/arc2017_scene --out $(OUT)/arc2017_fused --refine --reference camera-1 --force
 
@@ -25,6 +29,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
 	$(BIN)/python benchmarks/fusion.py
+	$(BIN)/python benchmarks/grasps.py
+	$(BIN)/python benchmarks/simulate.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -51,7 +51,9 @@ class GraspConfig:
 
     Attributes:
         friction: Friction coefficient ``mu`` of the antipodal test.
-        samples_per_object: Contact points sampled per object.
+        samples_per_object: Contact points sampled per object, spread over space (one per
+            ``sample_cell`` cell first, so thin parts get their share).
+        sample_cell: Cell edge of that spatial spread, metres.
         partners_per_sample: Best antipodal partners kept per sampled contact.
         orientations: Approach directions around each closing axis (over 360 deg).
         insertions: How far the fingertips pass the contacts, metres, shallow to deep.
@@ -80,6 +82,7 @@ class GraspConfig:
 
     friction: float = 0.5
     samples_per_object: int = 300
+    sample_cell: float = 0.015
     partners_per_sample: int = 2
     orientations: int = 8
     insertions: tuple[float, ...] = (0.003, 0.009, 0.018, 0.027)
@@ -117,6 +120,31 @@ class GenerationStats:
     returned: int = 0
     per_object: dict[int, int] = field(default_factory=dict)
     seconds: float = 0.0
+
+
+def _stratified_samples(points: np.ndarray, n: int, cell: float, rng: np.random.Generator) -> np.ndarray:
+    """Up to ``n`` point indices spread over space: one random point per occupied cell of
+    edge ``cell`` (in random cell order), then random extra points if cells are fewer.
+
+    Uniform sampling over points starves thin parts (a pot's handles are a few per cent of
+    its points but a good share of where it can be grasped); over space they get their share.
+    """
+    m = len(points)
+    if m <= n:
+        return np.arange(m)
+    keys = np.floor(points / cell).astype(np.int64)
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    order = rng.permutation(m)
+    # The first point of each cell in a random order of points is a random member of that cell.
+    _, first = np.unique(inverse[order], return_index=True)
+    picks = order[first]
+    picks = picks[rng.permutation(len(picks))]
+    if len(picks) >= n:
+        return np.sort(picks[:n])
+    rest = np.setdiff1d(np.arange(m), picks)
+    extra = rng.choice(rest, size=n - len(picks), replace=False)
+    return np.sort(np.concatenate([picks, extra]))
 
 
 def antipodal_pairs(points: np.ndarray, normals: np.ndarray, samples: np.ndarray, tree: cKDTree, *,
@@ -310,8 +338,7 @@ def generate_grasps(
             continue
         obj_pts = pts[members]
         tree = cKDTree(obj_pts)
-        n_samples = min(config.samples_per_object, len(members))
-        samples = rng.choice(len(members), size=n_samples, replace=False)
+        samples = _stratified_samples(obj_pts, config.samples_per_object, config.sample_cell, rng)
         i, j, mu = antipodal_pairs(obj_pts, normals[members], samples, tree, max_distance=max_reach,
                                    min_distance=config.min_width, friction=config.friction,
                                    partners=config.partners_per_sample)

@@ -2,7 +2,7 @@
 
 A table whose top is the base frame's z = 0; two Franka Pandas from ``pybullet_data``,
 the left one at +y and the right one at -y, facing +x; two RGB-D cameras in front of the
-table at its left and right, looking back at the workspace, recorded as a calibrated rig
+robots at the table's left and right edges, looking back at the workspace, recorded as a calibrated rig
 would record them (K, ``T_base_cam``, depth in metres). Objects are part-labelled
 multibodies (``dualgrasp.sim.objects``): the segmentation mask gives object and part.
 
@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 from dualgrasp.geometry.camera import intrinsics_from_fov, look_at
 from dualgrasp.geometry.transforms import make_transform
 from dualgrasp.scene import Observation, Workspace, make_view
-from dualgrasp.sim.objects import build_object, create_multibody
+from dualgrasp.sim.objects import build_object, create_multibody, get_object_pose
 from dualgrasp.sim.parts import ObjectSpec
 from dualgrasp.sim.tasks import Task, load_task
 
@@ -54,8 +54,8 @@ class CameraRig:
     height: int = 480
     fov_y_deg: float = 55.0
     eyes: dict[str, tuple[float, float, float]] = field(default_factory=lambda: {
-        "front_left": (1.15, 0.50, 0.70), "front_right": (1.15, -0.50, 0.70)})
-    target: tuple[float, float, float] = (0.50, 0.0, 0.05)
+        "front_left": (0.30, 0.62, 0.62), "front_right": (0.30, -0.62, 0.62)})
+    target: tuple[float, float, float] = (0.55, 0.0, 0.03)
     near: float = 0.05
     far: float = 3.0
     depth_noise: float = 0.0
@@ -88,7 +88,8 @@ class WorldConfig:
         "left": (0.0, 0.28, 0.0), "right": (0.0, -0.28, 0.0)})
     table_size: tuple[float, float, float] = (1.0, 1.4, 0.05)
     table_center_x: float = 0.55
-    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = ((0.22, -0.45, -0.02), (0.95, 0.45, 0.6))
+    # Clear of the robots: their hands rest at x ~ 0.3 m, z ~ 0.5 m in the home pose.
+    workspace: tuple[tuple[float, float, float], tuple[float, float, float]] = ((0.28, -0.45, -0.02), (0.95, 0.45, 0.40))
     settle_steps: int = 120
     randomize: bool = True
 
@@ -166,13 +167,21 @@ def _top_height(spec: ObjectSpec) -> float:
     return top
 
 
+#: Dimensions an object takes from the object it sits on: a lid fits its pot.
+_FIT_ON = {("lid", "pot"): {"disc_radius": "body_radius"}}
+
+
 def place_objects(task: Task, rng: np.random.Generator, *, randomize: bool = True) -> list[PlacedObject]:
     """Build the task's objects and sample their poses (no overlaps, inside the ranges)."""
     placed: list[PlacedObject] = []
     by_name: dict[str, PlacedObject] = {}
     for obj in task.objects:
         for k in range(obj.count):
-            spec = build_object(obj.kind, rng, randomize=randomize)
+            overrides = None
+            if obj.on is not None and (obj.kind, by_name[obj.on].spec.kind) in _FIT_ON:
+                host = by_name[obj.on].spec
+                overrides = {mine: host.meta[theirs] for mine, theirs in _FIT_ON[(obj.kind, host.kind)].items()}
+            spec = build_object(obj.kind, rng, randomize=randomize, overrides=overrides)
             name = obj.name if obj.count == 1 else f"{obj.name}_{k}"
             if obj.place is not None:
                 T = _sample_free_pose(spec, obj.place, placed, rng, name)
@@ -181,8 +190,8 @@ def place_objects(task: Task, rng: np.random.Generator, *, randomize: bool = Tru
                 T = base.T_base_object @ make_transform(t=[0.0, 0.0, _top_height(base.spec)])
             elif obj.inside is not None:
                 host = by_name[obj.inside]
-                inner = float(host.spec.meta.get("inner_radius", 0.05))
-                floor = float(host.spec.meta.get("floor_height", 0.01))
+                inner = float(host.spec.meta["inner_radius_bottom"])
+                floor = float(host.spec.meta["base_thickness"])
                 r = _footprint_radius(spec)
                 ang = rng.uniform(0, 2 * np.pi)
                 dist = rng.uniform(0, max(inner - r - 0.005, 0.0))
@@ -257,12 +266,6 @@ def _build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]) -
     return out
 
 
-def _read_pose(p, cid: int, body: int) -> np.ndarray:
-    """Pose of a body's base frame (whatever frame pybullet keeps for it), world frame."""
-    pos, quat_xyzw = p.getBasePositionAndOrientation(body, physicsClientId=cid)
-    return make_transform(Rotation.from_quat(quat_xyzw).as_matrix(), pos)
-
-
 def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -> SimulatedScene:
     """Build, settle and render the task's world at ``seed``.
 
@@ -273,13 +276,10 @@ def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -
     placed = place_objects(task, rng, randomize=config.randomize)
     with pybullet_client() as (p, cid):
         bodies = _build_world(p, cid, config, placed)
-        before = [_read_pose(p, cid, o.body) for o in bodies]
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
-        # The truth is where the objects came to rest: apply each body's motion to its object frame.
-        settled = [PlacedObject(o.name, o.spec, o.target,
-                                _read_pose(p, cid, o.body) @ np.linalg.inv(b) @ o.T_base_object, o.body)
-                   for o, b in zip(bodies, before)]
+        # The truth is where the objects came to rest.
+        settled = [PlacedObject(o.name, o.spec, o.target, get_object_pose(cid, o.body), o.body) for o in bodies]
         views, labels = [], {}
         label_of = {}
         legend = {}

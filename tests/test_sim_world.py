@@ -1,0 +1,186 @@
+"""The simulated dual-arm world: determinism, truth against the renderer, calibration, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from cli_helpers import _restore_root_logger, assert_input_error, assert_nothing_written, run  # noqa: E402,F401
+from dualgrasp.geometry.fusion import fuse  # noqa: E402
+from dualgrasp.geometry.primitives import scene_sdf  # noqa: E402
+from dualgrasp.io.scene_format import load_scene  # noqa: E402
+from dualgrasp.sim.tasks import load_task, task_ids  # noqa: E402
+from dualgrasp.sim.world import CameraRig, pybullet_client, simulate  # noqa: E402
+
+TASKS = ["stir", "open_pot", "drill", "stool"]
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return {t: simulate(t, 3) for t in TASKS}
+
+
+def truth_parts(truth: dict):
+    """{(object, part): [Shape]} from truth.json content."""
+    from dualgrasp.geometry.primitives import Box, Cylinder, Sphere
+
+    out = {}
+    for o in truth["objects"]:
+        for part in o["parts"]:
+            shapes = []
+            for sh in part["shapes"]:
+                T = np.array(sh["T_base_shape"])
+                kind, size = sh["primitive"], sh["size"]
+                shapes.append(Box(T, np.array(size)) if kind == "box" else
+                              Cylinder(T, size[0], size[1]) if kind == "cylinder" else Sphere(T, size[0]))
+            out[(o["name"], part["name"])] = shapes
+    return out
+
+
+def test_nine_tasks_are_defined_in_the_papers_order():
+    assert task_ids() == ("stir", "pick_pot", "open_pot", "open_bottle", "pour", "sweep", "drill", "tray", "stool")
+    for t in task_ids():
+        task = load_task(t)
+        targets = {o.name for o in task.objects if o.target}
+        assert set(task.strategy.objects) == targets, t
+        for name, truth in task.strategy.objects.items():
+            hands = [h for h in ("left", "right") if getattr(truth, h) is not None]
+            assert hands == (["left", "right"] if truth.arm == "bimanual" else [truth.arm]), (t, name)
+
+
+def test_scenes_are_deterministic_per_seed(scenes):
+    again = simulate("drill", 3)
+    first = scenes["drill"]
+    for a, b in zip(first.observation.views, again.observation.views):
+        np.testing.assert_array_equal(a.color, b.color)
+        np.testing.assert_array_equal(a.depth, b.depth)
+    assert first.truth == again.truth
+    other = simulate("drill", 4)
+    assert other.truth["objects"][0]["T_base_object"] != first.truth["objects"][0]["T_base_object"]
+    assert other.truth["objects"][0]["dimensions"] != first.truth["objects"][0]["dimensions"]
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_part_labels_agree_with_the_truth_shapes(scenes, task):
+    sc = scenes[task]
+    parts = truth_parts(sc.truth)
+    legend = {int(k): (v["object"], v["part"]) for k, v in sc.truth["labels"].items()}
+    for view in sc.observation.views:
+        labels = sc.part_labels[view.name]
+        seen = set(np.unique(labels)) - {0}
+        assert seen, view.name
+        for value in seen:
+            v, u = np.nonzero(labels == value)
+            pts = view.camera.backproject_pixels(u, v, view.depth[v, u])
+            base = pts @ view.T_base_cam[:3, :3].T + view.T_base_cam[:3, 3]
+            d = np.abs(scene_sdf(parts[legend[value]], base))
+            # Projected truth covers its mask: the pixels' 3-D points lie on the part's shapes.
+            # (Curved shapes render as 48-segment meshes, 0.24 mm inside the exact surface on the
+            # 11 cm pot, and the renderer's depth reads about 0.6 mm long on the table, measured.)
+            assert np.median(d) < 0.002, (view.name, legend[value], np.median(d))
+            assert np.percentile(d, 98) < 0.004, (view.name, legend[value], np.percentile(d, 98))
+    # Every target part that faces a camera shows up in some view.
+    shown = {legend[v] for img in sc.part_labels.values() for v in np.unique(img) if v}
+    targets = {o["name"] for o in sc.truth["objects"] if o["target"]}
+    assert {o for o, _ in shown} >= targets
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_fusion_recovers_each_object_within_5_mm(scenes, task):
+    sc = scenes[task]
+    cloud = fuse(sc.observation)
+    parts = truth_parts(sc.truth)
+    names = [o["name"] for o in sc.truth["objects"]]
+    # Distance of every fused point to each object, and to the table (z = 0).
+    dist = np.stack([np.abs(scene_sdf([s for (n, _), ss in parts.items() if n == name for s in ss], cloud.points))
+                     for name in names] + [np.abs(cloud.points[:, 2])])
+    owner = np.argmin(dist, axis=0)
+    for k, o in enumerate(sc.truth["objects"]):
+        if not o["target"]:
+            continue
+        mine = dist[k, owner == k]
+        assert len(mine) > 50, o["name"]
+        # Within 5 mm of the exact shapes (the renderer's facets account for up to 3 mm).
+        assert np.percentile(mine, 99) < 0.005, (o["name"], np.percentile(mine, 99))
+
+
+def test_objects_are_inside_the_workspace_and_reach_of_both_arms(scenes):
+    from dualgrasp.sim.world import WorldConfig
+
+    cfg = WorldConfig()
+    ws = scenes["stir"].observation.workspace
+    for sc in scenes.values():
+        for o in sc.truth["objects"]:
+            c = np.array(o["T_base_object"])[:3, 3]
+            assert ws.contains(c[None])[0], o["name"]
+            for base in cfg.robot_bases.values():
+                assert np.linalg.norm(c[:2] - np.array(base[:2])) < 0.8
+
+
+def test_recorded_calibration_matches_the_renderer():
+    rig = CameraRig()
+    with pybullet_client() as (p, cid):
+        for name in rig.eyes:
+            T = rig.T_base_cam(name)
+            eye, forward, up = T[:3, 3], T[:3, 2], -T[:3, 1]
+            V = np.array(p.computeViewMatrix(eye.tolist(), (eye + forward).tolist(), up.tolist(),
+                                             physicsClientId=cid)).reshape(4, 4).T
+            # OpenGL camera (x right, y up, looking down -z) -> OpenCV (y down, z forward).
+            T_gl = np.linalg.inv(V) @ np.diag([1.0, -1.0, -1.0, 1.0])
+            np.testing.assert_allclose(T_gl, T, atol=1e-6)
+            P = np.array(p.computeProjectionMatrixFOV(rig.fov_y_deg, rig.width / rig.height, rig.near, rig.far,
+                                                      physicsClientId=cid)).reshape(4, 4).T
+            assert P[1, 1] * rig.height / 2 == pytest.approx(rig.K[1, 1], rel=1e-6)
+            assert P[0, 0] * rig.width / 2 == pytest.approx(rig.K[0, 0], rel=1e-6)
+
+
+def test_depth_noise_and_dropout_are_optional():
+    from dataclasses import replace
+
+    from dualgrasp.sim.world import WorldConfig
+
+    clean = simulate("sweep", 0)
+    cfg = WorldConfig()
+    noisy = simulate("sweep", 0, replace(cfg, rig=replace(cfg.rig, depth_noise=0.01, dropout=0.2)))
+    a, b = clean.observation.views[0].depth, noisy.observation.views[0].depth
+    valid = a > 0
+    assert 0.15 < np.mean(b[valid] == 0) < 0.25
+    both = valid & (b > 0)
+    assert 0.005 < np.std(b[both] / a[both] - 1) < 0.015
+
+
+def test_simulate_cli_writes_scene_truth_and_labels(tmp_path, capsys):
+    out = tmp_path / "scene"
+    code, stdout, err = run(capsys, ["simulate", "open_bottle", "--seed", "2", "--out", out])
+    assert code == 0, err
+    obs = load_scene(out)  # the planner's view: a standard scene
+    assert [v.name for v in obs.views] == ["front_left", "front_right"]
+    assert obs.views[0].width == 640 and obs.views[0].height == 480
+    truth = json.loads((out / "truth.json").read_text())
+    assert truth["task"] == "open_bottle" and truth["seed"] == 2
+    assert truth["strategy"]["objects"]["bottle"]["arm"] == "bimanual"
+    assert sorted(p.name for p in (out / "labels").iterdir()) == ["00_front_left.png", "01_front_right.png"]
+    # The same scene, pixel for pixel, as the API gives (depth within the PNG's 0.1 mm).
+    sc = simulate("open_bottle", 2)
+    np.testing.assert_array_equal(obs.views[0].color, sc.observation.views[0].color)
+    assert np.abs(obs.views[0].depth - sc.observation.views[0].depth).max() <= 0.5e-4 + 1e-6
+    # An existing scene is refused without --force, replaced with it.
+    code, stdout, err = run(capsys, ["simulate", "drill", "--out", out])
+    assert_input_error(code, stdout, err, str(out), "--force")
+    assert json.loads((out / "truth.json").read_text())["task"] == "open_bottle"
+    assert run(capsys, ["simulate", "drill", "--out", out, "--force"])[0] == 0
+    assert json.loads((out / "truth.json").read_text())["task"] == "drill"
+
+
+def test_simulate_cli_bad_input(tmp_path, capsys):
+    out = tmp_path / "scene"
+    code, stdout, err = run(capsys, ["simulate", "juggle", "--out", out])
+    assert_input_error(code, stdout, err, "juggle", "stir", "stool")
+    assert_nothing_written(out)
+    code, stdout, err = run(capsys, ["simulate", "stir", "--seed", "one", "--out", out])
+    assert code == 2 and "Traceback" not in err
+    assert_nothing_written(out)
