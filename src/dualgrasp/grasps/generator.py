@@ -75,6 +75,14 @@ class GraspConfig:
             horizontal side, approach from above (tilted up to 30 deg), the same collision
             checks, scored ``box_quality`` x fill.
         box_quality: Quality given to those box grasps (antipodal grasps score 0-1).
+        enclosure_samples: Points per object for GPD-style enclosure grasps, which straddle
+            the points between the fingers without needing the opposite contact's normal
+            (handles and rims whose far side no camera sees); 0 disables them.
+        enclosure_quality: Quality given to enclosure grasps.
+        enclosure_elongation: The neighbourhood must spread this many times more (variance)
+            along the part's axis than across it.
+        enclosure_radius: Radius of that neighbourhood, metres (also bounds what the
+            fingers straddle).
         shadow_tolerance: A point is in a view's shadow when it is this far (metres)
             behind the depth measured at its pixel.
         shadow_spacing: Spacing of the test points inside the hand boxes for the shadow test.
@@ -96,6 +104,10 @@ class GraspConfig:
     nms_rotation_deg: float = 10.0
     max_grasps: int | None = None
     box_fallback: bool = True
+    enclosure_samples: int = 100
+    enclosure_quality: float = 0.5
+    enclosure_elongation: float = 3.0
+    enclosure_radius: float = 0.03
     box_quality: float = 0.25
     shadow_tolerance: float = 0.01
     shadow_spacing: float = 0.008
@@ -204,6 +216,77 @@ def _perpendicular_basis(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
     e2 = np.cross(b, e1)
     return e1, e2
+
+
+def _enclosure_grasps(pts, normals, cloud, proposals: SceneProposals, ids: list[int], config: GraspConfig,
+                      hand: PandaHand, views: Observation | None, rng: np.random.Generator):
+    """GPD-style grasps around thin parts: no opposite contact normal needed.
+
+    At a sampled surface point, the part's local axis is the direction along which its
+    neighbourhood spreads most across the surface (along a handle); the fingers close
+    across that axis and straddle the points that lie between them, approaching against
+    the normal. This finds the handles and rims whose far side no camera sees, where the
+    antipodal test has no second contact.
+    """
+    p1s, p2s, owners = [], [], []
+    reach = hand.max_width - 2 * config.clearance
+    k_max = 160
+    for oid in ids:
+        members = np.flatnonzero(proposals.labels == oid)
+        if len(members) < 10:
+            continue
+        obj = pts[members]
+        nrm = normals[members]
+        tree = cKDTree(obj)
+        samples = _stratified_samples(obj, config.enclosure_samples, config.sample_cell, rng)
+        # Vectorised over samples: up to k_max neighbours each, padded where fewer.
+        dist, nb = tree.query(obj[samples], k=min(k_max, len(obj)), distance_upper_bound=config.enclosure_radius)
+        present = np.isfinite(dist)
+        nb = np.where(present, nb, 0)
+        q = obj[nb] - obj[samples][:, None, :]                     # (S, k, 3)
+        n = nrm[samples]                                            # (S, 3)
+        flat = q - np.einsum("skd,sd->sk", q, n)[..., None] * n[:, None, :]
+        flat *= present[..., None]
+        cov = np.einsum("ski,skj->sij", flat, flat)
+        w, v = np.linalg.eigh(cov)
+        axis = v[:, :, 2]
+        b = np.cross(axis, -n)
+        bn = np.linalg.norm(b, axis=1)
+        # Only along elongated parts (bars, handles, rims, edges): a blob has no axis to
+        # close across, and its unseen side may reach beyond what the fingers straddle.
+        ok = (present.sum(axis=1) >= 6) & (w[:, 2] >= config.enclosure_elongation * np.maximum(w[:, 1], 1e-12)) \
+            & (bn > 1e-6)
+        b = b / np.maximum(bn, 1e-12)[:, None]
+        # Points under the fingers: within half a finger width of the sample along the axis
+        # and within the finger length along the approach (-n).
+        along = np.einsum("skd,sd->sk", q, axis)
+        depth = -np.einsum("skd,sd->sk", q, n)
+        slab = present & (np.abs(along) <= hand.finger_width / 2) & (depth >= -0.005) & (depth <= hand.finger_length)
+        across = np.einsum("skd,sd->sk", q, b)
+        lo = np.where(slab, across, np.inf).min(axis=1)
+        hi = np.where(slab, across, -np.inf).max(axis=1)
+        span = hi - lo
+        ok &= (slab.sum(axis=1) >= 3) & (span <= reach) & (span >= config.min_width)
+        # Only where a side is unseen: with both sides facing the fingers in view, the
+        # antipodal test decides (and rejects what is not in force closure).
+        facing = slab & (np.abs(np.einsum("skd,sd->sk", nrm[nb], b)) > 0.5)
+        seen_lo = np.any(facing & (across < lo[:, None] + 0.005), axis=1)
+        seen_hi = np.any(facing & (across > hi[:, None] - 0.005), axis=1)
+        ok &= ~(seen_lo & seen_hi)
+        centre = obj[samples] + (0.5 * (lo + hi))[:, None] * b
+        half = (0.5 * span)[:, None] * b
+        p1s.append((centre - half)[ok])
+        p2s.append((centre + half)[ok])
+        owners.append(np.full(int(ok.sum()), oid))
+    p1s = [x for x in p1s if len(x)]
+    p2s = [x for x in p2s if len(x)]
+    if not p1s:
+        return GraspSet.empty(), (0, 0, 0)
+    p1, p2 = np.concatenate(p1s), np.concatenate(p2s)
+    grasps, stats = _hand_search(pts, cloud, proposals.plane, proposals.labels, np.concatenate(owners), p1, p2,
+                                 np.full(len(p1), config.enclosure_quality), config, hand, views)
+    log.debug("enclosure grasps: %d hand poses from %d sampled points", len(grasps), len(p1))
+    return grasps, stats
 
 
 def _box_grasps(pts, cloud, proposals: SceneProposals, ids: list[int], config: GraspConfig, hand: PandaHand,
@@ -352,6 +435,10 @@ def generate_grasps(
     mu = np.concatenate([g[3] for g in groups] + [np.zeros(0)])
     grasps, stats = _hand_search(pts, cloud, proposals.plane, proposals.labels, oid, pts[ci], pts[cj],
                                  1.0 - mu / config.friction, config, hand, views)
+    if config.enclosure_samples > 0:
+        extra, extra_stats = _enclosure_grasps(pts, normals, cloud, proposals, ids, config, hand, views, rng)
+        grasps = GraspSet.concatenate([grasps, extra])
+        stats = tuple(a + b for a, b in zip(stats, extra_stats))
     if config.box_fallback:
         missing = sorted(set(ids) - set(np.unique(grasps.object_ids).tolist()))
         if missing:
@@ -496,19 +583,26 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     log.debug("hand search: %d blocked after the hand body test", int(blocked.sum()))
 
     # --- space no camera has seen --------------------------------------------------------
-    pk = np.argwhere(~blocked)
-    if views is not None and len(pk):
-        local = _shadow_probes(hand, config.shadow_spacing)  # (Q, 3) at max width, hand frame
-        p_, k_, d_ = pk[:, 0], pk[:, 1], pk[:, 2]
-        a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
-        xh = np.cross(b[p_], a)
-        flange = c[p_] + (ins[d_] - tip)[:, None] * a
-        ly = local[None, :, 1] + np.sign(local[None, :, 1]) * ((width[p_] - hand.max_width) / 2)[:, None] \
-            * local[None, :, 3]
-        w = (flange[:, None, :] + local[None, :, 0, None] * xh[:, None, :] + ly[..., None] * b[p_][:, None, :]
-             + local[None, :, 2, None] * a[:, None, :])
-        shadow = _in_shadow(w.reshape(-1, 3), views, config.shadow_tolerance).reshape(len(pk), -1).any(axis=1)
-        blocked[p_[shadow], k_[shadow], d_[shadow]] = True
+    # Tested deepest insertion first, per (pair, orientation): a pose that passes there needs
+    # no test at shallower insertions, since the deepest free insertion is what is kept.
+    if views is not None:
+        local = _shadow_probes(hand, config.shadow_spacing)  # (Q, 4) at max width, hand frame
+        resolved = np.zeros((P, K), dtype=bool)
+        for di in range(D - 1, -1, -1):
+            pk = np.argwhere(~blocked[:, :, di] & ~resolved)
+            if not len(pk):
+                continue
+            p_, k_ = pk[:, 0], pk[:, 1]
+            a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
+            xh = np.cross(b[p_], a)
+            flange = c[p_] + (ins[di] - tip) * a
+            ly = local[None, :, 1] + np.sign(local[None, :, 1]) * ((width[p_] - hand.max_width) / 2)[:, None] \
+                * local[None, :, 3]
+            w = (flange[:, None, :] + local[None, :, 0, None] * xh[:, None, :] + ly[..., None] * b[p_][:, None, :]
+                 + local[None, :, 2, None] * a[:, None, :])
+            shadow = _in_shadow(w.reshape(-1, 3), views, config.shadow_tolerance).reshape(len(pk), -1).any(axis=1)
+            blocked[p_[shadow], k_[shadow], di] = True
+            resolved[p_[~shadow], k_[~shadow]] = True
 
     log.debug("hand search: %d blocked after the shadow test", int(blocked.sum()))
 
