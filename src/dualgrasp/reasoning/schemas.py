@@ -1,0 +1,73 @@
+"""The reasoner's answer formats (the seed paper's JSON), validated with pydantic.
+
+Step 1, allocation::
+
+    {"objects": [{"name": "bottle", "arm": "right"}]}
+
+Step 2, grasp cells for one object::
+
+    {"objects": ["bottle"], "num_hands_robot": 1, "cell_robot_right": ["2"], "cell_robot_left": []}
+
+Grounding (set-of-marks)::
+
+    {"objects": [{"name": "bottle", "mark": 3}]}
+
+Object extraction::
+
+    {"objects": ["bottle", "cup"]}
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["Arm", "ObjectArm", "AllocationAnswer", "CellAnswer", "GroundingAnswer", "ObjectMark", "ObjectsAnswer"]
+
+Arm = Literal["left", "right", "bimanual"]
+
+
+class _Answer(BaseModel):
+    # Extra keys are tolerated (models add commentary fields); missing or mistyped ones are not.
+    model_config = ConfigDict(extra="ignore", frozen=True)
+
+
+class ObjectArm(_Answer):
+    name: str = Field(min_length=1)
+    arm: Arm
+
+
+class AllocationAnswer(_Answer):
+    """Step 1: an arm (or both) per object."""
+
+    objects: list[ObjectArm] = Field(min_length=1)
+
+    def as_dict(self) -> dict[str, str]:
+        return {o.name: o.arm for o in self.objects}
+
+
+class CellAnswer(_Answer):
+    """Step 2: the cells each hand should grasp on one object."""
+
+    objects: list[str] = Field(min_length=1)
+    num_hands_robot: int = Field(ge=1, le=2)
+    cell_robot_right: list[str] = Field(default_factory=list)
+    cell_robot_left: list[str] = Field(default_factory=list)
+
+
+class ObjectMark(_Answer):
+    name: str = Field(min_length=1)
+    mark: int = Field(ge=0)
+
+
+class GroundingAnswer(_Answer):
+    """Which numbered mark (object proposal) each named object is."""
+
+    objects: list[ObjectMark] = Field(min_length=1)
+
+
+class ObjectsAnswer(_Answer):
+    """The target objects a task sentence names."""
+
+    objects: list[str] = Field(min_length=1)
