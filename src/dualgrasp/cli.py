@@ -247,6 +247,111 @@ def simulate(
     console.print(f"wrote {out}: task {task!r} ({spec.sentence!r}), seed {seed}, objects: {names}")
 
 
+@app.command()
+def plan(
+    scene: Annotated[Path, typer.Argument(help="Scene directory (with scene.json).")],
+    task: Annotated[str, typer.Option("--task", "-t", help="The task sentence, e.g. 'Open the bottle'.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
+    objects: Annotated[Optional[str], typer.Option(help="Comma-separated target objects (default: from the task).")] = None,
+    reasoner: Annotated[str, typer.Option(help="rules (offline), openai (any OpenAI-compatible endpoint) or replay.")] = "rules",
+    model: Annotated[Optional[str], typer.Option(help="openai: the model name.")] = None,
+    base_url: Annotated[Optional[str], typer.Option(help="openai: endpoint, e.g. http://localhost:8000/v1 for vLLM.")] = None,
+    api_key_env: Annotated[str, typer.Option(help="openai: environment variable holding the API key.")] = "OPENAI_API_KEY",
+    transcript: Annotated[Optional[Path], typer.Option(help="replay: the transcript.jsonl to answer from.")] = None,
+    method: Annotated[str, typer.Option(help="ours, geometry-only, arm-only, region-only or part-seg.")] = "ours",
+    prompt_variant: Annotated[str, typer.Option(help="Step-2 prompt: roles (ours) or paper.")] = "roles",
+    grounding: Annotated[str, typer.Option(help="geometric or vlm.")] = "geometric",
+    external: Annotated[Optional[Path], typer.Option("--grasps", help="Candidate grasps (graspnet .npy, base frame).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the plane fit and the grasp sampling.")] = 0,
+    force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
+) -> None:
+    """Plan which arm grasps which object, where and how, for a task.
+
+    Writes plan.json (allocation, mode, per arm the Panda TCP grasp and pre-grasp),
+    crops/ (the grids the reasoner saw, chosen cells marked), transcript.jsonl and
+    candidates.npy.
+
+    Example: dualgrasp plan runs/scene --task "Open the bottle" --out runs/plan
+    """
+    from dualgrasp.grasps.graspset import load_graspnet_npy
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.plan_output import write_plan
+    from dualgrasp.io.scene_format import load_scene
+    from dualgrasp.planning.plan import PlanConfig, plan_task
+    from dualgrasp.reasoning.factory import make_reasoner
+
+    check_output_dir(out, force=force)
+    if not task.strip():
+        raise InputError("the task sentence is empty", field="--task")
+    rsn = make_reasoner(reasoner, model=model, base_url=base_url, api_key_env=api_key_env, transcript=transcript)
+    loaded = None if external is None else load_graspnet_npy(external)
+    with err_console.status("loading scene"):
+        obs = load_scene(scene)
+    names = None if objects is None else [o.strip() for o in objects.split(",") if o.strip()]
+    config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding)
+    with err_console.status("planning"):
+        result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, config=config,
+                                                 rng=np.random.default_rng(seed), grasps=loaded))
+        write_plan(result, out, transcript=rsn.transcript.entries, force=force)
+    _print_plan_summary(result, out)
+
+
+@app.command()
+def demo(
+    task: Annotated[str, typer.Option(help="One of the nine tasks.")] = "open_bottle",
+    seed: Annotated[int, typer.Option(help="Placement seed.")] = 0,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (scene/ and plan/ inside).")] = Path("runs/demo"),
+    force: Annotated[bool, typer.Option(help="Replace an existing demo directory.")] = True,
+) -> None:
+    """Simulate one of the nine tasks and plan it with the offline rules reasoner.
+
+    Example: dualgrasp demo --task pour --seed 3
+    """
+    from dualgrasp.io.plan_output import write_plan
+    from dualgrasp.planning.plan import plan_task
+    from dualgrasp.reasoning.factory import make_reasoner
+    from dualgrasp.sim.tasks import load_task
+    from dualgrasp.sim.world import save_simulated, simulate as run_simulation
+
+    spec = load_task(task)
+    with err_console.status(f"simulating {task} (seed {seed})"):
+        scene = run_simulation(spec, seed)
+        save_simulated(scene, out / "scene", force=force)
+    rsn = make_reasoner("rules")
+    with err_console.status("planning"):
+        result = _run_reasoner(lambda: plan_task(scene.observation, spec.sentence, reasoner=rsn,
+                                                 rng=np.random.default_rng(seed)))
+        write_plan(result, out / "plan", transcript=rsn.transcript.entries, force=force)
+    _print_plan_summary(result, out / "plan")
+
+
+def _run_reasoner(fn):
+    from dualgrasp.reasoning.base import ReasonerError
+
+    try:
+        return fn()
+    except ReasonerError as exc:
+        raise InputError(str(exc), field="reasoner") from exc
+
+
+def _print_plan_summary(result, out: Path) -> None:
+    console.print(f"task: {result.task!r}  method: {result.method}  reasoner: {result.reasoner}  mode: {result.mode}")
+    for name, arm in result.allocation.items():
+        console.print(f"  {name}: {arm}")
+    for hand in ("left", "right"):
+        a = result.arms[hand]
+        if a is None:
+            console.print(f"  {hand} arm: idle")
+        else:
+            p = a.position
+            console.print(f"  {hand} arm: grasps the {a.object} in cell(s) {', '.join(a.cells) or '-'} at "
+                          f"({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, opening {100 * a.width:.1f} cm, "
+                          f"score {a.score:.2f}")
+    for w in result.warnings:
+        console.print(f"  [yellow]warning:[/] {escape(w)}")
+    console.print(f"plan -> {out}")
+
+
 def _print_grasp_summary(result, candidates, out: Path, stats) -> None:
     ids, counts = np.unique(candidates.object_ids, return_counts=True)
     per = dict(zip(ids.tolist(), counts.tolist()))

@@ -134,13 +134,29 @@ class GenerationStats:
     seconds: float = 0.0
 
 
-def _stratified_samples(points: np.ndarray, n: int, cell: float, rng: np.random.Generator) -> np.ndarray:
+def _near(points: np.ndarray, focus: np.ndarray | None, radius: float = 0.01) -> np.ndarray | None:
+    """Indices of ``points`` within ``radius`` of any focus point (None: no focus)."""
+    if focus is None:
+        return None
+    if len(focus) == 0:
+        return np.zeros(0, dtype=np.int64)
+    d, _ = cKDTree(focus).query(points, k=1, distance_upper_bound=radius)
+    return np.flatnonzero(np.isfinite(d))
+
+
+def _stratified_samples(points: np.ndarray, n: int, cell: float, rng: np.random.Generator,
+                        allowed: np.ndarray | None = None) -> np.ndarray:
     """Up to ``n`` point indices spread over space: one random point per occupied cell of
     edge ``cell`` (in random cell order), then random extra points if cells are fewer.
+    ``allowed`` restricts the choice to those indices.
 
     Uniform sampling over points starves thin parts (a pot's handles are a few per cent of
     its points but a good share of where it can be grasped); over space they get their share.
     """
+    if allowed is not None:
+        if len(allowed) == 0:
+            return np.zeros(0, dtype=np.int64)
+        return allowed[_stratified_samples(points[allowed], n, cell, rng)]
     m = len(points)
     if m <= n:
         return np.arange(m)
@@ -219,7 +235,8 @@ def _perpendicular_basis(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _enclosure_grasps(pts, normals, cloud, proposals: SceneProposals, ids: list[int], config: GraspConfig,
-                      hand: PandaHand, views: Observation | None, rng: np.random.Generator):
+                      hand: PandaHand, views: Observation | None, rng: np.random.Generator,
+                      focus: np.ndarray | None = None):
     """GPD-style grasps around thin parts: no opposite contact normal needed.
 
     At a sampled surface point, the part's local axis is the direction along which its
@@ -238,7 +255,8 @@ def _enclosure_grasps(pts, normals, cloud, proposals: SceneProposals, ids: list[
         obj = pts[members]
         nrm = normals[members]
         tree = cKDTree(obj)
-        samples = _stratified_samples(obj, config.enclosure_samples, config.sample_cell, rng)
+        samples = _stratified_samples(obj, config.enclosure_samples, config.sample_cell, rng,
+                                      allowed=_near(obj, focus))
         # Vectorised over samples: up to k_max neighbours each, padded where fewer.
         dist, nb = tree.query(obj[samples], k=min(k_max, len(obj)), distance_upper_bound=config.enclosure_radius)
         present = np.isfinite(dist)
@@ -387,6 +405,7 @@ def generate_grasps(
     hand: PandaHand = PANDA,
     objects: list[int] | None = None,
     views: Observation | None = None,
+    focus: np.ndarray | None = None,
 ) -> tuple[GraspSet, GenerationStats]:
     """Antipodal grasps on every (or the given) proposal, collision-checked against the scene.
 
@@ -399,6 +418,8 @@ def generate_grasps(
         objects: Proposal ids to generate for (default: all).
         views: The observation the cloud came from. With it, hand poses that reach into
             space no camera has seen (the shadow behind objects) are rejected.
+        focus: Optional (M, 3) points (a grasp region): contacts are sampled only on object
+            points within 1 cm of them, so a small region gets the full sample budget.
 
     Returns:
         Grasps in the base frame (best first) and statistics.
@@ -421,7 +442,8 @@ def generate_grasps(
             continue
         obj_pts = pts[members]
         tree = cKDTree(obj_pts)
-        samples = _stratified_samples(obj_pts, config.samples_per_object, config.sample_cell, rng)
+        samples = _stratified_samples(obj_pts, config.samples_per_object, config.sample_cell, rng,
+                                      allowed=_near(obj_pts, focus))
         i, j, mu = antipodal_pairs(obj_pts, normals[members], samples, tree, max_distance=max_reach,
                                    min_distance=config.min_width, friction=config.friction,
                                    partners=config.partners_per_sample)
@@ -436,7 +458,8 @@ def generate_grasps(
     grasps, stats = _hand_search(pts, cloud, proposals.plane, proposals.labels, oid, pts[ci], pts[cj],
                                  1.0 - mu / config.friction, config, hand, views)
     if config.enclosure_samples > 0:
-        extra, extra_stats = _enclosure_grasps(pts, normals, cloud, proposals, ids, config, hand, views, rng)
+        extra, extra_stats = _enclosure_grasps(pts, normals, cloud, proposals, ids, config, hand, views, rng,
+                                               focus)
         grasps = GraspSet.concatenate([grasps, extra])
         stats = tuple(a + b for a, b in zip(stats, extra_stats))
     if config.box_fallback:

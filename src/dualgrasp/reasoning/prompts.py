@@ -11,12 +11,10 @@ Step 2 has two variants:
 
 from __future__ import annotations
 
-import json
-
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest
 
 __all__ = ["VARIANTS", "SYSTEM", "extraction_prompt", "grounding_prompt", "allocation_prompt", "cells_prompt",
-           "repair_prompt"]
+           "repair_prompt", "expected_format"]
 
 VARIANTS = ("paper", "roles")
 
@@ -30,6 +28,12 @@ SYSTEM = (
 
 def _fmt_m(x) -> str:
     return " x ".join(f"{100 * float(v):.0f}" for v in x) + " cm"
+
+
+def _side(y: float) -> str:
+    if abs(y) < 0.01:
+        return "on the robot's centre line"
+    return f"{'left' if y > 0 else 'right'} of the robot's centre line"
 
 
 def extraction_prompt(task: str) -> str:
@@ -55,7 +59,7 @@ def grounding_prompt(req: GroundingRequest) -> str:
 
 def allocation_prompt(req: AllocationRequest) -> str:
     lines = [f"- {o.name}: {_fmt_m(o.extent)}, at x={o.center[0]:.2f} m, y={o.center[1]:.2f} m "
-             f"({'left' if o.center[1] > 0 else 'right'} of the robot's centre line)" for o in req.objects]
+             f"({_side(o.center[1])})" for o in req.objects]
     return (
         f"Task: {req.task!r}\n"
         "Objects (size: longest x shorter horizontal x height):\n" + "\n".join(lines) + "\n"
@@ -117,6 +121,3 @@ def expected_format(step: str) -> str:
         "cells": '{"objects": ["<obj>"], "num_hands_robot": <1|2>, "cell_robot_right": [...], "cell_robot_left": [...]}',
     }[step]
 
-
-def describe(obj) -> str:  # pragma: no cover - debugging aid
-    return json.dumps({"name": obj.name, "extent": list(map(float, obj.extent))})

@@ -48,7 +48,9 @@ class AllocationAnswer(_Answer):
 
 
 class CellAnswer(_Answer):
-    """Step 2: the cells each hand should grasp on one object."""
+    """Step 2: the cells each hand should grasp on one object (``[2]`` is read as ``["2"]``)."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True, coerce_numbers_to_str=True)
 
     objects: list[str] = Field(min_length=1)
     num_hands_robot: int = Field(ge=1, le=2)

@@ -26,29 +26,37 @@ def parse_json_answer(text: str | None, model: type[BaseModel]) -> tuple[BaseMod
     """
     if text is None or not text.strip():
         return None, "the answer was empty"
-    candidates = [text.strip()]
-    candidates += [m.strip() for m in _FENCE.findall(text)]
-    start = text.find("{")
-    end = text.rfind("}")
-    if start >= 0 and end > start:
-        candidates.append(text[start:end + 1])
-    data = None
-    for c in candidates:
-        try:
-            data = json.loads(c)
-            break
-        except json.JSONDecodeError:
-            continue
+    data = _first_object(text)
     if data is None:
         return None, "it was not a JSON object"
-    if not isinstance(data, dict):
-        return None, "it was JSON but not an object"
     try:
         return model.model_validate(data), None
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"])
         return None, f"field {where!r}: {err['msg']}"
+
+
+def _first_object(text: str):
+    """The first JSON object in ``text``: the whole text, else a fenced block, else the first
+    ``{...}`` that parses, scanning left to right."""
+    decoder = json.JSONDecoder()
+    for candidate in [text.strip()] + [m.strip() for m in _FENCE.findall(text)]:
+        try:
+            data = json.loads(candidate)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(data, dict):
+            return data
+    for i, ch in enumerate(text):
+        if ch == "{":
+            try:
+                data, _ = decoder.raw_decode(text, i)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(data, dict):
+                return data
+    return None
 
 
 def check_allocation(req: AllocationRequest, ans: AllocationAnswer) -> str | None:
@@ -60,7 +68,7 @@ def check_allocation(req: AllocationRequest, ans: AllocationAnswer) -> str | Non
     missing = [n for n in names if n not in got]
     if missing:
         return f"no arm for {missing[0]!r} (give one for each of: {', '.join(names)})"
-    dup = [n for n in set(got) if got.count(n) > 1]
+    dup = [n for i, n in enumerate(got) if n in got[:i]]
     if dup:
         return f"{dup[0]!r} is listed twice"
     return None
@@ -96,6 +104,9 @@ def check_cells(req: CellRequest, ans: CellAnswer) -> str | None:
 
 def check_grounding(req: GroundingRequest, ans: GroundingAnswer) -> str | None:
     got = {o.name: o.mark for o in ans.objects}
+    extra = [n for n in got if n not in req.names]
+    if extra:
+        return f"{extra[0]!r} was not asked for (the objects are: {', '.join(req.names)})"
     missing = [n for n in req.names if n not in got]
     if missing:
         return f"no mark for {missing[0]!r}"

@@ -1,0 +1,1 @@
+"""From reasoner answers to grasps: regions, filtering, parallel/coordinated choice, refinement."""

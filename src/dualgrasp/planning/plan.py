@@ -1,0 +1,341 @@
+"""The planner: observation + task sentence -> a bimanual grasp plan.
+
+    perceive -> generate grasps -> extract/ground objects -> allocate arms (step 1)
+    -> gridded crops -> select cells (step 2) -> regions -> filter -> choose -> refine
+
+Every arrow is a plain function; the reasoner (:mod:`dualgrasp.reasoning.base`) is the
+only stateful, slow, fallible part, and the planner does not know which one answered.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dualgrasp.errors import DualgraspError, InputError
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.graspset import GraspSet
+from dualgrasp.grasps.gripper import PANDA
+from dualgrasp.io.fusion_output import draw_proposals
+from dualgrasp.perception import Perception, PerceptionConfig, perceive
+from dualgrasp.planning.choose import ARMS, ChoiceConfig, choose_pair, choose_single, fold_wrist, in_region, \
+    pregrasp, reachable
+from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
+    ReasonerError
+from dualgrasp.reasoning.grid import ObjectGrid, make_grid
+from dualgrasp.reasoning.schemas import CellAnswer
+from dualgrasp.scene import Observation
+
+__all__ = ["METHODS", "PlanConfig", "ArmPlan", "ObjectPlan", "Plan", "plan_task"]
+
+log = logging.getLogger(__name__)
+
+METHODS = ("ours", "geometry-only", "arm-only", "region-only", "part-seg")
+HANDS = ("left", "right")
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Options of :func:`plan_task`.
+
+    Attributes:
+        method: ``ours`` or a baseline (see docs/planning.md).
+        variant: Step-2 prompt variant: ``roles`` (ours) or ``paper``.
+        grounding: ``geometric`` (size and shape priors, optimal assignment) or ``vlm``
+            (the reasoner reads a set-of-marks image).
+        cell_size: Grid cell edge on the object, metres (the gripper's opening).
+        wide_object: Geometry-only baseline: objects wider than this get both arms, metres.
+        min_region_grasps: With fewer candidates than this in a hand's cells, the generator
+            samples those cells densely before widening to the neighbouring cells.
+        perception, grasp, choice: Stage options.
+    """
+
+    method: str = "ours"
+    variant: str = "roles"
+    grounding: str = "geometric"
+    cell_size: float = 0.08
+    wide_object: float = 0.25
+    min_region_grasps: int = 5
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    choice: ChoiceConfig = field(default_factory=ChoiceConfig)
+
+
+@dataclass(frozen=True)
+class ArmPlan:
+    """One arm's grasp.
+
+    Attributes:
+        object: Name of the object it grasps.
+        cells: The grid cells its grasp was chosen in ([] where no region applied).
+        grasp: Index of the grasp in the plan's candidates.
+        center: (3,) contact centre (between the finger pads), base frame.
+        position, quat_xyzw: Panda TCP pose, base frame.
+        width: Opening, metres. score: Candidate score.
+        pre_position, pre_quat_xyzw: Pre-grasp TCP pose.
+    """
+
+    object: str
+    cells: list[str]
+    grasp: int
+    center: np.ndarray
+    position: np.ndarray
+    quat_xyzw: np.ndarray
+    width: float
+    score: float
+    pre_position: np.ndarray
+    pre_quat_xyzw: np.ndarray
+
+
+@dataclass(frozen=True)
+class ObjectPlan:
+    """One target object: its proposal, grid and chosen cells."""
+
+    name: str
+    proposal: int
+    center: np.ndarray
+    extent: np.ndarray
+    grid: ObjectGrid | None
+    cells: dict[str, list[str]]
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The output of :func:`plan_task` (``plan.json`` content plus in-memory artifacts)."""
+
+    task: str
+    method: str
+    reasoner: str
+    variant: str
+    objects: list[ObjectPlan]
+    allocation: dict[str, str]
+    mode: str
+    arms: dict[str, ArmPlan | None]
+    timings_s: dict[str, float]
+    warnings: list[str]
+    candidates: GraspSet
+    perception: Perception
+
+
+def _summary(name: str, prop) -> ObjectSummary:
+    return ObjectSummary(name=name, proposal=prop.id, center=np.asarray(prop.center), extent=np.asarray(prop.extent))
+
+
+def _marks_image(perception: Perception) -> np.ndarray:
+    best = max(range(len(perception.observation.views)),
+               key=lambda i: sum(p.views[i].num_pixels for p in perception.proposals.objects if p.views[i]))
+    return draw_proposals(perception.observation.views[best], perception.proposals.objects, best)
+
+
+def _ground(task: str, names: list[str], perception: Perception, reasoner: Reasoner, grounding: str) -> dict:
+    props = {p.id: p for p in perception.proposals.objects}
+    if not props:
+        raise InputError("no object on the table: the scene has no object proposal", field="scene")
+    req = GroundingRequest(task=task, names=tuple(names), image=_marks_image(perception),
+                           marks={pid: _summary(f"#{pid}", p) for pid, p in props.items()})
+    if grounding == "vlm":
+        ans = reasoner.ground(req)
+    else:
+        from dualgrasp.reasoning.rules import RulesReasoner
+
+        ans = RulesReasoner().ground(req)
+    return {o.name: props[o.mark] for o in ans.objects}
+
+
+def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
+    out = set()
+    for lab in labels:
+        r, c = divmod(int(lab) - 1, grid.cols)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < grid.rows and 0 <= cc < grid.cols:
+                    out.add(str(rr * grid.cols + cc + 1))
+    return sorted(out, key=int)
+
+
+def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str] | None, config: PlanConfig
+               ) -> np.ndarray:
+    mask = candidates.object_ids == obj.proposal
+    mask &= reachable(candidates, ARMS[hand], config.choice)
+    if cells is not None and obj.grid is not None:
+        mask &= in_region(candidates, obj.grid.region(cells), config.choice.region_margin)
+    return mask
+
+
+def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: str, config: PlanConfig) -> ArmPlan:
+    from scipy.spatial.transform import Rotation
+
+    g = candidates[i]
+    pos, quat = PANDA.tcp_poses(g)
+    R = fold_wrist(PANDA.hand_rotations(g)[0], ARMS[hand], pos[0])
+    q = Rotation.from_matrix(R).as_quat()
+    pre = pregrasp(pos[0], g.approaches[0], config.choice.pregrasp_distance)
+    return ArmPlan(object=obj, cells=list(cells), grasp=int(i), center=PANDA.contact_centers(g)[0], position=pos[0],
+                   quat_xyzw=q, width=float(g.widths[0]), score=float(g.scores[0]), pre_position=pre, pre_quat_xyzw=q)
+
+
+def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[str] | None = None,
+              config: PlanConfig = PlanConfig(), rng: np.random.Generator,
+              grasps: GraspSet | None = None) -> Plan:
+    """Plan which arm grasps which object, where, with which grasp.
+
+    Args:
+        obs: The calibrated views (e.g. ``dualgrasp.load_scene(...)`` or live images).
+        task: The task sentence.
+        reasoner: A :class:`~dualgrasp.reasoning.base.Reasoner` (rules, openai, replay).
+        objects: Target object names; default: the reasoner extracts them from the task.
+        config: Options.
+        rng: Randomness (RANSAC, grasp sampling).
+        grasps: Candidate grasps from another generator (base frame); default: the built-in one.
+
+    Raises:
+        InputError: bad options, or nothing to plan on (no object, a task naming nothing).
+        ReasonerError: the reasoner gave no usable answer.
+    """
+    if config.method not in METHODS:
+        raise InputError(f"unknown method {config.method!r}; methods: {', '.join(METHODS)}", field="--method")
+    if config.variant not in ("paper", "roles"):
+        raise InputError(f"unknown prompt variant {config.variant!r}; variants: paper, roles", field="--prompt-variant")
+    if config.grounding not in ("geometric", "vlm"):
+        raise InputError(f"unknown grounding {config.grounding!r}; choose geometric or vlm", field="--grounding")
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+    t = time.perf_counter()
+    perception = perceive(obs, config.perception, rng=rng)
+    timings["perception"] = time.perf_counter() - t
+    t = time.perf_counter()
+    if grasps is None:
+        candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                        views=perception.observation)
+    else:
+        from dualgrasp.grasps.objects import assign_objects
+
+        candidates = assign_objects(grasps, perception.cloud, perception.proposals)
+    timings["grasps"] = time.perf_counter() - t
+    if len(candidates) == 0:
+        warnings.append("no grasp candidate on any object")
+
+    t = time.perf_counter()
+    names = list(objects) if objects else list(reasoner.extract_objects(task).objects)
+    if not names:
+        raise InputError(f"the task {task!r} names no object to grasp", field="--task")
+    ground = _ground(task, names, perception, reasoner, config.grounding)
+    timings["grounding"] = time.perf_counter() - t
+    summaries = tuple(_summary(n, ground[n]) for n in names)
+
+    # Step 1: allocation (the reasoner's, or the geometry-only baseline's).
+    t = time.perf_counter()
+    if config.method in ("geometry-only", "region-only", "part-seg"):
+        allocation = {s.name: ("bimanual" if s.extent[0] > config.wide_object else
+                               "left" if s.center[1] > 0 else "right") for s in summaries}
+    else:
+        allocation = reasoner.allocate(AllocationRequest(task=task, objects=summaries,
+                                                         image=_marks_image(perception))).as_dict()
+    if config.method == "region-only":
+        # Region-only: the reasoner's regions, but arms by proximity (its allocation is unused).
+        pass
+    timings["allocation"] = time.perf_counter() - t
+
+    # Step 2: cells on gridded crops.
+    t = time.perf_counter()
+    grids = {n: make_grid(n, ground[n], perception.observation, perception.proposals.plane,
+                          cell_size=config.cell_size) for n in names}
+    plans = {n: ObjectPlan(n, ground[n].id, np.asarray(ground[n].center), np.asarray(ground[n].extent), grids[n],
+                           {"left": [], "right": []}) for n in names}
+    use_regions = config.method in ("ours", "region-only", "part-seg")
+    if use_regions:
+        requests = [CellRequest(task=task, obj=s, arm=allocation[s.name], image=grids[s.name].image,
+                                rows=grids[s.name].rows, cols=grids[s.name].cols, cells=grids[s.name].cells,
+                                image_right_in_base=grids[s.name].image_right_in_base, variant=config.variant)
+                    for s in summaries if grids[s.name] is not None]
+        if config.method == "part-seg":
+            answers = [_generic_part_cells(r) for r in requests]
+        else:
+            answers = reasoner.select_cells(requests)
+        for req, ans in zip(requests, answers):
+            plans[req.obj.name].cells["left"] = [str(c) for c in ans.cell_robot_left]
+            plans[req.obj.name].cells["right"] = [str(c) for c in ans.cell_robot_right]
+        if config.method in ("region-only", "part-seg"):
+            for name in names:
+                plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name]))
+    timings["cells"] = time.perf_counter() - t
+
+    # Choice.
+    t = time.perf_counter()
+    arms: dict[str, ArmPlan | None] = {"left": None, "right": None}
+    bimanual = [n for n in names if allocation[n] == "bimanual"]
+    mode = "coordinated" if bimanual else ("parallel" if len({allocation[n] for n in names}) > 1 else "single")
+    for name in names:
+        obj = plans[name]
+        hands = list(HANDS) if allocation[name] == "bimanual" else [allocation[name]]
+        if any(arms[h] is not None for h in hands):
+            warnings.append(f"{name}: its arm is already used by another object; not planned")
+            continue
+        pools = {}
+        for hand in hands:
+            cells = obj.cells[hand] if use_regions else None
+            pool = _hand_pool(candidates, obj, hand, cells, config)
+            if use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
+                # Few candidates in the chosen cells: sample the region itself densely.
+                extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                           objects=[obj.proposal], views=perception.observation,
+                                           focus=obj.grid.region(cells))
+                if len(extra):
+                    candidates = GraspSet.concatenate([candidates, extra])
+                    pools = {h: np.r_[m, np.zeros(len(extra), dtype=bool)] for h, m in pools.items()}
+                    pool = _hand_pool(candidates, obj, hand, cells, config)
+            if use_regions and not pool.any() and obj.grid is not None and cells:
+                wider = _neighbours(obj.grid, cells)
+                pool = _hand_pool(candidates, obj, hand, wider, config)
+                if pool.any():
+                    warnings.append(f"{name}: no grasp in cells {cells} for the {hand} hand; widened to {wider}")
+            pools[hand] = pool
+        if len(hands) == 2:
+            pair = choose_pair(candidates, pools["left"], pools["right"], config.choice)
+            if pair is None:
+                warnings.append(f"{name}: no collision-free left/right grasp pair in the chosen regions")
+                continue
+            for hand, i in zip(HANDS, pair):
+                arms[hand] = _arm_plan(candidates, i, name, obj.cells[hand], hand, config)
+        else:
+            hand = hands[0]
+            i = choose_single(candidates, pools[hand])
+            if i is None:
+                warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
+                continue
+            arms[hand] = _arm_plan(candidates, i, name, obj.cells[hand], hand, config)
+    timings["choice"] = time.perf_counter() - t
+    return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
+                objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
+                warnings=warnings, candidates=candidates, perception=perception)
+
+
+def _cells_by_proximity(obj: ObjectPlan, arm: str) -> dict[str, list[str]]:
+    """Give the chosen cells to the arms by where they are: the +y-most cell to the left hand."""
+    chosen = obj.cells["left"] + obj.cells["right"]
+    if obj.grid is None or not chosen:
+        return obj.cells
+    ys = {c: float(obj.grid.cells[int(c) - 1].center[1]) for c in chosen}
+    if arm == "bimanual" and len(chosen) >= 2:
+        order = sorted(chosen, key=lambda c: -ys[c])
+        return {"left": [order[0]], "right": [order[-1]]}
+    return {"left": chosen if arm == "left" else [], "right": chosen if arm == "right" else []}
+
+
+def _generic_part_cells(req: CellRequest) -> CellAnswer:
+    """Part-seg baseline: the object's generic part found geometrically, no task reasoning:
+    its thinnest protruding cells (a handle) where it has one, else its most populated (the body)."""
+    cells = [c for c in req.cells if c.num_points > 0]
+    thin = [c for c in cells if c.thickness < 0.04 and c.radial > 0.6 * max(x.radial for x in cells)]
+    pick = sorted(thin or cells, key=lambda c: (-(c in thin), -c.num_points))
+    first = pick[0].label
+    second = next((c.label for c in pick[1:]), first)
+    if req.arm == "bimanual":
+        return CellAnswer(objects=[req.obj.name], num_hands_robot=2, cell_robot_left=[first],
+                          cell_robot_right=[second if second != first else first])
+    key = "cell_robot_left" if req.arm == "left" else "cell_robot_right"
+    return CellAnswer(objects=[req.obj.name], num_hands_robot=1, **{key: [first]})

@@ -1,0 +1,35 @@
+"""Build a reasoner from CLI-style options."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from dualgrasp.errors import InputError
+from dualgrasp.reasoning.base import Reasoner
+
+__all__ = ["REASONERS", "make_reasoner"]
+
+REASONERS = ("rules", "openai", "replay")
+
+
+def make_reasoner(name: str, *, model: str | None = None, base_url: str | None = None,
+                  api_key_env: str = "OPENAI_API_KEY", transcript: Path | None = None) -> Reasoner:
+    """``rules`` (offline), ``openai`` (any OpenAI-compatible endpoint) or ``replay`` (a recorded transcript)."""
+    if name == "rules":
+        from dualgrasp.reasoning.rules import RulesReasoner
+
+        return RulesReasoner()
+    if name == "openai":
+        if not model:
+            raise InputError("the openai reasoner needs --model (e.g. gpt-4o, or the name your vLLM/Ollama serves)",
+                             field="--model")
+        from dualgrasp.reasoning.openai_reasoner import OpenAIReasoner
+
+        return OpenAIReasoner(model=model, base_url=base_url, api_key_env=api_key_env)
+    if name == "replay":
+        if transcript is None:
+            raise InputError("the replay reasoner needs --transcript FILE (a transcript.jsonl)", field="--transcript")
+        from dualgrasp.reasoning.replay import ReplayReasoner
+
+        return ReplayReasoner(transcript)
+    raise InputError(f"unknown reasoner {name!r}; reasoners: {', '.join(REASONERS)}", field="--reasoner")

@@ -1,0 +1,1149 @@
+"""The rules reasoner: the offline, deterministic default, a rule-based stand-in for a VLM.
+
+What it is, honestly: a few hundred lines of hand-written rules. It reads the **words** of the
+task sentence and the **geometry** the planner attaches to every request (each object's box
+extent and position, and per grid cell its point count, heights above the table, distance from
+the object's vertical axis and thickness). It never looks at an image: ``request.image`` is
+ignored. No network, no randomness: the same requests always get the same answers. Every
+exchange is recorded in :attr:`RulesReasoner.transcript` with the rule that fired as the
+``response``, so a report can say *why*.
+
+It knows what its vocabulary knows (:data:`KINDS`: household objects and tools with synonyms)
+and a small lexicon of role words. Outside that it falls back to geometry (size, position) and
+to generic part rules; a sentence whose object nouns are all unknown gets the nouns after "the"/"a".
+It does not read colours, left/right positions in words ("the cup on the left"), negations or
+several steps of a plan.
+
+Object extraction (:meth:`RulesReasoner.extract_objects`)
+    The vocabulary nouns of the sentence in order of mention, lowercased, singular, keeping the
+    user's noun phrase when the vocabulary has it ("water bottle" stays "water bottle"; its kind is
+    ``bottle``, see :func:`kind_of`). Contents and things that are not grasped (vegetables, water,
+    soup, the table, the person, the robot) are not in the vocabulary, so they are never listed; part
+    words (cap, handle, knob...) are parts of the object, not objects. A noun that is also a verb
+    ("brush", "drill", "cover", "hand") at the start of a clause is read as the verb. Implied part:
+    "open"/"uncover"/"unlid" a pot (pot, saucepan, casserole) adds ``"lid"`` right after it, because
+    in this world a pot's lid is a separate object (``open_pot``); the reasoner cannot see whether
+    the pot has a lid when it extracts, so it assumes it does. Duplicate names are listed once.
+
+Allocation (:meth:`RulesReasoner.allocate`)
+    Each object's role comes from the words before its mention in the same clause: the preposition
+    that introduces it ("with"/"using": the instrument; "from"/"out of": the source; "into", "in",
+    "on", "onto", "to", "off"...: a place) and the nearest verb (classes: pour, fill, open, hold,
+    active tool verbs, transport, hand-over, use). The dominant right arm takes the tool or the
+    active role, the left arm holds, steadies or receives. Explicit "left/right hand/arm" and
+    "both hands" in the sentence win over everything.
+
+    One object, first rule that applies:
+    explicit arm; opening/closing (open, unscrew, uncap, twist..., or "take/remove/pull/lift the
+    cap/lid/cork") an object with a cap or lid (bottle, jar, can, box, a pot whose lid is not a
+    separate object) -> bimanual (one hand holds, one turns or lifts); a tool kind (fork, broom, drill...) -> right; the instrument ("with the Y")
+    -> right; a kind carried with two hands (tray, stool, chair, box, basket) unless it measures
+    under 0.15 m -> bimanual; a pot picked up, lifted, carried, moved or handed over -> bimanual;
+    a hold/steady/keep verb -> left; wide (longest horizontal > 0.25 m and shorter > 0.07 m) or
+    bulky (box volume > 6 litres), unless a one-hand kind (a pan by its handle, a kettle...) ->
+    bimanual; a place or the thing filled (receives) -> left; an active, pouring or hand-over verb,
+    or the source -> right; otherwise position: y > 0 (the robot's left) -> left, else right.
+
+    Several objects: a role score each: instrument or the object of "use" +3; source of pouring or
+    filling, or the thing poured +2 (the source of other verbs, "take the cup from the tray", -1);
+    a place -2; held -3; filled -2; the object of an active verb -1 when there is an instrument
+    (it is acted upon) else +1; the object of transport or hand-over +1; a lid/cover with a container
+    among the objects +2 and that container -1 (the left hand holds the pot, the right lifts the lid);
+    a tool kind +0.5. The highest score -> right, the lowest -> left (others by position); a tie ->
+    the one further to the robot's right (smaller y) -> right.
+
+Cells (:meth:`RulesReasoner.select_cells`)
+    From the cell geometry only, by the object's kind (from its name) and each hand's role. Only
+    cells with points; "solid" cells (>= 10 % of the fullest cell's points) are preferred. H is the
+    object's height (the highest cell top).
+
+    - **top part** (cap, lid knob, a jar's lid): the highest top near the axis: max ``top/H - 0.5
+      radial/r_max``. A lid/cover alone always uses it (the knob).
+    - **body** (a bottle or jar held, poured from or opened): mid-height (cell mid-height near 0.4 H),
+      populated and wide, never a cell that is only the top (neck, cap).
+    - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a cell with
+      >= 25 % of the fullest cell's points, radial >= max(0.6 r_max, 1.15 x the median radial: beyond
+      the body's silhouette) and thickness <= 0.6 x the 75th percentile; on a two-handled object
+      only one on the hand's side (left hand: larger y). Falls back to the body (cup) or to the
+      hand's side. A single hand on a pot never takes a cell that is only its top (reaching the top
+      20 % of the height, not the lower 35 %): with a lid on, that is the lid.
+    - **tool handle end** (fork, spoon, knife, spatula, broom/brush, hammer, screwdriver lying on
+      the table): the long axis from the cell centres; the two end thirds are compared: the working
+      end is the wider one (for a screwdriver the thinner one: its handle is the thick end) and, for
+      cutlery and screwdrivers, the flatter (lower) one, for brushes and hammers the taller one or
+      the one on the table (a broom's handle is raised). The handle end is the other one; in it the
+      fullest cell, furthest from the working end.
+    - **drill grip**: the pistol grip below the body: cells whose mid-height is near 0.42 H, thin,
+      not only body (bottom above 0.55 H) and not only battery (top under 0.3 H).
+    - **wall** (bowl, basket, plate held by one hand): a high cell near the rim on the hand's side.
+    - **carrying with both hands** (pot, tray, stool, box, any bimanual object not being opened):
+      the lateral extremes along base y, each hand on its own side: among cells with >= 25 % of the
+      fullest cell's points (for a stool or chair only those at the seat's height, top >= 0.75 H),
+      the left hand the largest ``(y - y_c) / half_span + 0.1 handle + 0.3 n / n_max``, the right hand
+      the same with -y: a thin protrusion (handle) or a fuller cell wins a near tie (a round body's
+      silhouette strip looks thin too).
+    - **opening with both hands**: the right hand on the top part, the left hand on the body (a pot:
+      its handle on the +y side, else the body's side, below the lid).
+    - otherwise: the most populated cell nearest the axis (max ``n/n_max - radial/r_max``).
+
+    ``variant="paper"`` changes bimanual answers only: the two solid cells most separated along
+    the object's longest horizontal direction (from the cell centres), the left hand on the one
+    with the larger y: balanced, and wrong for opening (it gives two body cells, no cap).
+    ``feedback`` naming cells ("cell 5", "cells 3 and 4") excludes them from the next choice when
+    other candidates remain.
+
+Grounding (:meth:`RulesReasoner.ground`)
+    A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
+    partial views) gives a cost per (name, mark): the sum of the log-ratio distances outside the
+    ranges, +0.5 for a non-lid whose bottom is raised above the lowest mark's (it sits on something),
+    +0.3 for a lid on the table. :func:`scipy.optimize.linear_sum_assignment` assigns names to
+    distinct marks at the least total cost. A lid/cover whose container is also named takes a free
+    mark only if one fits it better than sharing (cost 0.7): a lid touching its pot is one proposal.
+    With fewer marks than names the names left over share their best mark. Names of unknown kind
+    cost 0 everywhere and take what the others leave.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import re
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from dualgrasp.reasoning.base import (
+    AllocationRequest,
+    CellRequest,
+    GroundingRequest,
+    ObjectSummary,
+    ReasonerError,
+    Transcript,
+)
+from dualgrasp.reasoning.schemas import (
+    AllocationAnswer,
+    CellAnswer,
+    GroundingAnswer,
+    ObjectArm,
+    ObjectMark,
+    ObjectsAnswer,
+)
+from dualgrasp.reasoning.validate import check_allocation, check_cells, check_grounding
+
+__all__ = ["RulesReasoner", "Kind", "KINDS", "kind_of"]
+
+logger = logging.getLogger(__name__)
+
+Range = tuple[float, float]
+
+
+# ----------------------------------------------------------------------------------------------
+# Vocabulary
+
+
+@dataclass(frozen=True)
+class Kind:
+    """What the rules know about one kind of object.
+
+    Attributes:
+        name: The kind ("bottle").
+        synonyms: Nouns and noun phrases that name it, singular, lowercase.
+        prior: Plausible (longest horizontal, shorter horizontal, height) ranges, metres.
+        tool: Used by the dominant hand (alone: the right arm).
+        handle_end: For a tool lying on the table: its handle is the ``"thin"`` or ``"thick"`` end.
+        flat_head: The working end of the lying tool is flat (lower than the handle).
+        grip: A pistol grip under a body (drill).
+        two_hands: Carried with two hands (tray, stool, box, basket).
+        transport_two_hands: Two hands to pick it up or carry it, one may hold it still (pot).
+        openable: Has a cap or lid on top; opening it takes one hand to hold and one to turn or lift.
+        cover: A lid or cover (goes on a container).
+        container: Can take a cover.
+        handles: 1: one side handle (cup, kettle, pan); 2: one at each end (pot, tray).
+        one_hand: One hand suffices even when it is long or wide.
+        seat: Carried by the edges of its top (stool, chair).
+        wall: Held by its wall or rim (bowl, basket, plate).
+    """
+
+    name: str
+    synonyms: tuple[str, ...]
+    prior: tuple[Range, Range, Range]
+    tool: bool = False
+    handle_end: str | None = None
+    flat_head: bool = False
+    grip: bool = False
+    two_hands: bool = False
+    transport_two_hands: bool = False
+    openable: bool = False
+    cover: bool = False
+    container: bool = False
+    handles: int = 0
+    one_hand: bool = False
+    seat: bool = False
+    wall: bool = False
+
+
+KINDS: tuple[Kind, ...] = (
+    Kind("bottle", ("bottle", "flask", "water bottle", "wine bottle", "plastic bottle", "thermos", "canteen"),
+         ((0.03, 0.12), (0.02, 0.12), (0.12, 0.40)), openable=True, container=True),
+    Kind("cup", ("cup", "mug", "glass", "teacup", "tea cup", "coffee cup", "coffee mug", "tumbler", "beaker"),
+         ((0.05, 0.16), (0.03, 0.12), (0.05, 0.16)), container=True, handles=1, one_hand=True),
+    Kind("pot", ("pot", "saucepan", "sauce pan", "casserole", "cooking pot", "stockpot", "stock pot"),
+         ((0.16, 0.50), (0.10, 0.36), (0.06, 0.24)), transport_two_hands=True, openable=True, container=True,
+         handles=2),
+    Kind("lid", ("lid", "cover", "pot lid"), ((0.10, 0.36), (0.08, 0.36), (0.004, 0.06)), cover=True),
+    Kind("bowl", ("bowl", "container", "dish", "mixing bowl", "salad bowl", "basin"),
+         ((0.10, 0.32), (0.07, 0.32), (0.03, 0.12)), container=True, wall=True),
+    Kind("fork", ("fork",), ((0.12, 0.26), (0.008, 0.05), (0.002, 0.035)),
+         tool=True, handle_end="thin", flat_head=True, one_hand=True),
+    Kind("spoon", ("spoon", "ladle", "teaspoon", "tablespoon", "wooden spoon"),
+         ((0.12, 0.35), (0.01, 0.08), (0.002, 0.05)), tool=True, handle_end="thin", flat_head=True, one_hand=True),
+    Kind("knife", ("knife", "kitchen knife", "bread knife"), ((0.15, 0.35), (0.01, 0.05), (0.002, 0.035)),
+         tool=True, handle_end="thin", flat_head=True, one_hand=True),
+    Kind("spatula", ("spatula", "turner", "whisk"), ((0.2, 0.40), (0.03, 0.10), (0.005, 0.05)),
+         tool=True, handle_end="thin", flat_head=True, one_hand=True),
+    Kind("broom", ("broom", "hand broom", "brush", "hand brush", "dust brush", "scrub brush", "scrubbing brush"),
+         ((0.16, 0.45), (0.03, 0.10), (0.02, 0.08)), tool=True, handle_end="thin", one_hand=True),
+    Kind("drill", ("drill", "power drill", "cordless drill", "electric drill", "drill driver", "impact driver",
+                   "electric screwdriver"),
+         ((0.12, 0.32), (0.03, 0.10), (0.12, 0.30)), tool=True, grip=True, one_hand=True),
+    Kind("screwdriver", ("screwdriver",), ((0.12, 0.30), (0.01, 0.05), (0.01, 0.05)),
+         tool=True, handle_end="thick", flat_head=True, one_hand=True),
+    Kind("hammer", ("hammer", "mallet"), ((0.2, 0.40), (0.02, 0.14), (0.02, 0.06)),
+         tool=True, handle_end="thin", one_hand=True),
+    Kind("pen", ("pen", "pencil", "marker"), ((0.10, 0.20), (0.005, 0.03), (0.005, 0.03)), tool=True, one_hand=True),
+    Kind("tray", ("tray", "platter", "serving tray", "baking tray", "baking sheet"),
+         ((0.30, 0.70), (0.18, 0.50), (0.01, 0.09)), two_hands=True, handles=2),
+    Kind("stool", ("stool", "chair", "step stool", "footstool"), ((0.22, 0.50), (0.18, 0.50), (0.15, 0.55)),
+         two_hands=True, seat=True),
+    Kind("box", ("box", "crate", "carton", "cardboard box", "toolbox", "tool box"),
+         ((0.10, 0.60), (0.08, 0.50), (0.05, 0.45)), two_hands=True, openable=True, container=True),
+    Kind("basket", ("basket",), ((0.20, 0.60), (0.15, 0.50), (0.10, 0.40)), two_hands=True, wall=True),
+    Kind("jar", ("jar", "pickle jar", "jam jar"), ((0.05, 0.15), (0.04, 0.15), (0.06, 0.22)),
+         openable=True, container=True),
+    Kind("can", ("can", "tin", "soda can"), ((0.04, 0.10), (0.03, 0.10), (0.06, 0.20)), openable=True),
+    Kind("kettle", ("kettle", "teapot", "jug", "pitcher"), ((0.14, 0.32), (0.10, 0.25), (0.12, 0.32)),
+         container=True, handles=1, one_hand=True),
+    Kind("pan", ("pan", "frying pan", "skillet", "wok"), ((0.25, 0.55), (0.15, 0.36), (0.02, 0.12)),
+         container=True, handles=1, one_hand=True),
+    Kind("plate", ("plate", "saucer"), ((0.12, 0.32), (0.12, 0.32), (0.01, 0.05)), one_hand=True, wall=True),
+    Kind("bag", ("bag", "handbag", "backpack"), ((0.15, 0.60), (0.05, 0.40), (0.10, 0.50)), one_hand=True),
+    Kind("book", ("book", "notebook"), ((0.12, 0.35), (0.08, 0.28), (0.01, 0.07)), one_hand=True),
+    Kind("sponge", ("sponge", "cloth", "rag", "towel"), ((0.06, 0.30), (0.04, 0.20), (0.005, 0.06)), one_hand=True),
+    Kind("cutting board", ("cutting board", "chopping board"), ((0.20, 0.50), (0.15, 0.40), (0.01, 0.05))),
+    Kind("phone", ("phone", "remote", "remote control"), ((0.10, 0.22), (0.04, 0.10), (0.005, 0.03)), one_hand=True),
+)
+
+_PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
+_VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
+_MAX_PHRASE = max(len(p) for p in _PHRASES)
+
+#: Never objects to grasp (used by the fallback extraction).
+_NON_GRASPABLE = {
+    "table", "person", "people", "human", "robot", "me", "you", "him", "her", "them", "it", "floor", "counter",
+    "countertop", "shelf", "water", "soup", "milk", "juice", "coffee", "tea", "wine", "liquid", "sauce", "oil",
+    "hand", "hands", "arm", "arms", "gripper", "left", "right", "side", "top", "bottom", "end", "middle", "edge",
+    "way", "hole", "nail", "screw", "sink", "room", "kitchen", "user", "operator",
+}
+#: Contents: listed only when nothing else is found.
+_CONTENTS = {"vegetable", "vegetables", "fruit", "fruits", "food", "rice", "sugar", "salt", "crumbs", "crumb",
+             "dust", "dirt", "cereal", "beans", "pasta", "carrot", "carrots", "pea", "peas", "ingredients"}
+#: Parts of an object, not objects.
+_PART_WORDS = {"cap", "handle", "knob", "neck", "spout", "grip", "trigger", "rim", "seat", "leg", "legs", "tine",
+               "tines", "bristle", "bristles", "blade", "body", "base", "wall", "tip", "head", "cork", "lip"}
+_DETERMINERS = {"the", "a", "an", "this", "that", "these", "those", "my", "your", "its", "our", "their", "his",
+                "her", "some", "each", "every", "both", "one"}
+
+_IRREGULAR_PLURALS = {"knives": "knife", "glasses": "glass", "dishes": "dish", "boxes": "box", "brushes": "brush",
+                      "lids": "lid", "mice": "mouse", "people": "person"}
+
+
+def _singular(word: str) -> str:
+    """The singular of ``word`` when the vocabulary knows it (else ``word`` unchanged)."""
+    if word in _VOCAB_WORDS:
+        return word
+    cands = []
+    if word in _IRREGULAR_PLURALS:
+        cands.append(_IRREGULAR_PLURALS[word])
+    if word.endswith("ves"):
+        cands += [word[:-3] + "fe", word[:-3] + "f"]
+    if word.endswith("ies"):
+        cands.append(word[:-3] + "y")
+    if word.endswith("es"):
+        cands.append(word[:-2])
+    if word.endswith("s") and not word.endswith("ss"):
+        cands.append(word[:-1])
+    for c in cands:
+        if c in _VOCAB_WORDS:
+            return c
+    return word
+
+
+def _plain_singular(word: str) -> str:
+    """A best-effort singular for words outside the vocabulary (fallback extraction)."""
+    if word in _IRREGULAR_PLURALS:
+        return _IRREGULAR_PLURALS[word]
+    if len(word) > 4 and word.endswith("ies"):
+        return word[:-3] + "y"
+    if len(word) > 4 and word.endswith(("sses", "shes", "ches", "xes")):
+        return word[:-2]
+    if len(word) > 3 and word.endswith("s") and not word.endswith(("ss", "us", "is")):
+        return word[:-1]
+    return word
+
+
+_TOKEN = re.compile(r"[a-z]+|[,;.!?:]")
+
+
+def _tokens(text: str) -> list[str]:
+    text = text.lower().replace("\u2019", "'")
+    text = re.sub(r"'s\b", "", text)
+    return _TOKEN.findall(text)
+
+
+def _kind(name: str) -> Kind | None:
+    words = [w for w in _tokens(name) if w.isalpha()]
+    if not words:
+        return None
+    words[-1] = _singular(words[-1])
+    for start in range(len(words)):  # the longest known tail: "red water bottle" -> "water bottle"
+        k = _PHRASES.get(tuple(words[start:]))
+        if k is not None:
+            return k
+    for w in reversed(words):  # any known word ("bottle of water")
+        k = _PHRASES.get((_singular(w),))
+        if k is not None:
+            return k
+    return None
+
+
+def kind_of(name: str) -> str | None:
+    """The kind (:data:`KINDS`) an object name refers to: ``"water bottle"`` -> ``"bottle"``; None if unknown."""
+    k = _kind(name)
+    return None if k is None else k.name
+
+
+# ----------------------------------------------------------------------------------------------
+# Role words
+
+_VERB_CLASSES: dict[str, set[str]] = {
+    "pour": {"pour", "empty", "tip", "decant", "drain", "dispense"},
+    "fill": {"fill", "refill"},
+    "open": {"open", "unscrew", "uncap", "uncork", "uncover", "unlid", "twist", "screw", "close", "recap", "seal",
+             "tighten", "loosen", "cover"},
+    "hold": {"hold", "steady", "keep", "stabilise", "stabilize", "support", "secure", "brace", "immobilise",
+             "immobilize"},
+    "active": {"stir", "sweep", "drill", "cut", "slice", "chop", "write", "draw", "hammer", "scoop", "wipe", "brush",
+               "scrub", "mix", "whisk", "spread", "ladle", "serve", "shake", "spray", "clean", "dust", "mash",
+               "flip", "beat", "paint", "poke", "saw", "knock", "stab"},
+    "transport": {"pick", "lift", "carry", "move", "raise", "bring", "take", "grab", "grasp", "get", "fetch", "put",
+                  "place", "set", "transfer", "push", "pull", "slide", "remove", "lower", "drop", "collect",
+                  "hoist", "return"},
+    "handover": {"hand", "give", "pass", "deliver", "offer", "present"},
+    "use": {"use", "employ", "wield"},
+}
+_VERB_OF = {v: c for c, vs in _VERB_CLASSES.items() for v in vs}
+_IRREGULAR_VERBS = {"held": "hold", "kept": "keep", "took": "take", "taken": "take", "brought": "bring",
+                    "gave": "give", "given": "give", "swept": "sweep", "got": "get", "wrote": "write",
+                    "written": "write", "drawn": "draw", "shook": "shake", "beaten": "beat"}
+_BOUNDARY = {",", ";", ".", "!", "?", ":", "while", "whilst", "then", "before", "after", "so", "as", "until",
+             "once", "when"}
+_INSTRUMENT_PREPS = {"with", "using"}
+_PLACE_PREPS = {"into", "in", "onto", "on", "inside", "to", "toward", "towards", "over", "at", "beside", "next",
+                "near", "under", "above", "below", "off", "onto", "behind", "across"}
+#: After these a noun that is also a verb is read as the verb ("..., then brush the table").
+_CLAUSE_START = {",", ";", ".", "!", "?", ":", "then", "please", "now", "first", "next", "also", "and", "to",
+                 "you", "robot", "while"}
+_OBJECT_FOLLOWERS = _DETERMINERS | {"it", "them", "up", "off", "over", "down", "out", "away", "me", "him", "her",
+                                     "all", "round", "around"}
+_OPENING_PARTS = {"cap", "lid", "cork", "top", "cover", "stopper"}
+_REMOVING = {"take", "remove", "pull", "lift", "twist", "get", "taking", "removing", "pulling", "lifting"}
+
+
+def _verb_class(word: str) -> str | None:
+    if word in _VERB_OF:
+        return _VERB_OF[word]
+    if word in _IRREGULAR_VERBS:
+        return _VERB_OF.get(_IRREGULAR_VERBS[word])
+    cands = []
+    if word.endswith("ing") and len(word) > 5:
+        stem = word[:-3]
+        cands += [stem, stem + "e", stem[:-1] if len(stem) > 2 and stem[-1] == stem[-2] else stem]
+    if word.endswith("ed") and len(word) > 4:
+        stem = word[:-2]
+        cands += [stem, word[:-1], stem[:-1] if len(stem) > 2 and stem[-1] == stem[-2] else stem]
+    if word.endswith("es") and len(word) > 4:
+        cands.append(word[:-2])
+    if word.endswith("s") and len(word) > 3:
+        cands.append(word[:-1])
+    for c in cands:
+        if c in _VERB_OF:
+            return _VERB_OF[c]
+    return None
+
+
+@dataclass(frozen=True)
+class _Mention:
+    start: int
+    end: int  # token span [start, end)
+    name: str
+    kind: Kind | None
+
+
+def _is_verb_slot(tokens: list[str], i: int) -> bool:
+    """Whether the noun-or-verb word at ``i`` is used as a verb ("Brush the table", "Can you...")."""
+    w = tokens[i]
+    prev = tokens[i - 1] if i > 0 else None
+    nxt = tokens[i + 1] if i + 1 < len(tokens) else None
+    if w == "can" and nxt in ("you", "i", "we", "it", "the"):
+        return prev is None or prev in _CLAUSE_START
+    if _verb_class(w) is None:
+        return False
+    if prev is None or prev in (_CLAUSE_START - {"and", "to"}):
+        return True
+    if prev in ("and", "to"):
+        return nxt is None or nxt in _OBJECT_FOLLOWERS
+    return False
+
+
+def _find_mentions(tokens: list[str]) -> list[_Mention]:
+    out: list[_Mention] = []
+    i = 0
+    while i < len(tokens):
+        hit = None
+        for n in range(min(_MAX_PHRASE, len(tokens) - i), 0, -1):
+            words = tokens[i:i + n]
+            if not all(w.isalpha() for w in words):
+                continue
+            key = tuple(words[:-1]) + (_singular(words[-1]),)
+            kind = _PHRASES.get(key)
+            if kind is not None:
+                hit = (n, key, kind)
+                break
+        if hit is not None and not (hit[0] == 1 and _is_verb_slot(tokens, i)):
+            n, key, kind = hit
+            out.append(_Mention(i, i + n, " ".join(key), kind))
+            i += n
+            continue
+        i += 1
+    return out
+
+
+@dataclass(frozen=True)
+class _Context:
+    relation: str | None  # instrument | source | place | None
+    verb_class: str | None
+    verb: str | None
+
+
+def _context(tokens: list[str], mentions: list[_Mention], m: _Mention) -> _Context:
+    """The preposition introducing mention ``m`` and the nearest verb before it, in its clause."""
+    at = {k: mm for mm in mentions for k in range(mm.start, mm.end)}
+    relation = None
+    j = m.start - 1
+    while j >= 0:
+        t = tokens[j]
+        if t in _BOUNDARY:
+            break
+        if j in at:  # another object: skip it ("pour from the bottle into the cup")
+            j = at[j].start - 1
+            continue
+        if relation is None:
+            if t in _INSTRUMENT_PREPS:
+                relation = "instrument"
+            elif t == "from" or (t == "of" and j > 0 and tokens[j - 1] == "out"):
+                relation = "source"
+            elif t in _PLACE_PREPS:
+                relation = "place"
+        vc = _verb_class(t)
+        if vc is not None:
+            return _Context(relation, vc, t)
+        j -= 1
+    return _Context(relation, None, None)
+
+
+def _explicit_arms(tokens: list[str], mentions: list[_Mention]) -> dict[int, str]:
+    """Explicit hands in the sentence: {mention index: left | right | bimanual | one}."""
+    found: list[tuple[int, str]] = []
+    hands = {"hand", "hands", "arm", "arms", "gripper", "grippers"}
+    for i, t in enumerate(tokens):
+        nxt = tokens[i + 1] if i + 1 < len(tokens) else None
+        if t in ("left", "right") and nxt in hands:
+            found.append((i, t))
+        elif t in ("both", "two") and nxt in hands:
+            found.append((i, "bimanual"))
+        elif t in ("bimanually", "bimanual"):
+            found.append((i, "bimanual"))
+        elif t in ("one", "single") and nxt in ("hand", "arm", "gripper"):
+            found.append((i, "one"))
+    out: dict[int, str] = {}
+    for pos, arm in found:
+        before = [k for k, m in enumerate(mentions) if m.end <= pos and not any(
+            tokens[q] in _BOUNDARY for q in range(m.end, pos))]
+        after = [k for k, m in enumerate(mentions) if m.start > pos and not any(
+            tokens[q] in _BOUNDARY for q in range(pos, m.start))]
+        if before:
+            out.setdefault(before[-1], arm)
+        elif after:
+            out.setdefault(after[0], arm)
+    return out
+
+
+def _match_mention(name: str, mentions: list[_Mention]) -> int | None:
+    """Which mention an object name refers to: same phrase, same head noun, or same kind."""
+    name = " ".join(_singular(w) if k == len(name.split()) - 1 else w for k, w in enumerate(name.lower().split()))
+    for k, m in enumerate(mentions):
+        if m.name == name:
+            return k
+    head = name.split()[-1] if name.split() else name
+    for k, m in enumerate(mentions):
+        if m.name.split()[-1] == head:
+            return k
+    kind = _kind(name)
+    if kind is not None:
+        for k, m in enumerate(mentions):
+            if m.kind is kind:
+                return k
+    return None
+
+
+@dataclass(frozen=True)
+class _Parsed:
+    tokens: list[str]
+    mentions: list[_Mention]
+    explicit: dict[int, str]
+
+    @property
+    def verb_classes(self) -> set[str]:
+        return {c for t in self.tokens if (c := _verb_class(t)) is not None}
+
+
+def _parse(task: str) -> _Parsed:
+    tokens = _tokens(task)
+    mentions = _find_mentions(tokens)
+    return _Parsed(tokens, mentions, _explicit_arms(tokens, mentions))
+
+
+def _opening(parsed: _Parsed, kind: Kind | None) -> bool:
+    """The task opens or closes an object of this kind (needs one hand to hold it, one to turn/lift)."""
+    if kind is None or not kind.openable:
+        return False
+    if "open" in parsed.verb_classes:
+        return True
+    # "take the cap off the bottle", "remove the lid of the jar" (not "pick it up by its cap")
+    toks = parsed.tokens
+    return any(t in _REMOVING and any(w in _OPENING_PARTS for w in toks[i + 1:i + 4]) for i, t in enumerate(toks))
+
+
+# ----------------------------------------------------------------------------------------------
+# Cell geometry
+
+
+class _Cells:
+    """The populated cells of one request as arrays, with the object-level references."""
+
+    def __init__(self, req: CellRequest):
+        self.req = req
+        pop = [i for i, c in enumerate(req.cells)
+               if c.num_points > 0 and np.all(np.isfinite(np.asarray(c.center, dtype=float)))]
+        self.index = np.array(pop, dtype=int)
+        cells = [req.cells[i] for i in pop]
+        self.labels = [c.label for c in cells]
+        self.n = np.array([c.num_points for c in cells], dtype=float)
+        self.c = np.array([np.asarray(c.center, dtype=float) for c in cells]).reshape(-1, 3)
+        f = lambda v: float(v) if np.isfinite(v) else 0.0  # noqa: E731
+        self.top = np.array([f(c.top_height) for c in cells])
+        self.bottom = np.array([f(c.bottom_height) for c in cells])
+        self.radial = np.array([f(c.radial) for c in cells])
+        self.thick = np.array([f(c.thickness) for c in cells])
+        self.count = len(cells)
+        if not self.count:
+            return
+        self.nmax = float(self.n.max())
+        self.solid = self.n >= 0.1 * self.nmax
+        self.H = max(float(self.top.max()), 1e-3)
+        self.rmax = max(float(self.radial[self.solid].max()), 1e-3)
+        self.tref = max(float(np.percentile(self.thick[self.solid], 75)), 1e-3)
+        self.tmax = max(float(self.thick[self.solid].max()), 1e-3)
+        self.yc = float(np.asarray(req.obj.center, dtype=float)[1])
+        y = self.c[:, 1]
+        self.yspan = max(float(y.max() - y.min()) / 2, 1e-3)
+        self.mid = (self.top + self.bottom) / 2 / self.H
+
+    def protrusions(self) -> np.ndarray:
+        """Thin protrusions (handles): well populated, thin, and further from the axis than the body's
+        cells (a cell with few points, or a silhouette strip of a round body, is thin too)."""
+        body_radius = float(np.median(self.radial[self.solid]))
+        far = self.radial >= max(0.6 * self.rmax, 1.15 * body_radius)  # beyond the body's silhouette
+        return (self.n >= 0.25 * self.nmax) & far & (self.thick <= 0.6 * self.tref)
+
+
+@dataclass
+class _Choice:
+    score: np.ndarray  # per populated cell, higher is better
+    allowed: np.ndarray  # bool per populated cell
+    rule: str
+
+
+def _pick(cs: _Cells, choice: _Choice, exclude: set[str]) -> int:
+    """Index (into the populated cells) of the best allowed cell; relaxes the filters when needed."""
+    order = np.lexsort((np.arange(cs.count), -cs.n, -choice.score))  # best score, then fuller, then label order
+    not_excl = np.array([lab not in exclude for lab in cs.labels])
+    for mask in (choice.allowed & not_excl, cs.solid & not_excl, not_excl, choice.allowed, np.ones(cs.count, bool)):
+        for k in order:
+            if mask[k]:
+                return int(k)
+    raise ReasonerError("no cell covers the object")  # pragma: no cover - count > 0 is checked first
+
+
+def _rule_top(cs: _Cells) -> _Choice:
+    score = cs.top / cs.H - 0.5 * cs.radial / cs.rmax + 0.05 * cs.n / cs.nmax
+    return _Choice(score, cs.n >= 0.05 * cs.nmax, "top part (cap/knob): highest cell top near the axis")
+
+
+def _rule_body(cs: _Cells, sign: float = 0.0) -> _Choice:
+    top_only = (cs.top / cs.H > 0.9) & (cs.bottom / cs.H > 0.5)
+    score = (cs.n / cs.nmax + 0.5 * cs.thick / cs.tmax - 2.0 * np.abs(cs.mid - 0.4) - 1.0 * top_only
+             + 0.1 * sign * (cs.c[:, 1] - cs.yc) / cs.yspan)
+    return _Choice(score, cs.solid & ~top_only, "body: populated, wide cell at mid-height, not the neck or cap")
+
+
+def _rule_centre(cs: _Cells) -> _Choice:
+    score = cs.n / cs.nmax - cs.radial / cs.rmax
+    return _Choice(score, cs.solid, "most populated cell nearest the object's axis")
+
+
+def _rule_side(cs: _Cells, sign: float, high_only: bool = False) -> _Choice:
+    """The populated cell furthest to the hand's side (sign +1: +y, the left hand)."""
+    side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
+    allowed = cs.solid.copy()
+    if high_only:
+        allowed &= cs.top >= 0.75 * cs.H
+    score = side + 0.1 * cs.n / cs.nmax
+    where = "left (+y)" if sign > 0 else "right (-y)"
+    return _Choice(score, allowed, f"the {where} extreme of the object" + (" at its top (seat)" if high_only else ""))
+
+
+def _under_lid(cs: _Cells) -> np.ndarray:
+    """Cells that are not only the top of the object (a lid on a pot, its rim): those reaching the
+    top 20 % of the height and not the lower 35 %, unless a thin protrusion."""
+    top_only = (cs.top >= 0.8 * cs.H) & (cs.bottom > 0.35 * cs.H)
+    return ~top_only | cs.protrusions()
+
+
+def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False) -> _Choice:
+    """A thin protrusion (handle), on the hand's side; else ``fallback`` (body | side). With
+    ``under_lid`` never a cell that is only the object's top (holding a pot whose lid comes off)."""
+    keep = _under_lid(cs) if under_lid else np.ones(cs.count, bool)
+    prot = cs.protrusions() & keep
+    side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
+    if sign:
+        prot &= side > 0  # a two-handled object: only the handle on the hand's own side
+    if prot.any():
+        score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
+        return _Choice(score, prot, "handle: a thin protrusion far from the axis" +
+                       (" on the hand's side" if sign else ""))
+    if fallback == "body":
+        ch = _rule_body(cs, sign)
+        return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
+    ch = _rule_side(cs, sign or 1.0)
+    return _Choice(ch.score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""))
+
+
+def _rule_wall(cs: _Cells, sign: float) -> _Choice:
+    side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
+    score = side + 0.5 * cs.radial / cs.rmax + 0.2 * cs.n / cs.nmax
+    return _Choice(score, cs.solid & (cs.top >= 0.6 * cs.H), "wall/rim on the hand's side")
+
+
+def _rule_drill(cs: _Cells) -> _Choice:
+    body_only = cs.bottom / cs.H > 0.55
+    battery_only = cs.top / cs.H < 0.3
+    score = (-3.0 * np.abs(cs.mid - 0.42) - 0.5 * cs.thick / cs.tmax - 1.0 * body_only - 0.5 * battery_only
+             + 0.3 * cs.n / cs.nmax)
+    return _Choice(score, cs.solid & ~body_only, "drill grip: the thin vertical part under the body, above the battery")
+
+
+def _rule_tool_end(cs: _Cells, kind: Kind) -> _Choice:
+    """The handle end of a tool lying on the table (fork, broom...)."""
+    solid = cs.solid
+    if solid.sum() < 2:
+        ch = _rule_centre(cs)
+        return _Choice(ch.score, ch.allowed, "one cell on the tool: " + ch.rule)
+    xy = cs.c[:, :2]
+    w = cs.n * solid
+    mean = (xy * w[:, None]).sum(0) / w.sum()
+    d = xy - mean
+    cov = (d * w[:, None]).T @ d / w.sum()
+    evals, evecs = np.linalg.eigh(cov)
+    u = evecs[:, -1]
+    s = d @ u
+    smin, smax = float(s[solid].min()), float(s[solid].max())
+    L = smax - smin
+    if L < 0.03:
+        ch = _rule_centre(cs)
+        return _Choice(ch.score, ch.allowed, "tool ends not separable: " + ch.rule)
+    ends = [solid & (s <= smin + L / 3), solid & (s >= smax - L / 3)]
+
+    def feat(mask):
+        ww = cs.n[mask]
+        return (float((cs.thick[mask] * ww).sum() / ww.sum()), float(cs.top[mask].max()), float(cs.bottom[mask].min()))
+
+    (ta, topa, bota), (tb, topb, botb) = feat(ends[0]), feat(ends[1])
+    width = (ta - tb) / max(ta, tb, 1e-3)  # > 0: end A is wider
+    if kind.handle_end == "thick":
+        width = -width  # a screwdriver's handle is its thick end
+    if kind.flat_head:
+        height = (topb - topa) / cs.H  # > 0: end A is flatter
+    else:
+        height = (topa - topb) / cs.H + (botb - bota) / cs.H  # > 0: end A is taller or on the table
+    work = width + height  # > 0: the working end is A
+    handle, working_at = (1, smin) if work > 0 else (0, smax)
+    dist = np.abs(s - working_at) / L
+    score = cs.n / cs.nmax + 0.5 * dist
+    what = {"thin": "thinner", "thick": "thicker"}.get(kind.handle_end or "thin", "thinner")
+    return _Choice(score, ends[handle],
+                   f"tool handle end: the {what}{' and higher' if kind.flat_head else ''} end of the long axis, "
+                   f"away from the working end (end widths {ta:.3f}/{tb:.3f} m, tops {topa:.3f}/{topb:.3f} m)")
+
+
+def _paper_pair(cs: _Cells) -> tuple[int, int, str]:
+    """The two solid cells most separated along the longest horizontal direction (left: larger y)."""
+    cand = np.flatnonzero(cs.solid)
+    if len(cand) < 2:
+        cand = np.arange(cs.count)
+    xy = cs.c[cand, :2]
+    d = xy - xy.mean(0)
+    if len(cand) > 1 and np.linalg.norm(d) > 1e-9:
+        u = np.linalg.eigh(d.T @ d)[1][:, -1]
+    else:
+        u = np.array([0.0, 1.0])
+    s = d @ u
+    best, pair = -1.0, (int(cand[0]), int(cand[-1]))
+    for a in range(len(cand)):
+        for b in range(a + 1, len(cand)):
+            sep = abs(s[a] - s[b]) + 1e-6 * (cs.n[cand[a]] + cs.n[cand[b]]) / cs.nmax
+            if sep > best + 1e-12:
+                best, pair = sep, (int(cand[a]), int(cand[b]))
+    i, j = pair
+    left, right = (i, j) if cs.c[i, 1] >= cs.c[j, 1] else (j, i)
+    return left, right, f"paper: two cells on opposite sides for balance ({best:.3f} m apart along the long axis)"
+
+
+_FEEDBACK_CELLS = re.compile(r"cells?\s+((?:[\"']?\d+[\"']?(?:\s*,\s*|\s+and\s+|\s+or\s+|\s*)?)+)", re.I)
+
+
+def _excluded(req: CellRequest) -> set[str]:
+    if not req.feedback:
+        return set()
+    out: set[str] = set()
+    for m in _FEEDBACK_CELLS.finditer(req.feedback):
+        out |= set(re.findall(r"\d+", m.group(1)))
+    return out & set(req.labels)
+
+
+# ----------------------------------------------------------------------------------------------
+# The reasoner
+
+
+def _summary(o: ObjectSummary) -> dict:
+    return {"name": o.name, "proposal": int(o.proposal),
+            "center": [round(float(v), 4) for v in np.asarray(o.center, dtype=float)],
+            "extent": [round(float(v), 4) for v in np.asarray(o.extent, dtype=float)]}
+
+
+def _side_of(o: ObjectSummary) -> str:
+    y = float(np.asarray(o.center, dtype=float)[1])
+    return "left" if y > 0 else "right"
+
+
+class RulesReasoner:
+    """The offline rule-based reasoner (see the module docstring for every rule).
+
+    Attributes:
+        name: ``"rules"``.
+        transcript: Every exchange: ``step``, ``object``, ``request``, ``response`` (the rules that
+            fired), ``parsed`` (the answer), ``attempt``, ``seconds``, ``error``.
+    """
+
+    name = "rules"
+
+    def __init__(self) -> None:
+        self.transcript = Transcript()
+
+    # -- bookkeeping -------------------------------------------------------------------------
+
+    def _record(self, step: str, obj: str | None, request: dict, response: str, parsed, t0: float,
+                error: str | None = None) -> None:
+        self.transcript.add(step=step, object=obj, request=request, response=response,
+                            parsed=None if parsed is None else parsed.model_dump(), attempt=1,
+                            seconds=round(time.perf_counter() - t0, 6), error=error)
+
+    def _fail(self, step: str, obj: str | None, request: dict, problem: str, t0: float):
+        self._record(step, obj, request, "", None, t0, error=problem)
+        raise ReasonerError(f"rules reasoner, {step}: {problem}")
+
+    # -- extraction ----------------------------------------------------------------------------
+
+    def extract_objects(self, task: str) -> ObjectsAnswer:
+        t0 = time.perf_counter()
+        parsed = _parse(task)
+        names: list[str] = []
+        why: list[str] = []
+        for m in parsed.mentions:
+            if m.name not in names:
+                names.append(m.name)
+                why.append(f"{m.name!r} (a {m.kind.name})" if m.kind and m.kind.name != m.name else repr(m.name))
+        uncover = any(t in ("open", "uncover", "unlid", "opening") for t in parsed.tokens)
+        has_cover = any(m.kind is not None and m.kind.cover for m in parsed.mentions)
+        if uncover and not has_cover:
+            for m in parsed.mentions:
+                if m.kind is not None and m.kind.name == "pot" and "lid" not in names:
+                    names.insert(names.index(m.name) + 1, "lid")
+                    why.append("'lid' implied: opening a pot lifts its lid, a separate object")
+                    break
+        if not names:
+            names = self._fallback_nouns(parsed.tokens)
+            why = [f"{n!r} (not in the vocabulary: the noun after a determiner)" for n in names]
+        if not names:
+            self._fail("extract", None, {"task": task}, "no object noun found in the task", t0)
+        ans = ObjectsAnswer(objects=names)
+        self._record("extract", None, {"task": task}, "vocabulary nouns in order of mention: " + ", ".join(why),
+                     ans, t0)
+        return ans
+
+    @staticmethod
+    def _fallback_nouns(tokens: list[str]) -> list[str]:
+        stop = _BOUNDARY | _INSTRUMENT_PREPS | _PLACE_PREPS | _DETERMINERS | {"and", "or", "from", "of", "for", "by"}
+        heads: list[str] = []
+        for i, t in enumerate(tokens):
+            if t not in _DETERMINERS:
+                continue
+            j = i + 1
+            phrase = []
+            while j < len(tokens) and tokens[j].isalpha() and tokens[j] not in stop and _verb_class(tokens[j]) is None:
+                phrase.append(tokens[j])
+                j += 1
+            if phrase:
+                heads.append(_plain_singular(phrase[-1]))
+        good = [h for h in heads if h not in _NON_GRASPABLE and h not in _CONTENTS and h not in _PART_WORDS]
+        if not good:
+            good = [h for h in heads if h not in _NON_GRASPABLE and h not in _PART_WORDS]
+        out: list[str] = []
+        for h in good:
+            if h not in out:
+                out.append(h)
+        return out
+
+    # -- allocation ----------------------------------------------------------------------------
+
+    def allocate(self, request: AllocationRequest) -> AllocationAnswer:
+        t0 = time.perf_counter()
+        req_info = {"task": request.task, "objects": [_summary(o) for o in request.objects]}
+        if not request.objects:
+            self._fail("allocate", None, req_info, "no objects to allocate", t0)
+        parsed = _parse(request.task)
+        objs = list(request.objects)
+        kinds = [_kind(o.name) for o in objs]
+        ments = [_match_mention(o.name, parsed.mentions) for o in objs]
+        ctxs = [(_context(parsed.tokens, parsed.mentions, parsed.mentions[k]) if k is not None
+                 else _Context(None, None, None)) for k in ments]
+        explicit = [parsed.explicit.get(k) if k is not None else None for k in ments]
+        if len(objs) == 1 and explicit[0] is None and parsed.explicit:
+            explicit[0] = next(iter(parsed.explicit.values()))  # a single object: the hands are for it
+        if len(objs) == 1:
+            arm, why = self._allocate_one(objs[0], kinds[0], ctxs[0], explicit[0], parsed)
+            arms, whys = [arm], [why]
+        else:
+            arms, whys = self._allocate_many(objs, kinds, ctxs, explicit)
+        ans = AllocationAnswer(objects=[ObjectArm(name=o.name, arm=a) for o, a in zip(objs, arms)])
+        problem = check_allocation(request, ans)
+        if problem:
+            self._fail("allocate", None, req_info, problem, t0)
+        self._record("allocate", None, req_info, "; ".join(f"{o.name} -> {a}: {w}" for o, a, w in zip(objs, arms, whys)),
+                     ans, t0)
+        return ans
+
+    @staticmethod
+    def _allocate_one(o: ObjectSummary, kind: Kind | None, ctx: _Context, explicit: str | None,
+                      parsed: _Parsed) -> tuple[str, str]:
+        ext = np.asarray(o.extent, dtype=float)
+        longest, shorter = float(ext[0]), float(ext[1])
+        small = longest < 0.15
+        one_hand_said = explicit == "one"
+        what = o.name if kind is None or kind.name == o.name else f"{o.name} (a {kind.name})"
+        if explicit in ("left", "right", "bimanual"):
+            return explicit, f"the sentence says which hand(s): {explicit}"
+        if _opening(parsed, kind):
+            return "bimanual", f"opening a {what} takes two hands: one holds it, the other turns or lifts the top"
+        if kind is not None and kind.tool:
+            return "right", f"a {what} is a tool: the dominant right hand"
+        if ctx.relation == "instrument" or ctx.verb_class == "use" and ctx.relation is None:
+            return "right", "the instrument of the task: the dominant right hand"
+        if kind is not None and kind.two_hands and not small and not one_hand_said:
+            return "bimanual", f"a {what} is carried with two hands"
+        if (kind is not None and kind.transport_two_hands and ctx.verb_class in ("transport", "handover")
+                and not one_hand_said):
+            return "bimanual", f"picking up or carrying a {what} takes both hands (heavy, a handle on each side)"
+        if ctx.verb_class == "hold":
+            return "left", f"held still ({ctx.verb!r}): the left arm stabilises"
+        wide = longest > 0.25 and shorter > 0.07
+        bulky = float(np.prod(ext)) > 0.006
+        if (wide or bulky) and not (kind is not None and kind.one_hand) and not one_hand_said:
+            return "bimanual", (f"{'wide' if wide else 'bulky'} ({100 * longest:.0f} x {100 * shorter:.0f} x "
+                                f"{100 * ext[2]:.0f} cm): both hands")
+        if ctx.relation == "place" or ctx.verb_class == "fill":
+            return "left", "it receives (a place or the thing filled): the left arm holds it"
+        if ctx.verb_class in ("pour", "active", "handover") or ctx.relation == "source":
+            return "right", f"the active role ({ctx.verb or ctx.relation!r}): the dominant right hand"
+        y = float(np.asarray(o.center, dtype=float)[1])
+        side = _side_of(o)
+        return side, f"no role words: the arm on its side (y = {y:+.2f} m)"
+
+    @staticmethod
+    def _allocate_many(objs, kinds, ctxs, explicit) -> tuple[list[str], list[str]]:
+        n = len(objs)
+        has_instrument = any(c.relation == "instrument" or (c.verb_class == "use" and c.relation is None)
+                             for c in ctxs)
+        has_cover = [k is not None and k.cover for k in kinds]
+        has_container = [k is not None and k.container for k in kinds]
+        scores, whys = [], []
+        for i in range(n):
+            c, k = ctxs[i], kinds[i]
+            s, why = 0.0, []
+            if c.relation == "instrument" or (c.verb_class == "use" and c.relation is None):
+                s, why = 3.0, ["the instrument (+3)"]
+            elif c.relation == "source":
+                if c.verb_class in ("pour", "fill"):
+                    s, why = 2.0, ["poured from (+2)"]
+                else:
+                    s, why = -1.0, ["taken from (-1)"]
+            elif c.relation == "place":
+                s, why = -2.0, ["a place, receives (-2)"]
+            elif c.verb_class == "hold":
+                s, why = -3.0, [f"held ({c.verb!r}, -3)"]
+            elif c.verb_class == "pour":
+                s, why = 2.0, ["poured (+2)"]
+            elif c.verb_class == "fill":
+                s, why = -2.0, ["filled (-2)"]
+            elif c.verb_class == "active":
+                s, why = (-1.0, [f"acted upon ({c.verb!r} with an instrument, -1)"]) if has_instrument else \
+                    (1.0, [f"active ({c.verb!r}, +1)"])
+            elif c.verb_class in ("transport", "handover"):
+                s, why = 1.0, [f"moved ({c.verb!r}, +1)"]
+            others = [j for j in range(n) if j != i]
+            if has_cover[i] and any(has_container[j] for j in others):
+                s += 2.0
+                why.append("a lid lifted off its container (+2)")
+            if has_container[i] and any(has_cover[j] for j in others):
+                s -= 1.0
+                why.append("a container held while its lid moves (-1)")
+            if k is not None and k.tool:
+                s += 0.5
+                why.append("a tool (+0.5)")
+            scores.append(s)
+            whys.append(", ".join(why) or "no role words (0)")
+        arms: list[str | None] = [None] * n
+        reasons = [""] * n
+        for i, e in enumerate(explicit):
+            if e in ("left", "right", "bimanual"):
+                arms[i], reasons[i] = e, f"the sentence says {e}"
+        rest = [i for i in range(n) if arms[i] is None]
+        used = {a for a in arms if a is not None}
+        if "bimanual" in used:
+            used |= {"left", "right"}
+        y = [float(np.asarray(o.center, dtype=float)[1]) for o in objs]
+        if len(rest) == 1 and len(used) == 1 and used <= {"left", "right"}:
+            i = rest[0]
+            arms[i] = "right" if "left" in used else "left"
+            reasons[i] = f"the other arm ({whys[i]})"
+        elif len(rest) >= 2 or (rest and not used):
+            # Highest role score -> right; ties: the tool, then the one further right (smaller y).
+            order = sorted(rest, key=lambda i: (-scores[i], -(kinds[i] is not None and kinds[i].tool), y[i]))
+            if len(order) >= 2:
+                a, b = order[0], order[-1]
+                if scores[a] == scores[b] and (kinds[a] is not None and kinds[a].tool) == (kinds[b] is not None
+                                                                                            and kinds[b].tool):
+                    reasons[a] = f"equal roles ({whys[a]}): the one further right (y = {y[a]:+.2f} m)"
+                    reasons[b] = f"equal roles ({whys[b]}): the one further left (y = {y[b]:+.2f} m)"
+                else:
+                    reasons[a], reasons[b] = f"the most active ({whys[a]})", f"the most passive ({whys[b]})"
+                arms[a], arms[b] = "right", "left"
+                for i in order[1:-1]:
+                    arms[i] = "left" if y[i] > 0 else "right"
+                    reasons[i] = f"between the roles: the arm on its side (y = {y[i]:+.2f} m)"
+            else:
+                i = order[0]
+                arms[i] = "left" if y[i] > 0 else "right"
+                reasons[i] = f"the arm on its side (y = {y[i]:+.2f} m)"
+        for i in range(n):  # anything still open (three or more explicit): by side
+            if arms[i] is None:
+                arms[i] = "left" if y[i] > 0 else "right"
+                reasons[i] = f"the arm on its side (y = {y[i]:+.2f} m)"
+        return [str(a) for a in arms], reasons
+
+    # -- cells ---------------------------------------------------------------------------------
+
+    def select_cells(self, requests: list[CellRequest]) -> list[CellAnswer]:
+        return [self._cells_one(r) for r in requests]
+
+    def _cells_one(self, req: CellRequest) -> CellAnswer:
+        t0 = time.perf_counter()
+        info = {"task": req.task, "object": _summary(req.obj), "arm": req.arm, "grid": [req.rows, req.cols],
+                "variant": req.variant, "feedback": req.feedback,
+                "cells": [{"label": c.label, "n": int(c.num_points)} for c in req.cells if c.num_points > 0]}
+        cs = _Cells(req)
+        if cs.count == 0:
+            self._fail("cells", req.obj.name, info, f"no cell covers the {req.obj.name}", t0)
+        if req.arm == "bimanual" and cs.count < 2:
+            self._fail("cells", req.obj.name, info, f"only one cell covers the {req.obj.name}: no room for two hands",
+                       t0)
+        exclude = _excluded(req)
+        kind = _kind(req.obj.name)
+        parsed = _parse(req.task)
+        if req.arm == "bimanual":
+            left, right, rule = self._bimanual(cs, kind, parsed, req.variant, exclude)
+        else:
+            sign = 1.0 if req.arm == "left" else -1.0
+            choice = self._single_rule(cs, kind, parsed, sign)
+            k = _pick(cs, choice, exclude)
+            left, right = (k, None) if req.arm == "left" else (None, k)
+            rule = f"{req.arm} hand: {choice.rule}"
+        if exclude:
+            rule += f" (excluding cells {', '.join(sorted(exclude, key=int))} after feedback)"
+        lab = lambda k: [] if k is None else [cs.labels[k]]  # noqa: E731
+        ans = CellAnswer(objects=[req.obj.name], num_hands_robot=2 if req.arm == "bimanual" else 1,
+                         cell_robot_right=lab(right), cell_robot_left=lab(left))
+        problem = check_cells(req, ans)
+        if problem:
+            self._fail("cells", req.obj.name, info, problem, t0)
+        self._record("cells", req.obj.name, info, rule, ans, t0)
+        return ans
+
+    @staticmethod
+    def _single_rule(cs: _Cells, kind: Kind | None, parsed: _Parsed, sign: float) -> _Choice:
+        if kind is None:
+            return _rule_centre(cs)
+        if kind.cover:
+            return _rule_top(cs)
+        if kind.grip:
+            return _rule_drill(cs)
+        if kind.handle_end:
+            return _rule_tool_end(cs, kind)
+        if kind.handles == 1:
+            return _rule_handle(cs, 0.0, "body")
+        if kind.handles == 2:
+            return _rule_handle(cs, sign, "side", under_lid=not kind.two_hands)
+        if kind.seat or kind.two_hands:
+            return _rule_side(cs, sign, high_only=kind.seat)
+        if kind.wall:
+            return _rule_wall(cs, sign)
+        if kind.openable:
+            return _rule_body(cs)
+        return _rule_centre(cs)
+
+    def _bimanual(self, cs: _Cells, kind: Kind | None, parsed: _Parsed, variant: str,
+                  exclude: set[str]) -> tuple[int, int, str]:
+        if variant == "paper":
+            return _paper_pair(cs)  # the paper's rule has one answer: feedback does not change it
+        if _opening(parsed, kind):
+            top = _rule_top(cs)
+            right = _pick(cs, top, exclude)
+            if kind is not None and kind.handles == 2:
+                hold = _rule_handle(cs, 1.0, "side", under_lid=True)
+            elif kind is not None and (kind.two_hands or kind.seat):
+                hold = _rule_side(cs, 1.0)
+            else:
+                hold = _rule_body(cs, 1.0)
+            left = _pick(cs, hold, exclude | {cs.labels[right]})
+            return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
+        # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
+        high = kind is not None and kind.seat
+        pool = (cs.n >= 0.25 * cs.nmax) & ((cs.top >= 0.75 * cs.H) if high else True)
+        if not pool.any():
+            pool = cs.solid.copy()
+        prot = cs.protrusions() & pool
+        y = cs.c[:, 1]
+        side = (y - cs.yc) / cs.yspan
+        bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax  # a fuller cell beats a thin silhouette strip
+        left = _pick(cs, _Choice(side + bonus, pool, ""), exclude)
+        right = _pick(cs, _Choice(-side + bonus, pool, ""), exclude | {cs.labels[left]})
+        what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"
+        return left, right, (f"carrying with both hands: each hand on its own side, among {what}: left hand "
+                             f"the largest y ({y[left]:+.3f} m{', a handle' if prot[left] else ''}), right hand the "
+                             f"smallest ({y[right]:+.3f} m{', a handle' if prot[right] else ''})")
+
+    # -- grounding -----------------------------------------------------------------------------
+
+    def ground(self, request: GroundingRequest) -> GroundingAnswer:
+        t0 = time.perf_counter()
+        marks = sorted(request.marks)
+        info = {"task": request.task, "names": list(request.names),
+                "marks": {str(m): _summary(request.marks[m]) for m in marks}}
+        names = list(request.names)
+        if not names:
+            self._fail("ground", None, info, "no names to ground", t0)
+        if not marks:
+            self._fail("ground", None, info, "no marks to choose from", t0)
+        kinds = [_kind(n) for n in names]
+        bottoms = {m: float(np.asarray(request.marks[m].center, dtype=float)[2]
+                            - np.asarray(request.marks[m].extent, dtype=float)[2] / 2) for m in marks}
+        floor = min(bottoms.values())
+        C = np.array([[self._fit_cost(kinds[i], request.marks[m], bottoms[m] - floor) for m in marks]
+                      for i in range(len(names))])
+        covers = [i for i, k in enumerate(kinds) if k is not None and k.cover
+                  and any(kk is not None and kk.container for j, kk in enumerate(kinds) if j != i)]
+        main = [i for i in range(len(names)) if i not in covers]
+        got: dict[int, int] = {}
+        why: dict[int, str] = {}
+        if main:
+            rows, cols = linear_sum_assignment(C[main])
+            for r, c in zip(rows, cols):
+                got[main[r]] = c
+                why[main[r]] = "optimal assignment"
+            for i in main:
+                if i not in got:
+                    got[i] = int(np.argmin(C[i]))
+                    why[i] = "fewer marks than names: shares its best mark"
+        share_cost = 0.7
+        for i in covers:
+            used = set(got.values())
+            free = [c for c in range(len(marks)) if c not in used]
+            containers = [got[j] for j in main if kinds[j] is not None and kinds[j].container]
+            own = min(free, key=lambda c: C[i, c]) if free else None
+            if own is not None and (C[i, own] < share_cost or not containers):
+                got[i], why[i] = own, "a lid-shaped mark of its own"
+            elif containers:
+                got[i], why[i] = containers[0], "touching its container: one proposal, shared"
+            else:
+                got[i], why[i] = int(np.argmin(C[i])), "shares its best mark"
+        ans = GroundingAnswer(objects=[ObjectMark(name=names[i], mark=int(marks[got[i]])) for i in range(len(names))])
+        problem = check_grounding(request, ans)
+        if problem:
+            self._fail("ground", None, info, problem, t0)
+        resp = "; ".join(
+            f"{names[i]} -> mark {marks[got[i]]} ({_fmt_cm(request.marks[marks[got[i]]].extent)}, "
+            f"{'prior of a ' + kinds[i].name if kinds[i] else 'unknown kind'}, cost {C[i, got[i]]:.2f}, {why[i]})"
+            for i in range(len(names)))
+        self._record("ground", None, info, "size priors + optimal assignment: " + resp, ans, t0)
+        return ans
+
+    @staticmethod
+    def _fit_cost(kind: Kind | None, s: ObjectSummary, raised: float) -> float:
+        if kind is None:
+            return 0.0
+        ext = np.asarray(s.extent, dtype=float)
+        cost = 0.0
+        for v, (lo, hi) in zip(ext, kind.prior):
+            v = max(float(v), 1e-3)
+            cost += max(0.0, math.log(lo / v), math.log(v / hi))
+        if kind.cover:
+            cost += 0.3 if raised < 0.02 else 0.0
+        elif raised > 0.05:
+            cost += 0.5
+        return cost
+
+
+def _fmt_cm(x) -> str:
+    return " x ".join(f"{100 * float(v):.0f}" for v in np.asarray(x, dtype=float)) + " cm"

@@ -1,0 +1,149 @@
+"""The planner end to end on simulated scenes of all nine tasks, and the plan CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from chat_server import answer, chat_server  # noqa: E402,F401  (the fixture)
+from cli_helpers import _restore_root_logger, assert_input_error, assert_nothing_written, run  # noqa: E402,F401
+from dualgrasp.io.plan_output import PLAN_SCHEMA, plan_document  # noqa: E402
+from dualgrasp.planning.choose import in_region  # noqa: E402
+from dualgrasp.planning.plan import PlanConfig, plan_task  # noqa: E402
+from dualgrasp.reasoning.rules import RulesReasoner  # noqa: E402
+from dualgrasp.sim.tasks import load_task, task_ids  # noqa: E402
+from dualgrasp.sim.world import save_simulated, simulate  # noqa: E402
+from test_sim_world import truth_parts  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def plans():
+    out = {}
+    for t in task_ids():
+        sc = simulate(t, 5)
+        out[t] = (sc, plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(),
+                                rng=np.random.default_rng(0)))
+    return out
+
+
+@pytest.mark.parametrize("task", list(task_ids()))
+def test_plans_every_task_with_the_right_arms(plans, task):
+    sc, plan = plans[task]
+    truth = load_task(task).strategy.objects
+    # The rules reasoner's names may differ from the task file's ("hand broom"): match by kind.
+    assert len(plan.allocation) == len(truth)
+    assert sorted(plan.allocation.values()) == sorted(t.arm for t in truth.values())
+    doc = plan_document(plan)
+    assert doc["schema"] == PLAN_SCHEMA
+    used = {h for h in ("left", "right") if plan.arms[h] is not None}
+    wanted = {h for t in truth.values() for h in (("left", "right") if t.arm == "bimanual" else (t.arm,))}
+    assert used <= wanted
+    # A hand left idle is always explained.
+    for hand in wanted - used:
+        assert any(hand in w for w in plan.warnings), plan.warnings
+    parts = truth_parts(sc.truth)
+    for hand in used:
+        arm = plan.arms[hand]
+        # The grasp lies on the object it claims, and inside its chosen cells.
+        obj = next(o for o in plan.objects if o.name == arm.object)
+        g = plan.candidates[[arm.grasp]]
+        assert g.object_ids[0] == obj.proposal
+        assert in_region(g, obj.grid.region(arm.cells), 0.01)[0]
+        shapes = [s for (name, _), ss in parts.items() for s in ss
+                  if any(o["name"] == name and o["target"] for o in sc.truth["objects"])]
+        assert min(s.sdf(arm.center[None])[0] for s in shapes) < 0.03
+        assert np.linalg.norm(arm.position - arm.pre_position) == pytest.approx(0.10)
+        assert abs(np.linalg.norm(arm.quat_xyzw) - 1) < 1e-9
+        assert g.approaches[0][2] <= 0.2  # never from below
+    if plan.mode == "coordinated":
+        assert plan.arms["left"].center[1] >= plan.arms["right"].center[1] - 0.01 or task == "open_bottle"
+        assert np.linalg.norm(plan.arms["left"].center - plan.arms["right"].center) > 0.10
+
+
+def test_almost_every_task_gets_all_its_hands(plans):
+    # Thin handles seen from one side still get few grasp candidates (docs/grasps.md); the
+    # benchmark measures the rate. Here: measured 8 of 9 tasks at seed 5 (open_pot's pot has none
+    # in the chosen cell).
+    complete = 0
+    for task, (_, plan) in plans.items():
+        wanted = {h for t in load_task(task).strategy.objects.values()
+                  for h in (("left", "right") if t.arm == "bimanual" else (t.arm,))}
+        complete += wanted == {h for h in ("left", "right") if plan.arms[h] is not None}
+    assert complete >= 8
+
+
+def test_baselines_run_and_differ(plans):
+    sc, ours = plans["pour"]
+    for method in ("geometry-only", "arm-only", "region-only", "part-seg"):
+        p = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
+                      config=PlanConfig(method=method))
+        assert p.method == method
+        assert any(p.arms[h] is not None for h in ("left", "right"))
+    geo = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
+                    config=PlanConfig(method="geometry-only"))
+    # Geometry-only gives each object the arm on its side, whatever the task says.
+    for name, arm in geo.allocation.items():
+        obj = next(o for o in geo.objects if o.name == name)
+        assert arm == ("left" if obj.center[1] > 0 else "right")
+
+
+def test_plan_cli_writes_plan_crops_and_transcript(tmp_path, capsys):
+    scene = save_simulated(simulate("open_bottle", 1), tmp_path / "scene")
+    out = tmp_path / "plan"
+    code, stdout, err = run(capsys, ["plan", scene, "--task", "Open the bottle", "--out", out])
+    assert code == 0, err
+    doc = json.loads((out / "plan.json").read_text())
+    assert doc["allocation"] == {"bottle": "bimanual"} and doc["mode"] == "coordinated"
+    for hand in ("left", "right"):
+        g = doc["arms"][hand]["grasp"]
+        assert len(g["position"]) == 3 and len(g["quat_xyzw"]) == 4 and 0 < g["width"] <= 0.08
+    assert sorted(p.name for p in (out / "crops").iterdir()) == ["bottle.chosen.png", "bottle.png"]
+    lines = (out / "transcript.jsonl").read_text().splitlines()
+    assert {json.loads(line)["step"] for line in lines} >= {"extract", "allocate", "cells"}
+    assert "left arm: grasps the bottle" in stdout
+
+
+def test_plan_cli_with_an_openai_compatible_server(tmp_path, capsys, chat_server, monkeypatch):
+    monkeypatch.setenv("DG_TEST_KEY", "sk-test-planning-1234")
+    scene = save_simulated(simulate("sweep", 2), tmp_path / "scene")
+
+    def handler(received):
+        text = received.text()
+        if '"arm"' in text and "Decide for each object" in text:
+            return answer({"objects": [{"name": "broom", "arm": "right"}]})
+        n = text.split("numbered 1 to ")[1].split(",")[0]
+        return answer({"objects": ["broom"], "num_hands_robot": 1, "cell_robot_right": [n], "cell_robot_left": []})
+
+    chat_server.handler = handler
+    out = tmp_path / "plan"
+    code, stdout, err = run(capsys, ["plan", scene, "--task", "Sweep the table with the hand broom",
+                                     "--objects", "broom", "--reasoner", "openai", "--model", "test-vlm",
+                                     "--base-url", chat_server.base_url, "--api-key-env", "DG_TEST_KEY", "--out", out])
+    assert code == 0, err
+    doc = json.loads((out / "plan.json").read_text())
+    assert doc["reasoner"] == "openai" and doc["allocation"] == {"broom": "right"}
+    assert doc["arms"]["right"] is not None and doc["arms"]["left"] is None
+    # Two round trips: allocation, then the cells; the crop went as an image.
+    assert len(chat_server.requests) == 2
+    assert chat_server.requests[1].image_urls()[0].startswith("data:image/png;base64,")
+    for path in out.rglob("*"):
+        if path.is_file():
+            assert b"sk-test-planning-1234" not in path.read_bytes(), path
+
+
+def test_plan_cli_bad_input(tmp_path, capsys):
+    scene = save_simulated(simulate("drill", 0), tmp_path / "scene")
+    out = tmp_path / "plan"
+    for argv, names in (
+        (["--method", "magic"], ["--method", "magic"]),
+        (["--reasoner", "openai"], ["--model"]),
+        (["--reasoner", "replay"], ["--transcript"]),
+        (["--prompt-variant", "poetry"], ["--prompt-variant"]),
+    ):
+        code, stdout, err = run(capsys, ["plan", scene, "--task", "Pick up the drill", "--out", out, *argv])
+        assert_input_error(code, stdout, err, *names)
+        assert_nothing_written(out)

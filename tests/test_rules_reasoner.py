@@ -1,0 +1,701 @@
+"""The rules reasoner: extraction, allocation, cell selection and grounding (no simulator).
+
+Cell geometry comes from an exact ray cast of the simulator's own part-labelled objects
+(:mod:`dualgrasp.sim.objects`, no pybullet) seen from the two simulated cameras, gridded like the
+planner's crops; each cell keeps the part labels of its pixels, so a test can check which part a
+chosen cell covers. A few hand-made grids pin the rules down exactly.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from dualgrasp.geometry.camera import intrinsics_from_fov, look_at
+from dualgrasp.geometry.primitives import sample_surface
+from dualgrasp.geometry.proposals import oriented_box
+from dualgrasp.reasoning.base import (
+    AllocationRequest,
+    CellGeometry,
+    CellRequest,
+    GroundingRequest,
+    ObjectSummary,
+    Reasoner,
+    ReasonerError,
+)
+from dualgrasp.reasoning.rules import KINDS, RulesReasoner, kind_of
+from dualgrasp.reasoning.validate import check_allocation, check_cells, check_grounding
+from dualgrasp.sim.objects import build_object
+from dualgrasp.sim.tasks import load_task, task_ids
+
+# ----------------------------------------------------------------------------------------------
+# Helpers
+
+#: (longest horizontal, shorter horizontal, height), metres, for kinds outside the simulator.
+EXTENTS = {
+    "jar": (0.09, 0.09, 0.12), "kettle": (0.22, 0.15, 0.20), "box": (0.40, 0.30, 0.25), "book": (0.24, 0.17, 0.03),
+    "knife": (0.22, 0.02, 0.015), "spoon": (0.18, 0.04, 0.02), "sponge": (0.10, 0.07, 0.03),
+    "plate": (0.26, 0.26, 0.025), "pan": (0.45, 0.26, 0.05), "can": (0.066, 0.066, 0.12),
+    "small box": (0.10, 0.08, 0.06), "watermelon": (0.26, 0.22, 0.22), "screwdriver": (0.18, 0.03, 0.03),
+    "hammer": (0.30, 0.10, 0.03), "basket": (0.35, 0.25, 0.20), "chair": (0.45, 0.42, 0.50),
+}
+
+
+def extent_of(kind: str) -> np.ndarray:
+    if kind in EXTENTS:
+        return np.array(EXTENTS[kind], dtype=float)
+    e = build_object(kind, np.random.default_rng(0), randomize=False).meta["extent"]
+    return np.array([max(e[0], e[1]), min(e[0], e[1]), e[2]])
+
+
+def summary(name: str, kind: str | None = None, x: float = 0.5, y: float = 0.0, proposal: int = 0,
+            extent=None, z0: float = 0.0) -> ObjectSummary:
+    ext = np.asarray(extent if extent is not None else extent_of(kind or name), dtype=float)
+    return ObjectSummary(name=name, proposal=proposal, center=np.array([x, y, z0 + ext[2] / 2]), extent=ext)
+
+
+def allocate(task: str, objects: list[ObjectSummary]) -> dict[str, str]:
+    r = RulesReasoner()
+    req = AllocationRequest(task=task, objects=tuple(objects))
+    ans = r.allocate(req)
+    assert check_allocation(req, ans) is None
+    return ans.as_dict()
+
+
+# Exact renderer of sim objects: the two cameras of docs/simulation.md.
+W, H = 640, 480
+K = intrinsics_from_fov(W, H, 55.0)
+CAMERAS = {"front_left": look_at(np.array([0.30, 0.62, 0.62]), np.array([0.55, 0.0, 0.03])),
+           "front_right": look_at(np.array([0.30, -0.62, 0.62]), np.array([0.55, 0.0, 0.03]))}
+
+
+def place(kind: str, x: float, y: float, yaw_deg: float, z: float = 0.0, seed: int | None = None, **overrides):
+    """A sim object at (x, y) turned by ``yaw_deg``: nominal sizes, or randomized ones with ``seed``."""
+    spec = build_object(kind, np.random.default_rng(seed or 0), randomize=seed is not None,
+                        overrides=overrides or None)
+    a = np.radians(yaw_deg)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [x, y, z]
+    return spec, T
+
+
+def cell_request(task: str, arm: str, objects, target=(0,), camera: str = "front_left", cell: float = 0.045,
+                 name: str | None = None, variant: str = "roles", feedback: str | None = None, pad: float = 0.0):
+    """Ray-cast ``objects`` (all occlude) from ``camera``, grid the ``target`` objects' pixels into
+    cells of about ``cell`` metres, and return the CellRequest and the part labels per cell.
+
+    ``camera="best"`` takes the view that sees most of the target. As in
+    :func:`dualgrasp.reasoning.grid.make_grid`, the grid has ``ceil(size / cell - 0.25)`` cells per
+    axis (1 to 8) and spans the mask's box widened by ``pad`` of its size on each side.
+    """
+    if camera == "best":
+        seen = {cam: sum(sum(c.values()) for c in cell_request(task, arm, objects, target, cam, cell)[1].values())
+                for cam in CAMERAS}
+        camera = max(seen, key=seen.get)
+    T_cam = CAMERAS[camera]
+    shapes, labels = [], []
+    for k, (spec, T) in enumerate(objects):
+        for part, prims in spec.primitives(T).items():
+            for s in prims:
+                shapes.append(s)
+                labels.append((k, part))
+    surface = np.concatenate([sample_surface(s, 0.004)[0] for s, (k, _) in zip(shapes, labels) if k in target])
+    center, axes, extent = oriented_box(surface, up=np.array([0.0, 0.0, 1.0]))
+    R, t = T_cam[:3, :3], T_cam[:3, 3]
+    pc = (surface - t) @ R
+    u = K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2]
+    v = K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]
+    u0, u1 = int(max(0, np.floor(u.min()) - 3)), int(min(W - 1, np.ceil(u.max()) + 3))
+    v0, v1 = int(max(0, np.floor(v.min()) - 3)), int(min(H - 1, np.ceil(v.max()) + 3))
+    uu, vv = np.meshgrid(np.arange(u0, u1 + 1, dtype=float), np.arange(v0, v1 + 1, dtype=float))
+    d = np.stack([(uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1], np.ones_like(uu)], -1).reshape(-1, 3) @ R.T
+    ts = np.stack([s.raycast(np.broadcast_to(t, d.shape), d) for s in shapes])
+    idx = np.argmin(ts, axis=0)
+    depth = ts[idx, np.arange(len(idx))]
+    on = np.isfinite(depth) & np.isin([labels[i][0] for i in idx], target)
+    pts = t + d[on] * depth[on][:, None]
+    parts = np.array([labels[i][1] for i in idx[on]])
+    pu, pv = uu.ravel()[on], vv.ravel()[on]
+    cu0, cu1, cv0, cv1 = pu.min(), pu.max() + 1, pv.min(), pv.max() + 1
+    z = float(np.median(depth[on]))
+    rows = int(np.clip(np.ceil((cv1 - cv0) * z / K[1, 1] / cell - 0.25), 1, 8))
+    cols = int(np.clip(np.ceil((cu1 - cu0) * z / K[0, 0] / cell - 0.25), 1, 8))
+    du, dv = (max(6, int(pad * (cu1 - cu0))), max(6, int(pad * (cv1 - cv0)))) if pad else (0, 0)
+    cu0, cu1, cv0, cv1 = cu0 - du, cu1 + du, cv0 - dv, cv1 + dv
+    r = np.minimum(((pv - cv0) * rows / (cv1 - cv0)).astype(int), rows - 1)
+    c = np.minimum(((pu - cu0) * cols / (cu1 - cu0)).astype(int), cols - 1)
+    cells, cell_parts = [], {}
+    for i in range(rows):
+        for j in range(cols):
+            m = (r == i) & (c == j)
+            label = str(i * cols + j + 1)
+            cell_parts[label] = Counter(parts[m].tolist())
+            if not m.any():
+                cells.append(CellGeometry(label, i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan))
+                continue
+            p = pts[m]
+            ctr = p.mean(axis=0)
+            s = p @ axes[:, 1]
+            cells.append(CellGeometry(label, i, j, int(m.sum()), ctr, float(p[:, 2].max()), float(p[:, 2].min()),
+                                      float(np.linalg.norm(ctr[:2] - center[:2])), float(s.max() - s.min())))
+    obj = ObjectSummary(name or objects[target[0]][0].kind, 0, center, extent)
+    req = CellRequest(task=task, obj=obj, arm=arm, image=np.zeros((4, 4, 3), np.uint8), rows=rows, cols=cols,
+                      cells=tuple(cells), image_right_in_base=R[:, 0], variant=variant, feedback=feedback)
+    return req, cell_parts
+
+
+def select(req: CellRequest, reasoner: RulesReasoner | None = None):
+    r = reasoner or RulesReasoner()
+    ans = r.select_cells([req])[0]
+    assert check_cells(req, ans) is None, check_cells(req, ans)
+    return ans
+
+
+def dominant(parts: dict[str, Counter], label: str) -> str:
+    return parts[label].most_common(1)[0][0]
+
+
+def cell_y(req: CellRequest, label: str) -> float:
+    return float(req.cells[req.labels.index(label)].center[1])
+
+
+def grid(rows: int, cols: int, spec: dict[tuple[int, int], dict], obj: ObjectSummary) -> tuple[CellGeometry, ...]:
+    """A hand-made grid: ``spec[(row, col)]`` gives n, y, top, bottom, radial, thickness (x = obj's)."""
+    cells = []
+    for i in range(rows):
+        for j in range(cols):
+            label = str(i * cols + j + 1)
+            s = spec.get((i, j))
+            if s is None:
+                cells.append(CellGeometry(label, i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan))
+                continue
+            ctr = np.array([s.get("x", obj.center[0]), s["y"], (s["top"] + s["bottom"]) / 2])
+            cells.append(CellGeometry(label, i, j, s["n"], ctr, s["top"], s["bottom"], s["radial"], s["thick"]))
+    return tuple(cells)
+
+
+def hand_request(task, arm, obj, rows, cols, spec, variant="roles", feedback=None) -> CellRequest:
+    return CellRequest(task=task, obj=obj, arm=arm, image=np.zeros((4, 4, 3), np.uint8), rows=rows, cols=cols,
+                       cells=grid(rows, cols, spec, obj), image_right_in_base=np.array([0.0, -1.0, 0.0]),
+                       variant=variant, feedback=feedback)
+
+
+# ----------------------------------------------------------------------------------------------
+# Protocol, vocabulary
+
+
+def test_is_a_reasoner_with_a_transcript():
+    r = RulesReasoner()
+    assert isinstance(r, Reasoner)
+    assert r.name == "rules"
+    assert r.transcript.entries == []
+
+
+def test_kind_of_maps_synonyms_and_phrases():
+    assert kind_of("water bottle") == "bottle"
+    assert kind_of("flask") == "bottle"
+    assert kind_of("Mug") == "cup"
+    assert kind_of("glasses") == "cup"
+    assert kind_of("saucepan") == "pot"
+    assert kind_of("hand broom") == "broom"
+    assert kind_of("cordless drill") == "drill"
+    assert kind_of("platter") == "tray"
+    assert kind_of("chair") == "stool"
+    assert kind_of("red mug") == "cup"
+    assert kind_of("cover") == "lid"
+    assert kind_of("gizmo") is None
+    names = [s for k in KINDS for s in k.synonyms]
+    assert len(names) == len(set(names)), "a synonym names two kinds"
+
+
+# ----------------------------------------------------------------------------------------------
+# Extraction
+
+EXTRACTION = [
+    ("Stir the vegetables in the bowl with the fork", ["bowl", "fork"]),
+    ("Pick up the pot", ["pot"]),
+    ("Open the pot", ["pot", "lid"]),
+    ("Open the bottle", ["bottle"]),
+    ("Pour from the bottle into the cup", ["bottle", "cup"]),
+    ("Sweep the table with the hand broom", ["hand broom"]),
+    ("Pick up the drill", ["drill"]),
+    ("Hand the tray over to the person", ["tray"]),
+    ("Hand the stool over to the person", ["stool"]),
+    ("Use the fork to stir the bowl", ["fork", "bowl"]),
+    ("With the hand broom, sweep the table", ["hand broom"]),
+    ("Grab the cordless drill", ["cordless drill"]),
+    ("Lift the saucepan", ["saucepan"]),
+    ("Uncover the casserole", ["casserole", "lid"]),
+    ("Unscrew the cap of the water bottle", ["water bottle"]),
+    ("Carry the platter to the person", ["platter"]),
+    ("Fill the mug from the bottle", ["mug", "bottle"]),
+    ("Take the lid off the pot", ["lid", "pot"]),
+    ("Pour the soup from the saucepan into the bowls", ["saucepan", "bowl"]),
+    ("Brush the crumbs off the table with the brush", ["brush"]),
+    ("Can you open the can?", ["can"]),
+    ("Drill a hole in the box with the drill", ["box", "drill"]),
+    ("Hand me the glass of water", ["glass"]),
+    ("Put the forks and knives in the dish", ["fork", "knife", "dish"]),
+    ("Give the robot's flask to the person", ["flask"]),
+    ("Pick up the red apple", ["apple"]),
+    ("Pour water into the kettle, then hold the mug", ["kettle", "mug"]),
+    ("Cover the pot with the lid", ["pot", "lid"]),
+]
+
+
+@pytest.mark.parametrize("sentence,expected", EXTRACTION, ids=[s for s, _ in EXTRACTION])
+def test_extract_objects(sentence, expected):
+    r = RulesReasoner()
+    assert r.extract_objects(sentence).objects == expected
+    entry = r.transcript.entries[-1]
+    assert entry["step"] == "extract" and entry["parsed"] == {"objects": expected} and entry["response"]
+
+
+def test_extract_nothing_graspable_raises():
+    r = RulesReasoner()
+    with pytest.raises(ReasonerError):
+        r.extract_objects("Wave to the person")
+    assert r.transcript.entries[-1]["error"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Allocation: the nine benchmark tasks
+
+
+def _task_objects(task_id: str, side: int) -> list[ObjectSummary]:
+    """The task's target objects at plausible places; ``side`` mirrors the layout (+1 / -1) and,
+    for two objects, swaps which one is on the robot's left."""
+    task = load_task(task_id)
+    targets = [o for o in task.objects if o.target]
+    out, centres = [], {}
+    for k, o in enumerate(targets):
+        if o.on is not None:  # the lid on its pot: same xy, resting on the pot's top
+            base = centres[o.on]
+            out.append(summary(o.name, o.kind, base[0], base[1], proposal=k, z0=0.12))
+            continue
+        lo, hi = o.place.y
+        if len(targets) == 1 or any(t.on for t in targets):
+            y = hi * 0.8 if side > 0 else lo * 0.8
+        else:
+            y = (hi if (k == 0) == (side > 0) else lo) * 0.7
+        x = float(np.mean(o.place.x))
+        centres[o.name] = (x, y)
+        out.append(summary(o.name, o.kind, x, y, proposal=k))
+    return out
+
+
+@pytest.mark.parametrize("side", [1, -1], ids=["mirror+", "mirror-"])
+@pytest.mark.parametrize("task_id", task_ids())
+def test_benchmark_allocation_matches_ground_truth(task_id, side):
+    task = load_task(task_id)
+    objects = _task_objects(task_id, side)
+    truth = {name: t.arm for name, t in task.strategy.objects.items()}
+    assert allocate(task.sentence, objects) == truth
+
+
+@pytest.mark.parametrize("task_id", task_ids())
+def test_benchmark_pipeline_names_from_extraction(task_id):
+    """Extracted names (e.g. 'hand broom') allocate like the task file's names, kind by kind."""
+    task = load_task(task_id)
+    r = RulesReasoner()
+    names = r.extract_objects(task.sentence).objects
+    truth = {kind_of(name): t.arm for name, t in task.strategy.objects.items()}
+    assert sorted(kind_of(n) for n in names) == sorted(truth)
+    objects = [summary(n, kind_of(n), 0.5, 0.1 * (-1) ** k, proposal=k) for k, n in enumerate(names)]
+    got = allocate(task.sentence, objects)
+    assert {kind_of(n): a for n, a in got.items()} == truth
+
+
+# ----------------------------------------------------------------------------------------------
+# Allocation: other phrasings, synonyms, objects
+
+L, R = +0.15, -0.15  # object positions on the robot's left / right
+
+PHRASINGS = [
+    ("Use the fork to stir the bowl", [("fork", "fork", L), ("bowl", "bowl", R)], {"fork": "right", "bowl": "left"}),
+    ("With the hand broom, sweep the table", [("hand broom", "broom", L)], {"hand broom": "right"}),
+    ("Grab the cordless drill", [("cordless drill", "drill", L)], {"cordless drill": "right"}),
+    ("Lift the saucepan", [("saucepan", "pot", L)], {"saucepan": "bimanual"}),
+    ("Unscrew the cap of the water bottle", [("water bottle", "bottle", R)], {"water bottle": "bimanual"}),
+    ("Carry the platter to the person", [("platter", "tray", L)], {"platter": "bimanual"}),
+    ("Fill the mug from the bottle", [("mug", "cup", R), ("bottle", "bottle", L)], {"mug": "left", "bottle": "right"}),
+    ("Pour water from the kettle into the glass", [("kettle", "kettle", L), ("glass", "cup", R)],
+     {"kettle": "right", "glass": "left"}),
+    ("Stir the soup in the saucepan with the spoon", [("saucepan", "pot", R), ("spoon", "spoon", L)],
+     {"saucepan": "left", "spoon": "right"}),
+    ("Hold the cup while I pour from the bottle", [("cup", "cup", R), ("bottle", "bottle", L)],
+     {"cup": "left", "bottle": "right"}),
+    ("Take the lid off the saucepan", [("lid", "lid", L), ("saucepan", "pot", L)], {"lid": "right", "saucepan": "left"}),
+    ("Put the lid on the pot", [("lid", "lid", L), ("pot", "pot", R)], {"lid": "right", "pot": "left"}),
+    ("Open the jar", [("jar", "jar", L)], {"jar": "bimanual"}),
+    ("Twist the cap off the flask", [("flask", "bottle", L)], {"flask": "bimanual"}),
+    ("Cut the bread with the knife", [("knife", "knife", L)], {"knife": "right"}),
+    ("Wipe the plate with the sponge", [("plate", "plate", R), ("sponge", "sponge", L)],
+     {"plate": "left", "sponge": "right"}),
+    ("Drill a hole in the box with the drill", [("box", "box", R), ("drill", "drill", L)],
+     {"box": "left", "drill": "right"}),
+    ("Put the fork in the bowl", [("fork", "fork", L), ("bowl", "bowl", R)], {"fork": "right", "bowl": "left"}),
+    ("Pick up the box", [("box", "box", L)], {"box": "bimanual"}),
+    ("Pick up the small box", [("small box", "small box", L)], {"small box": "left"}),
+    ("Pick up the mug", [("mug", "cup", L)], {"mug": "left"}),
+    ("Pick up the mug", [("mug", "cup", R)], {"mug": "right"}),
+    ("Pick up the book", [("book", "book", L)], {"book": "left"}),
+    ("Pick up the watermelon", [("watermelon", "watermelon", L)], {"watermelon": "bimanual"}),
+    ("Pick up the cup and the bottle", [("cup", "cup", L), ("bottle", "bottle", R)], {"cup": "left", "bottle": "right"}),
+    ("Pick up the cup and the bottle", [("cup", "cup", R), ("bottle", "bottle", L)], {"cup": "right", "bottle": "left"}),
+    ("Hold the bottle", [("bottle", "bottle", R)], {"bottle": "left"}),
+    ("Steady the pot", [("pot", "pot", R)], {"pot": "left"}),
+    ("Hand me the mug", [("mug", "cup", L)], {"mug": "right"}),
+    ("Pick up the fork", [("fork", "fork", L)], {"fork": "right"}),
+    ("Move the chair", [("chair", "chair", R)], {"chair": "bimanual"}),
+    ("Pick up the frying pan", [("frying pan", "pan", L)], {"frying pan": "left"}),
+    ("Scrub the pan with the brush", [("pan", "pan", R), ("brush", "broom", L)], {"pan": "left", "brush": "right"}),
+    ("Scoop rice from the pot with the ladle", [("pot", "pot", R), ("ladle", "spoon", L)],
+     {"pot": "left", "ladle": "right"}),
+    ("Pick up the mug with your left hand", [("mug", "cup", R)], {"mug": "left"}),
+    ("Lift the bottle with both hands", [("bottle", "bottle", R)], {"bottle": "bimanual"}),
+    ("Pick up the box with one hand", [("box", "box", R)], {"box": "right"}),
+    ("Hold the cup with the right hand and the bottle with the left hand",
+     [("cup", "cup", L), ("bottle", "bottle", R)], {"cup": "right", "bottle": "left"}),
+    ("Open the pot", [("pot", "pot", L)], {"pot": "bimanual"}),  # no separate lid: one holds, one lifts
+    ("Give the stool to the person", [("stool", "stool", L)], {"stool": "bimanual"}),
+    ("Pick up the screwdriver", [("screwdriver", "screwdriver", L)], {"screwdriver": "right"}),
+    ("Pick up the bottle by its cap", [("bottle", "bottle", L)], {"bottle": "left"}),  # holding, not opening
+    ("Cover the pot with the lid", [("pot", "pot", L), ("lid", "lid", R)], {"pot": "left", "lid": "right"}),
+    ("Remove the cork from the wine bottle", [("wine bottle", "bottle", R)], {"wine bottle": "bimanual"}),
+]
+
+
+@pytest.mark.parametrize("sentence,objects,expected", PHRASINGS, ids=[f"{s} {o[0][2]:+.2f}" for s, o, _ in PHRASINGS])
+def test_allocation_generalises(sentence, objects, expected):
+    summaries = [summary(n, k, 0.5, y, proposal=i) for i, (n, k, y) in enumerate(objects)]
+    assert allocate(sentence, summaries) == expected
+
+
+def test_allocation_transcript_names_the_rules():
+    r = RulesReasoner()
+    req = AllocationRequest("Pour from the bottle into the cup", (summary("bottle", y=L), summary("cup", y=R, proposal=1)))
+    ans = r.allocate(req)
+    assert ans.as_dict() == {"bottle": "right", "cup": "left"}
+    e = r.transcript.entries[-1]
+    assert e["step"] == "allocate" and e["error"] is None
+    assert "poured from" in e["response"] and "receives" in e["response"]
+    assert e["parsed"] == ans.model_dump()
+
+
+def test_allocation_is_deterministic():
+    req = AllocationRequest("Stir the vegetables in the bowl with the fork",
+                            (summary("bowl", y=-0.1), summary("fork", y=0.2, proposal=1)))
+    assert RulesReasoner().allocate(req) == RulesReasoner().allocate(req)
+
+
+# ----------------------------------------------------------------------------------------------
+# Cells on rendered objects
+
+BOTH = ["front_left", "front_right"]
+
+
+@pytest.mark.parametrize("cell", [0.045, 0.08, 0.03])
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_open_bottle_body_and_cap(camera, cell):
+    req, parts = cell_request("Open the bottle", "bimanual", [place("bottle", 0.5, 0.1, 30)], camera=camera, cell=cell)
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert parts[right]["cap"] > 0 and parts[right]["cap"] == max(p["cap"] for p in parts.values())
+    assert dominant(parts, left) == "body" and parts[left]["cap"] == 0
+
+
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_paper_variant_balances_a_bottle_and_misses_the_cap(camera):
+    """The paper's rule: two cells on opposite sides for balance. For opening it is wrong: no cap."""
+    objs = [place("bottle", 0.5, 0.1, 30)]
+    req, parts = cell_request("Open the bottle", "bimanual", objs, camera=camera, cell=0.035, variant="paper")
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert cell_y(req, left) >= cell_y(req, right)
+    assert parts[left]["cap"] == 0 and parts[right]["cap"] == 0
+    a, b = (req.cells[req.labels.index(x)] for x in (left, right))
+    assert a.col != b.col  # opposite sides of the bottle
+    roles, _ = cell_request("Open the bottle", "bimanual", objs, camera=camera, cell=0.035)
+    ans2 = select(roles)
+    assert parts[ans2.cell_robot_right[0]]["cap"] > 0
+
+
+@pytest.mark.parametrize("cell", [0.045, 0.08])
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_pour_holds_the_bottle_body(camera, cell):
+    req, parts = cell_request("Pour from the bottle into the cup", "right", [place("bottle", 0.5, -0.1, 30)],
+                              camera=camera, cell=cell)
+    ans = select(req)
+    (right,) = ans.cell_robot_right
+    assert ans.cell_robot_left == []
+    assert dominant(parts, right) == "body" and parts[right]["cap"] == 0
+
+
+@pytest.mark.parametrize("yaw", [60, 180])
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_cup_is_held_by_body_or_handle(camera, yaw):
+    req, parts = cell_request("Pour from the bottle into the cup", "left", [place("cup", 0.5, 0.1, yaw)], camera=camera)
+    (left,) = select(req).cell_robot_left
+    assert dominant(parts, left) in ("body", "handle")
+
+
+def test_cells_cup_takes_a_visible_handle():
+    cup = summary("cup", y=0.1)
+    body = dict(n=600, radial=0.025, thick=0.06)
+    spec = {(r, c): dict(body, y=0.08 + 0.02 * c, top=0.1 - 0.05 * r, bottom=0.05 - 0.05 * r + 0.0)
+            for r in range(2) for c in range(2)}
+    spec[(0, 2)] = dict(n=300, y=0.16, top=0.085, bottom=0.05, radial=0.055, thick=0.012)  # the handle
+    spec[(1, 2)] = dict(n=60, y=0.16, top=0.05, bottom=0.015, radial=0.05, thick=0.012)
+    req = hand_request("Pour from the bottle into the cup", "left", cup, 2, 3, spec)
+    r = RulesReasoner()
+    assert select(req, r).cell_robot_left == ["3"]
+    assert "handle" in r.transcript.entries[-1]["response"]
+
+
+@pytest.mark.parametrize("cell", [0.045, 0.08])
+@pytest.mark.parametrize("yaw", [20, 200, 90, -90])
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_fork_handle_end(camera, yaw, cell):
+    req, parts = cell_request("Stir the vegetables in the bowl with the fork", "right",
+                              [place("fork", 0.5, -0.1, yaw)], camera=camera, cell=cell)
+    (right,) = select(req).cell_robot_right
+    assert dominant(parts, right) == "handle"
+    if sum(c.num_points > 0 for c in req.cells) > 1:  # foreshortened along the view, a fork may fill one cell
+        assert parts[right]["tines"] <= 0.15 * sum(parts[right].values())  # coarse cells mix a little
+
+
+@pytest.mark.parametrize("cell", [0.045, 0.08])
+@pytest.mark.parametrize("yaw", [0, 180, 90, -135])
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_broom_handle_end(camera, yaw, cell):
+    req, parts = cell_request("Sweep the table with the hand broom", "right", [place("broom", 0.5, 0.0, yaw)],
+                              camera=camera, cell=cell, name="hand broom")
+    (right,) = select(req).cell_robot_right
+    assert dominant(parts, right) == "handle"
+    if sum(c.num_points > 0 for c in req.cells) > 1:
+        assert parts[right]["brush"] <= 0.15 * sum(parts[right].values())  # coarse cells mix a little
+
+
+@pytest.mark.parametrize("camera,yaw", [("front_left", 0), ("front_left", -60), ("front_right", 0),
+                                        ("front_right", 120), ("front_right", -60)])
+def test_cells_drill_grip(camera, yaw):
+    req, parts = cell_request("Pick up the drill", "right", [place("drill", 0.5, 0.1 if yaw >= 0 else -0.1, yaw)],
+                              camera=camera)
+    (right,) = select(req).cell_robot_right
+    assert dominant(parts, right) == "handle"
+
+
+@pytest.mark.parametrize("camera", BOTH)
+@pytest.mark.parametrize("kind,task", [("pot", "Pick up the pot"), ("tray", "Hand the tray over to the person")])
+@pytest.mark.parametrize("yaw", [10, 190])
+def test_cells_bimanual_handles_each_hand_on_its_side(kind, task, yaw, camera):
+    """Left hand on the +y handle, right hand on the -y one, whatever the part is called: at 190 deg
+    the object's 'left_handle' is on the -y side and belongs to the right hand."""
+    req, parts = cell_request(task, "bimanual", [place(kind, 0.52, 0.0, yaw)], camera=camera)
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    yc = float(req.obj.center[1])
+    assert cell_y(req, left) > yc > cell_y(req, right)
+    plus_y, minus_y = ("left_handle", "right_handle") if yaw == 10 else ("right_handle", "left_handle")
+    # The camera on the robot's left sees the +y handle whole, the one on its right the -y handle.
+    if camera == "front_left":
+        assert dominant(parts, left) == plus_y
+        assert parts[right][minus_y] > 0 or dominant(parts, right) in ("body", "platform")
+    else:
+        assert dominant(parts, right) == minus_y
+        assert parts[left][plus_y] > 0 or dominant(parts, left) in ("body", "platform")
+    assert parts[left][minus_y] == 0 and parts[right][plus_y] == 0
+
+
+@pytest.mark.parametrize("cell", [0.045, 0.08])
+@pytest.mark.parametrize("camera", BOTH)
+@pytest.mark.parametrize("yaw", [10, -20, 90])
+def test_cells_stool_seat_sides(camera, yaw, cell):
+    req, parts = cell_request("Hand the stool over to the person", "bimanual", [place("stool", 0.55, 0.0, yaw)],
+                              camera=camera, cell=cell)
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert dominant(parts, left) == "seat" and dominant(parts, right) == "seat"
+    yc = float(req.obj.center[1])
+    assert cell_y(req, left) > yc + 0.05 and cell_y(req, right) < yc - 0.05
+
+
+def _pot_and_lid():
+    return [place("pot", 0.52, 0.0, 10), place("lid", 0.52, 0.0, 10, z=0.12)]
+
+
+@pytest.mark.parametrize("camera", BOTH)
+@pytest.mark.parametrize("merged", [False, True], ids=["separate", "one-proposal"])
+def test_cells_open_pot_left_holds_pot_right_takes_knob(camera, merged):
+    target_pot = (0, 1) if merged else (0,)
+    target_lid = (0, 1) if merged else (1,)
+    req, parts = cell_request("Open the pot", "left", _pot_and_lid(), target=target_pot, camera=camera, name="pot")
+    (left,) = select(req).cell_robot_left
+    assert dominant(parts, left) in ("left_handle", "right_handle", "body")  # never the lid
+    if camera == "front_left":  # the camera that sees the pot's +y side: the left hand's own handle
+        assert parts[left]["left_handle"] > 0 and cell_y(req, left) > 0
+    req, parts = cell_request("Open the pot", "right", _pot_and_lid(), target=target_lid, camera=camera, name="lid")
+    (right,) = select(req).cell_robot_right
+    assert parts[right]["knob"] == max(p["knob"] for p in parts.values()) > 0
+
+
+def test_cells_open_pot_as_one_bimanual_object():
+    """Only 'pot' named (the lid is part of its proposal): the left hand on the pot, the right on the knob."""
+    req, parts = cell_request("Open the pot", "bimanual", _pot_and_lid(), target=(0, 1), name="pot")
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert parts[right]["knob"] > 0
+    assert dominant(parts, left) in ("left_handle", "body") and cell_y(req, left) > 0
+
+
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_bowl_held_by_its_wall(camera):
+    req, parts = cell_request("Stir the vegetables in the bowl with the fork", "left", [place("bowl", 0.5, 0.1, 0)],
+                              camera=camera)
+    (left,) = select(req).cell_robot_left
+    assert dominant(parts, left) in ("wall", "base")
+    assert cell_y(req, left) > float(req.obj.center[1])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cells_randomized_objects(seed):
+    """Randomized dimensions (the simulator's +-12 %), yaws and positions, alternating cameras and grids."""
+    rng = np.random.default_rng(100 + seed)
+    cam = BOTH[seed % 2]
+    cell = (0.045, 0.06, 0.08)[seed % 3]
+    yaw, y = float(rng.uniform(-180, 180)), float(rng.uniform(-0.2, 0.2))
+    req, parts = cell_request("Open the bottle", "bimanual", [place("bottle", 0.5, y, yaw, seed=seed)],
+                              camera=cam, cell=cell)
+    ans = select(req)
+    assert parts[ans.cell_robot_right[0]]["cap"] > 0 and dominant(parts, ans.cell_robot_left[0]) == "body"
+    for kind in ("fork", "broom"):
+        req, parts = cell_request("Use it", "right", [place(kind, 0.5, y, yaw, seed=seed)], camera=cam, cell=cell)
+        assert dominant(parts, select(req).cell_robot_right[0]) == "handle"
+    for kind, task in (("pot", "Pick up the pot"), ("tray", "Hand the tray over"), ("stool", "Hand the stool over")):
+        yw = float(rng.uniform(-25, 25)) + (180 if seed % 2 and kind != "stool" else 0)
+        req, parts = cell_request(task, "bimanual", [place(kind, 0.53, float(rng.uniform(-0.1, 0.1)), yw, seed=seed)],
+                                  camera=cam, cell=cell)
+        ans = select(req)
+        assert cell_y(req, ans.cell_robot_left[0]) > float(req.obj.center[1]) > cell_y(req, ans.cell_robot_right[0])
+
+
+def test_cells_every_answer_passes_the_checks_and_is_recorded():
+    r = RulesReasoner()
+    reqs = []
+    for task, arm, objs, name in [
+        ("Open the bottle", "bimanual", [place("bottle", 0.5, 0.1, 0)], None),
+        ("Pick up the drill", "right", [place("drill", 0.5, 0.1, 0)], None),
+        ("Pick up the pot", "bimanual", [place("pot", 0.52, 0.0, 0)], None),
+        ("Pick up the gizmo", "left", [place("cup", 0.5, 0.1, 0)], "gizmo"),  # unknown kind: centre rule
+        ("Pick up the gizmo", "bimanual", [place("stool", 0.5, 0.0, 0)], "gizmo"),
+    ]:
+        for variant in ("roles", "paper"):
+            reqs.append(cell_request(task, arm, objs, name=name, variant=variant)[0])
+    answers = r.select_cells(reqs)
+    assert len(answers) == len(reqs)
+    for q, a in zip(reqs, answers):
+        assert check_cells(q, a) is None
+    cells = [e for e in r.transcript.entries if e["step"] == "cells"]
+    assert [e["object"] for e in cells] == [q.obj.name for q in reqs]
+    assert all(e["response"] and e["parsed"]["objects"] == [e["object"]] for e in cells)
+    r.extract_objects("Open the pot")
+    r.allocate(AllocationRequest("Open the pot", (summary("pot"), summary("lid", proposal=1))))
+    r.ground(GroundingRequest("Open the pot", ("pot", "lid"), np.zeros((4, 4, 3), np.uint8), {0: mark("pot")}))
+    json.loads(json.dumps(r.transcript.entries))  # transcript.jsonl material: plain JSON, no arrays
+    assert {e["step"] for e in r.transcript.entries} == {"cells", "extract", "allocate", "ground"}
+
+
+def test_cells_feedback_excludes_the_named_cell():
+    req, parts = cell_request("Pour from the bottle into the cup", "right", [place("bottle", 0.5, -0.1, 30)])
+    first = select(req).cell_robot_right
+    again = CellRequest(**{**req.__dict__, "feedback": f"no grasp fits in cell {first[0]}"})
+    second = select(again).cell_robot_right
+    assert second != first and dominant(parts, second[0]) == "body"
+
+
+def test_cells_without_points_raise():
+    obj = summary("bottle")
+    empty = hand_request("Open the bottle", "right", obj, 1, 2, {})
+    r = RulesReasoner()
+    with pytest.raises(ReasonerError):
+        r.select_cells([empty])
+    one = hand_request("Open the bottle", "bimanual", obj, 1, 2,
+                       {(0, 0): dict(n=10, y=0.0, top=0.2, bottom=0.0, radial=0.0, thick=0.05)})
+    with pytest.raises(ReasonerError):
+        r.select_cells([one])
+    assert r.transcript.entries[-1]["error"]
+
+
+def test_cells_handmade_tool_orientations():
+    """A handle end told from a tines end by width and height, the tool lying either way along x."""
+    fork = summary("fork", x=0.5, y=0.0)
+    tines = dict(n=200, top=0.004, bottom=0.0, thick=0.025)
+    handle = dict(n=280, top=0.018, bottom=0.0, thick=0.019)
+    for flip in (False, True):
+        xs = [0.44, 0.48, 0.52, 0.56]
+        kinds = [tines, handle, handle, handle]
+        if flip:
+            kinds = kinds[::-1]
+        spec = {(0, c): dict(kinds[c], x=xs[c], y=0.0, radial=abs(xs[c] - 0.5)) for c in range(4)}
+        req = hand_request("Stir with the fork", "right", fork, 1, 4, spec)
+        (right,) = select(req).cell_robot_right
+        assert right == ("1" if flip else "4")
+
+
+# ----------------------------------------------------------------------------------------------
+# Grounding
+
+
+def mark(kind_or_extent, x=0.5, y=0.0, z0=0.0, proposal=0) -> ObjectSummary:
+    ext = extent_of(kind_or_extent) if isinstance(kind_or_extent, str) else np.asarray(kind_or_extent, float)
+    return summary("?", extent=ext, x=x, y=y, z0=z0, proposal=proposal)
+
+
+def ground(task, names, marks: dict[int, ObjectSummary]) -> dict[str, int]:
+    r = RulesReasoner()
+    req = GroundingRequest(task=task, names=tuple(names), image=np.zeros((4, 4, 3), np.uint8), marks=marks)
+    ans = r.ground(req)
+    assert check_grounding(req, ans) is None
+    assert r.transcript.entries[-1]["step"] == "ground"
+    return {o.name: o.mark for o in ans.objects}
+
+
+def test_ground_pour():
+    marks = {1: mark("cup", y=0.1), 2: mark("bottle", y=-0.1), 3: mark((0.035, 0.035, 0.035), x=0.6)}
+    assert ground("Pour from the bottle into the cup", ["bottle", "cup"], marks) == {"bottle": 2, "cup": 1}
+
+
+def test_ground_stir_ignores_the_vegetable():
+    marks = {0: mark("fork"), 1: mark("bowl"), 2: mark((0.06, 0.02, 0.02)), 3: mark((0.035, 0.035, 0.035))}
+    assert ground("Stir the vegetables in the bowl with the fork", ["bowl", "fork"], marks) == {"bowl": 1, "fork": 0}
+
+
+def test_ground_pot_and_lid_touching_share_one_mark():
+    merged = mark((0.31, 0.22, 0.155))
+    marks = {4: merged, 5: mark((0.035, 0.035, 0.035), x=0.7)}
+    assert ground("Open the pot", ["pot", "lid"], marks) == {"pot": 4, "lid": 4}
+    assert ground("Open the pot", ["pot", "lid"], {4: merged}) == {"pot": 4, "lid": 4}
+
+
+def test_ground_separate_lid_gets_its_own_mark():
+    marks = {0: mark((0.31, 0.22, 0.12)), 1: mark((0.22, 0.22, 0.035), z0=0.12)}
+    assert ground("Open the pot", ["pot", "lid"], marks) == {"pot": 0, "lid": 1}
+
+
+def test_ground_large_objects_and_synonyms():
+    marks = {0: mark("stool"), 1: mark("tray", x=0.7), 2: mark("drill", y=0.2)}
+    assert ground("Hand the tray over", ["tray"], marks) == {"tray": 1}
+    assert ground("Carry the chair", ["chair"], marks) == {"chair": 0}
+    assert ground("Grab the cordless drill", ["cordless drill"], marks) == {"cordless drill": 2}
+
+
+def test_ground_fewer_marks_and_unknown_names():
+    marks = {7: mark("bottle")}
+    assert ground("Pour from the bottle into the cup", ["bottle", "cup"], marks) == {"bottle": 7, "cup": 7}
+    marks = {0: mark("cup"), 1: mark("bottle")}
+    assert ground("Put the gizmo by the bottle", ["gizmo", "bottle"], marks) == {"gizmo": 0, "bottle": 1}
