@@ -16,8 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/dualgrasp simulate open_bottle --seed 0 --out $(OUT)/demo_scene --force
-	$(BIN)/dualgrasp grasps $(OUT)/demo_scene --out $(OUT)/demo_grasps --force
+	$(BIN)/dualgrasp demo --task open_bottle --seed 0 --out $(OUT)/demo
 
 real-demo: $(STAMP)
 	$(BIN)/dualgrasp import arc2017 data/real/arc2017_tote_2cam $(OUT)/arc2017_scene --force

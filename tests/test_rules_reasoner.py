@@ -405,7 +405,7 @@ def test_cells_open_bottle_body_and_cap(camera, cell):
     req, parts = cell_request("Open the bottle", "bimanual", [place("bottle", 0.5, 0.1, 30)], camera=camera, cell=cell)
     ans = select(req)
     (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
-    assert parts[right]["cap"] > 0 and parts[right]["cap"] == max(p["cap"] for p in parts.values())
+    assert parts[right]["cap"] >= 0.5 * max(p["cap"] for p in parts.values()) > 0  # two top cells may share it
     assert dominant(parts, left) == "body" and parts[left]["cap"] == 0
 
 
@@ -582,6 +582,74 @@ def test_cells_randomized_objects(seed):
                                   camera=cam, cell=cell)
         ans = select(req)
         assert cell_y(req, ans.cell_robot_left[0]) > float(req.obj.center[1]) > cell_y(req, ans.cell_robot_right[0])
+
+
+def _planner_grid_outcomes(trials: int, seed: int) -> dict[str, list[bool]]:
+    """Random benchmark objects gridded as the planner does (best view, 0.08 m cells, 12 % padding)."""
+    rng = np.random.default_rng(seed)
+    out: dict[str, list[bool]] = {}
+
+    def rec(key, ok):
+        out.setdefault(key, []).append(bool(ok))
+
+    def req(task, arm, objs, target=(0,), name=None):
+        return cell_request(task, arm, objs, target=target, camera="best", cell=0.08, name=name, pad=0.12)
+
+    for _ in range(trials):
+        s = int(rng.integers(1000))
+        yaw, x, y = float(rng.uniform(-180, 180)), float(rng.uniform(0.42, 0.6)), float(rng.uniform(-0.22, 0.22))
+        q, parts = req("Open the bottle", "bimanual", [place("bottle", x, y, yaw, seed=s)])
+        a = select(q)
+        rec("open bottle: cap / body", parts[a.cell_robot_right[0]]["cap"] > 0
+            and dominant(parts, a.cell_robot_left[0]) == "body")
+        q, parts = req("Pour from the bottle into the cup", "right", [place("bottle", x, y, yaw, seed=s)])
+        c = select(q).cell_robot_right[0]
+        rec("pour: bottle body", dominant(parts, c) == "body" and parts[c]["cap"] == 0)
+        q, parts = req("Pour from the bottle into the cup", "left", [place("cup", x, y, yaw, seed=s)])
+        rec("pour: cup", dominant(parts, select(q).cell_robot_left[0]) in ("body", "handle"))
+        for kind in ("fork", "broom"):
+            q, parts = req("Use it", "right", [place(kind, x, y, yaw, seed=s)])
+            rec(f"{kind}: handle", dominant(parts, select(q).cell_robot_right[0]) == "handle")
+        q, parts = req("Pick up the drill", "right", [place("drill", x, y, yaw, seed=s)])
+        rec("drill: contains the grip", parts[select(q).cell_robot_right[0]]["handle"] > 0)
+        for kind, task in (("pot", "Pick up the pot"), ("tray", "Hand the tray over to the person")):
+            flip = bool(rng.integers(2))
+            q, parts = req(task, "bimanual", [place(kind, 0.53, float(rng.uniform(-0.1, 0.1)),
+                                                    float(rng.uniform(-25, 25)) + 180 * flip, seed=s)])
+            a = select(q)
+            left, right = a.cell_robot_left[0], a.cell_robot_right[0]
+            rec(f"{kind}: each hand on its side", cell_y(q, left) > float(q.obj.center[1]) > cell_y(q, right))
+            near, name = (left, "right_handle" if flip else "left_handle") if q.image_right_in_base[0] < 0 else \
+                (right, "left_handle" if flip else "right_handle")
+            rec(f"{kind}: near hand on its handle", parts[near][name] > 0)
+        q, parts = req("Hand the stool over to the person", "bimanual",
+                       [place("stool", 0.55, float(rng.uniform(-0.08, 0.08)), float(rng.uniform(-20, 20)), seed=s)])
+        a = select(q)
+        rec("stool: seat sides", dominant(parts, a.cell_robot_left[0]) == dominant(parts, a.cell_robot_right[0])
+            == "seat" and cell_y(q, a.cell_robot_left[0]) > cell_y(q, a.cell_robot_right[0]))
+        pot = place("pot", 0.52, y / 2, float(rng.uniform(-25, 25)), seed=s)
+        lid = place("lid", 0.52, y / 2, 0.0, z=pot[0].meta["body_height"], seed=s,
+                    disc_radius=pot[0].meta["body_radius"])
+        q, parts = req("Open the pot", "right", [pot, lid], target=(0, 1), name="lid")
+        rec("open pot: knob", parts[select(q).cell_robot_right[0]]["knob"] > 0)
+        q, parts = req("Open the pot", "left", [pot, lid], target=(0, 1), name="pot")
+        rec("open pot: left hand on the pot, not the lid",
+            dominant(parts, select(q).cell_robot_left[0]) in ("body", "left_handle", "right_handle"))
+    return out
+
+
+#: Measured on 40 configurations: all 1.0 except the drill (0.95: some views hide the grip under the
+#: body), the pot's near handle (~0.75: it hides behind the body from high views) and holding a pot
+#: whose lid is one proposal with it (0.90).
+PLANNER_GRID_FLOOR = {"drill: contains the grip": 0.8, "pot: near hand on its handle": 0.5,
+                      "open pot: left hand on the pot, not the lid": 0.75}
+
+
+def test_cells_in_the_planners_grid():
+    outcomes = _planner_grid_outcomes(trials=16, seed=5)
+    rates = {k: float(np.mean(v)) for k, v in outcomes.items()}
+    low = {k: r for k, r in rates.items() if r < PLANNER_GRID_FLOOR.get(k, 1.0)}
+    assert not low, f"below the floor: {low} (all: {rates})"
 
 
 def test_cells_every_answer_passes_the_checks_and_is_recorded():

@@ -277,22 +277,28 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
             continue
         pools = {}
         for hand in hands:
-            cells = obj.cells[hand] if use_regions else None
-            pool = _hand_pool(candidates, obj, hand, cells, config)
-            if use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
-                # Few candidates in the chosen cells: sample the region itself densely.
-                extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                           objects=[obj.proposal], views=perception.observation,
-                                           focus=obj.grid.region(cells))
-                if len(extra):
-                    candidates = GraspSet.concatenate([candidates, extra])
-                    pools = {h: np.r_[m, np.zeros(len(extra), dtype=bool)] for h, m in pools.items()}
-                    pool = _hand_pool(candidates, obj, hand, cells, config)
-            if use_regions and not pool.any() and obj.grid is not None and cells:
-                wider = _neighbours(obj.grid, cells)
-                pool = _hand_pool(candidates, obj, hand, wider, config)
-                if pool.any():
-                    warnings.append(f"{name}: no grasp in cells {cells} for the {hand} hand; widened to {wider}")
+            candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
+                                            warnings)
+            if use_regions and not pool.any() and obj.grid is not None and config.method == "ours":
+                # Ask the reasoner again, saying why its cells could not be used.
+                feedback = (f"no reachable grasp for the {hand} hand fits cell(s) {obj.cells[hand]} or the cells "
+                            f"around them; choose other cells")
+                req = CellRequest(task=task, obj=_summary(name, ground[name]), arm=allocation[name], image=obj.grid.image,
+                                  rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
+                                  image_right_in_base=obj.grid.image_right_in_base, variant=config.variant,
+                                  feedback=feedback)
+                try:
+                    again = reasoner.select_cells([req])[0]
+                except ReasonerError as exc:
+                    warnings.append(f"{name}: re-asking the reasoner failed: {exc}")
+                else:
+                    new = {"left": [str(c) for c in again.cell_robot_left],
+                           "right": [str(c) for c in again.cell_robot_right]}
+                    if new[hand] and new[hand] != obj.cells[hand]:
+                        warnings.append(f"{name}: {feedback}; the reasoner chose {new[hand]} instead")
+                        obj.cells[hand] = new[hand]
+                        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception,
+                                                        config, rng, warnings)
             pools[hand] = pool
         if len(hands) == 2:
             pair = choose_pair(candidates, pools["left"], pools["right"], config.choice)
@@ -312,6 +318,31 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception)
+
+
+def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
+                 perception: Perception, config: PlanConfig, rng: np.random.Generator, warnings: list[str]
+                 ) -> tuple[GraspSet, np.ndarray]:
+    """The hand's candidate mask in its cells: sampled densely there when few fit, widened
+    to the neighbouring cells (with a warning) when none does. ``pools`` of other hands are
+    extended in place when candidates are added."""
+    cells = obj.cells[hand] if use_regions else None
+    pool = _hand_pool(candidates, obj, hand, cells, config)
+    if use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
+        # Few candidates in the chosen cells: sample the region itself densely.
+        extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                   objects=[obj.proposal], views=perception.observation, focus=obj.grid.region(cells))
+        if len(extra):
+            candidates = GraspSet.concatenate([candidates, extra])
+            for h in list(pools):
+                pools[h] = np.r_[pools[h], np.zeros(len(extra), dtype=bool)]
+            pool = _hand_pool(candidates, obj, hand, cells, config)
+    if use_regions and not pool.any() and obj.grid is not None and cells:
+        wider = _neighbours(obj.grid, cells)
+        pool = _hand_pool(candidates, obj, hand, wider, config)
+        if pool.any():
+            warnings.append(f"{obj.name}: no grasp in cells {cells} for the {hand} hand; widened to {wider}")
+    return candidates, pool
 
 
 def _cells_by_proximity(obj: ObjectPlan, arm: str) -> dict[str, list[str]]:

@@ -79,9 +79,10 @@ Cells (:meth:`RulesReasoner.select_cells`)
     - **carrying with both hands** (pot, tray, stool, box, any bimanual object not being opened):
       the lateral extremes along base y, each hand on its own side: among cells with >= 25 % of the
       fullest cell's points (for a stool or chair only those at the seat's height, top >= 0.75 H),
-      the left hand the largest ``(y - y_c) / half_span + 0.1 handle + 0.3 n / n_max``, the right hand
-      the same with -y: a thin protrusion (handle) or a fuller cell wins a near tie (a round body's
-      silhouette strip looks thin too).
+      the left hand the largest ``(y - y_c) / half_span + 0.1 handle + 0.3 n / n_max - 0.1 at_table``,
+      the right hand the same with -y: a thin protrusion (handle), a fuller cell (a round body's
+      silhouette strip looks thin too) or a raised one (not a tray's foot) wins a near tie; on a
+      stool a cell reaching below half the height (down a leg) loses 0.15.
     - **opening with both hands**: the right hand on the top part, the left hand on the body (a pot:
       its handle on the +y side, else the body's side, below the lid).
     - otherwise: the most populated cell nearest the axis (max ``n/n_max - radial/r_max``).
@@ -570,13 +571,16 @@ class _Cells:
         y = self.c[:, 1]
         self.yspan = max(float(y.max() - y.min()) / 2, 1e-3)
         self.mid = (self.top + self.bottom) / 2 / self.H
+        # Mean height above the support plane (the object's box reaches down to it).
+        floor = float(np.asarray(req.obj.center, dtype=float)[2] - np.asarray(req.obj.extent, dtype=float)[2] / 2)
+        self.zmean = self.c[:, 2] - floor
 
     def protrusions(self) -> np.ndarray:
         """Thin protrusions (handles): well populated, thin, and further from the axis than the body's
         cells (a cell with few points, or a silhouette strip of a round body, is thin too)."""
         body_radius = float(np.median(self.radial[self.solid]))
         far = self.radial >= max(0.6 * self.rmax, 1.15 * body_radius)  # beyond the body's silhouette
-        return (self.n >= 0.25 * self.nmax) & far & (self.thick <= 0.6 * self.tref)
+        return self.solid & far & (self.thick <= 0.6 * self.tref)
 
 
 @dataclass
@@ -625,10 +629,22 @@ def _rule_side(cs: _Cells, sign: float, high_only: bool = False) -> _Choice:
     return _Choice(score, allowed, f"the {where} extreme of the object" + (" at its top (seat)" if high_only else ""))
 
 
+def _has_knob(cs: _Cells) -> bool:
+    """A lid with a knob on top: the highest cell is nearer the axis than the median cell and stands
+    >= 1.2 cm above the typical cell top (a pot alone has a flat top)."""
+    k = int(np.argmax(np.where(cs.solid, cs.top, -np.inf)))
+    return bool(cs.radial[k] <= np.median(cs.radial[cs.solid])
+                and cs.top[k] - np.median(cs.top[cs.solid]) > 0.012)
+
+
 def _under_lid(cs: _Cells) -> np.ndarray:
-    """Cells that are not only the top of the object (a lid on a pot, its rim): those reaching the
-    top 20 % of the height and not the lower 35 %, unless a thin protrusion."""
+    """Cells that are not only the top of the object (a lid on a pot, its rim): not those reaching
+    the top 20 % of the height and not the lower 35 %; when a knob shows a lid on top, not those
+    whose points crowd at their top either (mostly lid, a little body); thin protrusions always."""
     top_only = (cs.top >= 0.8 * cs.H) & (cs.bottom > 0.35 * cs.H)
+    if _has_knob(cs):
+        crowd = (cs.zmean - cs.bottom) / np.maximum(cs.top - cs.bottom, 1e-3)
+        top_only |= (cs.top >= 0.7 * cs.H) & (crowd > 0.65)
     return ~top_only | cs.protrusions()
 
 
@@ -660,8 +676,9 @@ def _rule_wall(cs: _Cells, sign: float) -> _Choice:
 def _rule_drill(cs: _Cells) -> _Choice:
     body_only = cs.bottom / cs.H > 0.55
     battery_only = cs.top / cs.H < 0.3
-    score = (-3.0 * np.abs(cs.mid - 0.42) - 0.5 * cs.thick / cs.tmax - 1.0 * body_only - 0.5 * battery_only
-             + 0.3 * cs.n / cs.nmax)
+    # Weights chosen on rendered sim drills over random yaws, both cameras, 0.045 and 0.08 m cells.
+    score = (-4.0 * np.abs(cs.mid - 0.42) - 1.0 * cs.thick / cs.tmax - 1.0 * body_only - 0.5 * battery_only
+             + 1.0 * cs.n / cs.nmax)
     return _Choice(score, cs.solid & ~body_only, "drill grip: the thin vertical part under the body, above the battery")
 
 
@@ -1060,13 +1077,17 @@ class RulesReasoner:
             return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
         # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
         high = kind is not None and kind.seat
-        pool = (cs.n >= 0.25 * cs.nmax) & ((cs.top >= 0.75 * cs.H) if high else True)
+        pool = cs.solid & ((cs.top >= 0.75 * cs.H) if high else True)
         if not pool.any():
             pool = cs.solid.copy()
         prot = cs.protrusions() & pool
         y = cs.c[:, 1]
         side = (y - cs.yc) / cs.yspan
-        bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax  # a fuller cell beats a thin silhouette strip
+        # A fuller cell beats a thin silhouette strip; a raised cell (a handle) beats one at table
+        # level (a tray's foot) when nearly as far out.
+        bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H)
+        if high:  # a stool's seat edge, not a cell that runs down a leg
+            bonus = bonus - 0.15 * (cs.bottom < 0.5 * cs.H)
         left = _pick(cs, _Choice(side + bonus, pool, ""), exclude)
         right = _pick(cs, _Choice(-side + bonus, pool, ""), exclude | {cs.labels[left]})
         what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"

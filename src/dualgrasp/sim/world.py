@@ -126,12 +126,34 @@ class SimulatedScene:
 
 
 @contextmanager
+def _quiet_fd(fd: int) -> Iterator[None]:
+    """Point a file descriptor at /dev/null for a while (pybullet's C code writes a build
+    banner to stderr when it connects)."""
+    import os
+
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+
+
+@contextmanager
 def pybullet_client() -> Iterator[tuple[object, int]]:
     """A fresh DIRECT-mode pybullet client ``(module, client id)``, disconnected on exit."""
-    import pybullet as p
+    import sys
+
     import pybullet_data
 
-    cid = p.connect(p.DIRECT)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with _quiet_fd(1), _quiet_fd(2):
+        import pybullet as p
+
+        cid = p.connect(p.DIRECT)
     try:
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
