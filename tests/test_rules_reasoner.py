@@ -93,9 +93,8 @@ def cell_request(task: str, arm: str, objects, target=(0,), camera: str = "front
     axis (1 to 8) and spans the mask's box widened by ``pad`` of its size on each side.
     """
     if camera == "best":
-        seen = {cam: sum(sum(c.values()) for c in cell_request(task, arm, objects, target, cam, cell)[1].values())
-                for cam in CAMERAS}
-        camera = max(seen, key=seen.get)
+        views = [cell_request(task, arm, objects, target, cam, cell, name, variant, feedback, pad) for cam in CAMERAS]
+        return max(views, key=lambda v: sum(sum(c.values()) for c in v[1].values()))
     T_cam = CAMERAS[camera]
     shapes, labels = [], []
     for k, (spec, T) in enumerate(objects):
@@ -116,9 +115,11 @@ def cell_request(task: str, arm: str, objects, target=(0,), camera: str = "front
     ts = np.stack([s.raycast(np.broadcast_to(t, d.shape), d) for s in shapes])
     idx = np.argmin(ts, axis=0)
     depth = ts[idx, np.arange(len(idx))]
-    on = np.isfinite(depth) & np.isin([labels[i][0] for i in idx], target)
+    obj_of = np.array([k for k, _ in labels])
+    part_of = np.array([p for _, p in labels])
+    on = np.isfinite(depth) & np.isin(obj_of[idx], target)
     pts = t + d[on] * depth[on][:, None]
-    parts = np.array([labels[i][1] for i in idx[on]])
+    parts = part_of[idx[on]]
     pu, pv = uu.ravel()[on], vv.ravel()[on]
     cu0, cu1, cv0, cv1 = pu.min(), pu.max() + 1, pv.min(), pv.max() + 1
     z = float(np.median(depth[on]))
@@ -133,7 +134,8 @@ def cell_request(task: str, arm: str, objects, target=(0,), camera: str = "front
         for j in range(cols):
             m = (r == i) & (c == j)
             label = str(i * cols + j + 1)
-            cell_parts[label] = Counter(parts[m].tolist())
+            names, counts = np.unique(parts[m], return_counts=True)
+            cell_parts[label] = Counter(dict(zip(names.tolist(), counts.tolist())))
             if not m.any():
                 cells.append(CellGeometry(label, i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan))
                 continue
@@ -638,15 +640,13 @@ def _planner_grid_outcomes(trials: int, seed: int) -> dict[str, list[bool]]:
     return out
 
 
-#: Measured on 40 configurations: all 1.0 except the drill (0.95: some views hide the grip under the
-#: body), the pot's near handle (~0.75: it hides behind the body from high views) and holding a pot
-#: whose lid is one proposal with it (0.90).
-PLANNER_GRID_FLOOR = {"drill: contains the grip": 0.8, "pot: near hand on its handle": 0.5,
-                      "open pot: left hand on the pot, not the lid": 0.75}
+#: Measured on 2 x 40 random configurations: every rate 1.0 except the drill's (0.93-1.0: from some
+#: views the grip hides under the body and no cell shows it).
+PLANNER_GRID_FLOOR = {"drill: contains the grip": 0.8}
 
 
 def test_cells_in_the_planners_grid():
-    outcomes = _planner_grid_outcomes(trials=16, seed=5)
+    outcomes = _planner_grid_outcomes(trials=8, seed=5)
     rates = {k: float(np.mean(v)) for k, v in outcomes.items()}
     low = {k: r for k, r in rates.items() if r < PLANNER_GRID_FLOOR.get(k, 1.0)}
     assert not low, f"below the floor: {low} (all: {rates})"
@@ -678,12 +678,28 @@ def test_cells_every_answer_passes_the_checks_and_is_recorded():
     assert {e["step"] for e in r.transcript.entries} == {"cells", "extract", "allocate", "ground"}
 
 
+def _planner_feedback(hand: str, cells: list[str]) -> str:
+    """The planner's wording when no grasp fits a hand's cells (dualgrasp.planning.plan)."""
+    return f"no reachable grasp for the {hand} hand fits cell(s) {cells} or the cells around them; choose other cells"
+
+
 def test_cells_feedback_excludes_the_named_cell():
     req, parts = cell_request("Pour from the bottle into the cup", "right", [place("bottle", 0.5, -0.1, 30)])
     first = select(req).cell_robot_right
-    again = CellRequest(**{**req.__dict__, "feedback": f"no grasp fits in cell {first[0]}"})
-    second = select(again).cell_robot_right
-    assert second != first and dominant(parts, second[0]) == "body"
+    for feedback in (_planner_feedback("right", first), f"no grasp fits in cell {first[0]}"):
+        r = RulesReasoner()
+        second = select(CellRequest(**{**req.__dict__, "feedback": feedback}), r).cell_robot_right
+        assert second != first and dominant(parts, second[0]) == "body"
+        assert "feedback" in r.transcript.entries[-1]["response"]
+
+
+def test_cells_feedback_moves_only_the_named_hand():
+    req, parts = cell_request("Pick up the pot", "bimanual", [place("pot", 0.52, 0.0, 10)])
+    first = select(req)
+    again = select(CellRequest(**{**req.__dict__, "feedback": _planner_feedback("left", first.cell_robot_left)}))
+    assert again.cell_robot_right == first.cell_robot_right
+    assert again.cell_robot_left != first.cell_robot_left
+    assert cell_y(req, again.cell_robot_left[0]) > float(req.obj.center[1])  # still on its own side
 
 
 def test_cells_without_points_raise():

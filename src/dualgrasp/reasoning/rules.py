@@ -33,16 +33,16 @@ Allocation (:meth:`RulesReasoner.allocate`)
     active role, the left arm holds, steadies or receives. Explicit "left/right hand/arm" and
     "both hands" in the sentence win over everything.
 
-    One object, first rule that applies:
-    explicit arm; opening/closing (open, unscrew, uncap, twist..., or "take/remove/pull/lift the
-    cap/lid/cork") an object with a cap or lid (bottle, jar, can, box, a pot whose lid is not a
-    separate object) -> bimanual (one hand holds, one turns or lifts); a tool kind (fork, broom, drill...) -> right; the instrument ("with the Y")
-    -> right; a kind carried with two hands (tray, stool, chair, box, basket) unless it measures
-    under 0.15 m -> bimanual; a pot picked up, lifted, carried, moved or handed over -> bimanual;
-    a hold/steady/keep verb -> left; wide (longest horizontal > 0.25 m and shorter > 0.07 m) or
-    bulky (box volume > 6 litres), unless a one-hand kind (a pan by its handle, a kettle...) ->
-    bimanual; a place or the thing filled (receives) -> left; an active, pouring or hand-over verb,
-    or the source -> right; otherwise position: y > 0 (the robot's left) -> left, else right.
+    One object, first rule that applies: explicit arm; opening/closing (open, unscrew, uncap,
+    twist..., or "take/remove/pull/lift the cap/lid/cork") an object with a cap or lid (bottle, jar,
+    can, box, a pot whose lid is not a separate object) -> bimanual (one hand holds, one turns or
+    lifts); a tool kind (fork, broom, drill...) -> right; the instrument ("with the Y") -> right; a
+    kind carried with two hands (tray, stool, chair, box, basket) unless it measures under 0.15 m ->
+    bimanual; a pot picked up, lifted, carried, moved or handed over -> bimanual; a hold/steady/keep
+    verb -> left; wide (longest horizontal > 0.25 m and shorter > 0.07 m) or bulky (box volume > 6
+    litres), unless a one-hand kind (a pan by its handle, a kettle...) -> bimanual; a place or the
+    thing filled (receives) -> left; an active, pouring or hand-over verb, or the source -> right;
+    otherwise position: y > 0 (the robot's left) -> left, else right.
 
     Several objects: a role score each: instrument or the object of "use" +3; source of pouring or
     filling, or the thing poured +2 (the source of other verbs, "take the cup from the tray", -1);
@@ -61,24 +61,28 @@ Cells (:meth:`RulesReasoner.select_cells`)
       radial/r_max``. A lid/cover alone always uses it (the knob).
     - **body** (a bottle or jar held, poured from or opened): mid-height (cell mid-height near 0.4 H),
       populated and wide, never a cell that is only the top (neck, cap).
-    - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a cell with
-      >= 25 % of the fullest cell's points, radial >= max(0.6 r_max, 1.15 x the median radial: beyond
-      the body's silhouette) and thickness <= 0.6 x the 75th percentile; on a two-handled object
-      only one on the hand's side (left hand: larger y). Falls back to the body (cup) or to the
-      hand's side. A single hand on a pot never takes a cell that is only its top (reaching the top
-      20 % of the height, not the lower 35 %): with a lid on, that is the lid.
+    - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a solid
+      cell with radial >= max(0.6 r_max, 1.15 x the median radial: beyond the body's silhouette) and
+      thickness <= 0.6 x the 75th percentile; on a two-handled object only one on the hand's side
+      (left hand: larger y). Falls back to the body (cup) or to the hand's side. A single hand on a
+      pot never takes a cell that is only its top (reaching the top 20 % of the height, not the
+      lower 35 %) and, when a knob shows a lid on it (the highest cell nearer the axis than the
+      median cell and >= 1.2 cm above the typical top), no cell whose points crowd at its top
+      (mean height past 65 % of the cell's span): with a lid on, those are the lid.
     - **tool handle end** (fork, spoon, knife, spatula, broom/brush, hammer, screwdriver lying on
       the table): the long axis from the cell centres; the two end thirds are compared: the working
       end is the wider one (for a screwdriver the thinner one: its handle is the thick end) and, for
       cutlery and screwdrivers, the flatter (lower) one, for brushes and hammers the taller one or
       the one on the table (a broom's handle is raised). The handle end is the other one; in it the
       fullest cell, furthest from the working end.
-    - **drill grip**: the pistol grip below the body: cells whose mid-height is near 0.42 H, thin,
-      not only body (bottom above 0.55 H) and not only battery (top under 0.3 H).
+    - **drill grip**: the pistol grip below the body: max ``-4 |mid - 0.42| - thickness/t_max +
+      n/n_max``, never a cell that is only body (bottom above 0.55 H), less a cell that is only
+      battery (top under 0.3 H). (Weights measured on rendered sim drills, both cameras, 0.045 and
+      0.08 m cells; with 0.08 m cells a cell is rarely mostly grip, but the chosen one contains it.)
     - **wall** (bowl, basket, plate held by one hand): a high cell near the rim on the hand's side.
     - **carrying with both hands** (pot, tray, stool, box, any bimanual object not being opened):
-      the lateral extremes along base y, each hand on its own side: among cells with >= 25 % of the
-      fullest cell's points (for a stool or chair only those at the seat's height, top >= 0.75 H),
+      the lateral extremes along base y, each hand on its own side: among the solid cells (for a
+      stool or chair only those at the seat's height, top >= 0.75 H),
       the left hand the largest ``(y - y_c) / half_span + 0.1 handle + 0.3 n / n_max - 0.1 at_table``,
       the right hand the same with -y: a thin protrusion (handle), a fuller cell (a round body's
       silhouette strip looks thin too) or a raised one (not a tray's foot) wins a near tie; on a
@@ -90,8 +94,9 @@ Cells (:meth:`RulesReasoner.select_cells`)
     ``variant="paper"`` changes bimanual answers only: the two solid cells most separated along
     the object's longest horizontal direction (from the cell centres), the left hand on the one
     with the larger y: balanced, and wrong for opening (it gives two body cells, no cap).
-    ``feedback`` naming cells ("cell 5", "cells 3 and 4") excludes them from the next choice when
-    other candidates remain.
+    ``feedback`` naming cells ("cell 5", "cells 3 and 4", the planner's "cell(s) ['3']") excludes
+    them from the next choice of the hand it names (both hands if it names none) when other
+    candidates remain; the paper variant's single balanced pair does not change.
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
@@ -748,16 +753,32 @@ def _paper_pair(cs: _Cells) -> tuple[int, int, str]:
     return left, right, f"paper: two cells on opposite sides for balance ({best:.3f} m apart along the long axis)"
 
 
-_FEEDBACK_CELLS = re.compile(r"cells?\s+((?:[\"']?\d+[\"']?(?:\s*,\s*|\s+and\s+|\s+or\s+|\s*)?)+)", re.I)
+_FEEDBACK_CELLS = re.compile(r"cells?(?:\(s\))?\s*[\[(]?\s*((?:[\"']?\d+[\"']?(?:\s*,\s*|\s+and\s+|\s+or\s+)?)+)",
+                             re.I)
+_FEEDBACK_HAND = re.compile(r"\b(left|right)\s+(?:hand|arm|gripper)", re.I)
 
 
-def _excluded(req: CellRequest) -> set[str]:
+def _excluded(req: CellRequest) -> dict[str, set[str]]:
+    """Cells the feedback says could not be used, per hand: ``{"left": {...}, "right": {...}}``.
+
+    Each clause ("...; ...") naming cells ("cell 5", "cells 3 and 4", "cell(s) ['3']") excludes
+    them for the hand it names ("for the left hand"), or for both when it names none.
+    """
+    out: dict[str, set[str]] = {"left": set(), "right": set()}
     if not req.feedback:
-        return set()
-    out: set[str] = set()
-    for m in _FEEDBACK_CELLS.finditer(req.feedback):
-        out |= set(re.findall(r"\d+", m.group(1)))
-    return out & set(req.labels)
+        return out
+    valid = set(req.labels)
+    for clause in re.split(r"[;.]", req.feedback):
+        cells: set[str] = set()
+        for m in _FEEDBACK_CELLS.finditer(clause):
+            cells |= set(re.findall(r"\d+", m.group(1)))
+        cells &= valid
+        if not cells:
+            continue
+        hands = {h.lower() for h in _FEEDBACK_HAND.findall(clause)} or {"left", "right"}
+        for h in hands:
+            out[h] |= cells
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -878,8 +899,8 @@ class RulesReasoner:
         problem = check_allocation(request, ans)
         if problem:
             self._fail("allocate", None, req_info, problem, t0)
-        self._record("allocate", None, req_info, "; ".join(f"{o.name} -> {a}: {w}" for o, a, w in zip(objs, arms, whys)),
-                     ans, t0)
+        why = "; ".join(f"{o.name} -> {a}: {w}" for o, a, w in zip(objs, arms, whys))
+        self._record("allocate", None, req_info, why, ans, t0)
         return ans
 
     @staticmethod
@@ -1016,19 +1037,20 @@ class RulesReasoner:
         if req.arm == "bimanual" and cs.count < 2:
             self._fail("cells", req.obj.name, info, f"only one cell covers the {req.obj.name}: no room for two hands",
                        t0)
-        exclude = _excluded(req)
+        excl = _excluded(req)
         kind = _kind(req.obj.name)
         parsed = _parse(req.task)
         if req.arm == "bimanual":
-            left, right, rule = self._bimanual(cs, kind, parsed, req.variant, exclude)
+            left, right, rule = self._bimanual(cs, kind, parsed, req.variant, excl["left"], excl["right"])
         else:
             sign = 1.0 if req.arm == "left" else -1.0
             choice = self._single_rule(cs, kind, parsed, sign)
-            k = _pick(cs, choice, exclude)
+            k = _pick(cs, choice, excl[req.arm])
             left, right = (k, None) if req.arm == "left" else (None, k)
             rule = f"{req.arm} hand: {choice.rule}"
-        if exclude:
-            rule += f" (excluding cells {', '.join(sorted(exclude, key=int))} after feedback)"
+        for hand in ("left", "right"):
+            if excl[hand] and (req.arm in (hand, "bimanual")):
+                rule += f" (feedback: not cell(s) {', '.join(sorted(excl[hand], key=int))} for the {hand} hand)"
         lab = lambda k: [] if k is None else [cs.labels[k]]  # noqa: E731
         ans = CellAnswer(objects=[req.obj.name], num_hands_robot=2 if req.arm == "bimanual" else 1,
                          cell_robot_right=lab(right), cell_robot_left=lab(left))
@@ -1061,19 +1083,19 @@ class RulesReasoner:
         return _rule_centre(cs)
 
     def _bimanual(self, cs: _Cells, kind: Kind | None, parsed: _Parsed, variant: str,
-                  exclude: set[str]) -> tuple[int, int, str]:
+                  excl_left: set[str], excl_right: set[str]) -> tuple[int, int, str]:
         if variant == "paper":
             return _paper_pair(cs)  # the paper's rule has one answer: feedback does not change it
         if _opening(parsed, kind):
             top = _rule_top(cs)
-            right = _pick(cs, top, exclude)
+            right = _pick(cs, top, excl_right)
             if kind is not None and kind.handles == 2:
                 hold = _rule_handle(cs, 1.0, "side", under_lid=True)
             elif kind is not None and (kind.two_hands or kind.seat):
                 hold = _rule_side(cs, 1.0)
             else:
                 hold = _rule_body(cs, 1.0)
-            left = _pick(cs, hold, exclude | {cs.labels[right]})
+            left = _pick(cs, hold, excl_left | {cs.labels[right]})
             return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
         # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
         high = kind is not None and kind.seat
@@ -1088,8 +1110,8 @@ class RulesReasoner:
         bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H)
         if high:  # a stool's seat edge, not a cell that runs down a leg
             bonus = bonus - 0.15 * (cs.bottom < 0.5 * cs.H)
-        left = _pick(cs, _Choice(side + bonus, pool, ""), exclude)
-        right = _pick(cs, _Choice(-side + bonus, pool, ""), exclude | {cs.labels[left]})
+        left = _pick(cs, _Choice(side + bonus, pool, ""), excl_left)
+        right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | {cs.labels[left]})
         what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"
         return left, right, (f"carrying with both hands: each hand on its own side, among {what}: left hand "
                              f"the largest y ({y[left]:+.3f} m{', a handle' if prot[left] else ''}), right hand the "
