@@ -28,13 +28,9 @@ import argparse
 import cProfile
 import gc
 import json
-import logging
 import os
-import platform
 import pstats
 import resource
-import shlex
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -50,7 +46,12 @@ from dualgrasp.geometry.proposals import ProposalConfig, propose_objects
 from dualgrasp.io.importers import import_arc2017
 from dualgrasp.scene import Observation
 
-REPO = Path(__file__).resolve().parent.parent
+if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import (REPO, fmt_ms, kb_to_mb, machine_info, measure_child, module_version,  # noqa: E402
+                     parse_timing_args, print_child_memory, print_header, proc_status_kb, reproduce_command, start,
+                     summarize_ms, timing_parser, write_json)
+
 DEFAULT_DATA = REPO / "data" / "real" / "arc2017_tote_2cam"
 
 #: Targets from the issue.
@@ -192,14 +193,6 @@ def timed(fn: Callable[[], dict[str, Any]]) -> tuple[float, dict[str, Any]]:
     return (time.perf_counter() - t0) * 1e3, out
 
 
-def summarize(times_ms: list[float]) -> dict[str, Any]:
-    a = np.asarray(times_ms)
-    q1, med, q3 = np.percentile(a, [25, 50, 75])
-    return {"median_ms": float(med), "p25_ms": float(q1), "p75_ms": float(q3), "iqr_ms": float(q3 - q1),
-            "min_ms": float(a.min()), "max_ms": float(a.max()), "n": int(len(a)),
-            "times_ms": [round(float(t), 3) for t in a]}
-
-
 def benchmark(obs: Observation, o3d_inputs: Open3DInputs | None, warmup: int,
               repeats: int) -> dict[str, dict[str, Any]]:
     """Alternate dualgrasp (A) and Open3D (B): A, B, A, B, ... The first ``warmup`` pairs are dropped."""
@@ -217,65 +210,38 @@ def benchmark(obs: Observation, o3d_inputs: Open3DInputs | None, warmup: int,
             ms, last[name] = timed(fn)
             if i >= warmup:
                 times[name].append(ms)
-    return {name: {**summarize(times[name]), "result": last[name]} for name in impls}
+    return {name: {**summarize_ms(times[name]), "result": last[name]} for name in impls}
 
 
-def _proc_status_kb(field: str) -> int | None:
-    """A ``kB`` field of /proc/self/status (Linux), e.g. VmHWM, VmRSS."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith(field + ":"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return None
-
-
-def child_main(data: Path) -> None:
-    """``--child``: load the scene, run only the dualgrasp part, print memory facts as JSON."""
+def child_main(data: Path) -> int:
+    """``--child``: load the scene, run only the dualgrasp part, print memory facts as JSON.
+    Returns the exit status, 0."""
     obs = load_observation(data)
-    hwm_loaded = _proc_status_kb("VmHWM")
+    hwm_loaded = proc_status_kb("VmHWM")
     result = {}
     for _ in range(CHILD_RUNS):
         result = run_dualgrasp(obs)
     print(json.dumps({
         "vmhwm_after_load_kb": hwm_loaded,
-        "vmhwm_kb": _proc_status_kb("VmHWM"),
+        "vmhwm_kb": proc_status_kb("VmHWM"),
         "self_ru_maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
         "runs": CHILD_RUNS,
         "fused_points": result.get("fused_points"),
     }))
+    return 0
 
 
 def measure_child_memory(data: Path) -> dict[str, Any]:
-    """Peak RSS of a child process running only the dualgrasp part.
-
-    Call this before the parent grows: on Linux a child's ``ru_maxrss`` also counts the
-    memory image it had between fork and exec, i.e. the parent's resident set at spawn
-    time. The child's own ``VmHWM`` (which exec resets) is reported as a cross-check.
-    """
-    parent_rss_kb = _proc_status_kb("VmRSS")
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--data", str(data)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    ru_maxrss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    out: dict[str, Any] = {"command": shlex.join(cmd), "parent_rss_at_spawn_mb": _kb_to_mb(parent_rss_kb)}
-    if proc.returncode != 0:
-        out["error"] = f"child exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}"
-        return out
-    child = json.loads(proc.stdout.strip().splitlines()[-1])
-    out.update({
-        "peak_rss_mb": _kb_to_mb(ru_maxrss_kb),
-        "children_ru_maxrss_before_kb": before,
-        "child_vmhwm_mb": _kb_to_mb(child["vmhwm_kb"]),
-        "child_vmhwm_after_load_mb": _kb_to_mb(child["vmhwm_after_load_kb"]),
-        "child_runs": child["runs"],
-    })
+    """Peak RSS of a child process running only the dualgrasp part (see ``_common.measure_child``:
+    call this before the parent grows; the child's own ``VmHWM`` is reported as a cross-check)."""
+    out, child = measure_child(__file__, ["--child", "--data", str(data)], report_children_before=True)
+    if child is not None:
+        out.update({
+            "child_vmhwm_mb": kb_to_mb(child["vmhwm_kb"]),
+            "child_vmhwm_after_load_mb": kb_to_mb(child["vmhwm_after_load_kb"]),
+            "child_runs": child["runs"],
+        })
     return out
-
-
-def _kb_to_mb(kb: int | None) -> float | None:
-    return None if kb is None else kb * 1024 / 1e6
 
 
 def profile_dualgrasp(obs: Observation, runs: int) -> dict[str, Any]:
@@ -321,55 +287,21 @@ def profile_dualgrasp(obs: Observation, runs: int) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def machine_info(o3d: Any | None) -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = None
+def fusion_machine_info(o3d: Any | None) -> dict[str, Any]:
     import cv2  # noqa: PLC0415 - dualgrasp depends on it; imported only for its version here
 
-    threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-               if k in os.environ}
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": usable,
-        "platform": platform.platform(),
-        "python": platform.python_version(),
+    return machine_info({
         "numpy": np.__version__,
         "scipy": scipy.__version__,
         "opencv": cv2.__version__,
         "open3d": None if o3d is None else o3d.__version__,
-        "dualgrasp": getattr(dualgrasp, "__version__", None) or _dist_version("dualgrasp"),
-        "thread_env": threads,
-        "load_average_at_start": list(os.getloadavg()),
-    }
+        "dualgrasp": module_version(dualgrasp),
+    })
 
 
-def _dist_version(name: str) -> str | None:
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return None
-
-
-def reproduce_command(argv: list[str]) -> str:
-    exe = Path(sys.executable)
-    try:
-        exe_s = str(exe.relative_to(REPO))
-    except ValueError:
-        exe_s = str(exe)
-    return f"cd {shlex.quote(str(REPO))} && {shlex.join([exe_s, 'benchmarks/fusion.py', *argv])}"
+def versions_line(m: dict[str, Any]) -> str:
+    return (f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, opencv {m['opencv']}, "
+            f"open3d {m['open3d'] or '-'}, dualgrasp {m['dualgrasp']}")
 
 
 def check_targets(dg: dict[str, Any], peer: dict[str, Any] | None, mem: dict[str, Any]) -> list[dict[str, Any]]:
@@ -389,23 +321,8 @@ def check_targets(dg: dict[str, Any], peer: dict[str, Any] | None, mem: dict[str
     return targets
 
 
-def _fmt_stats(s: dict[str, Any]) -> str:
-    return (f"median {s['median_ms']:8.1f} ms   IQR {s['iqr_ms']:6.1f} ms "
-            f"[p25 {s['p25_ms']:.1f}, p75 {s['p75_ms']:.1f}]   min {s['min_ms']:.1f}  max {s['max_ms']:.1f}  "
-            f"(n={s['n']})")
-
-
 def print_report(rep: dict[str, Any]) -> None:
-    m = rep["machine"]
-    print("dualgrasp benchmark: fusion + object proposals vs Open3D")
-    print("=" * 72)
-    print(f"machine   : {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), {m['platform']}")
-    print(f"versions  : Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, opencv {m['opencv']}, "
-          f"open3d {m['open3d'] or '-'}, dualgrasp {m['dualgrasp']}")
-    print(f"load avg  : start {', '.join(f'{x:.2f}' for x in m['load_average_at_start'])}; "
-          f"end {', '.join(f'{x:.2f}' for x in rep['load_average_at_end'])}"
-          + (f"; thread env {m['thread_env']}" if m["thread_env"] else ""))
-    print(f"reproduce : {rep['command']}")
+    print_header(rep, "dualgrasp benchmark: fusion + object proposals vs Open3D", 72, versions_line(rep["machine"]))
     sc = rep["scene"]
     print(f"scene     : {sc['path']} ({sc['views']} views, {sc['size']}), workspace "
           f"{sc['workspace_min']} .. {sc['workspace_max']} m")
@@ -413,10 +330,10 @@ def print_report(rep: dict[str, Any]) -> None:
           f"dualgrasp/Open3D; image decoding excluded; no ICP refinement")
     print()
     dg = rep["dualgrasp"]
-    print(f"dualgrasp : {_fmt_stats(dg)}")
+    print(f"dualgrasp : {fmt_ms(dg)}")
     peer = rep.get("open3d")
     if peer is not None:
-        print(f"Open3D    : {_fmt_stats(peer)}")
+        print(f"Open3D    : {fmt_ms(peer)}")
         print(f"speed-up  : Open3D / dualgrasp = {peer['median_ms'] / dg['median_ms']:.2f}x (ratio of medians)")
     else:
         print(f"Open3D    : peer comparison SKIPPED: {rep['open3d_skipped']}")
@@ -435,18 +352,8 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"  (DBSCAN: {pr['dbscan_clusters_before_size_filter']} clusters before the size filter, "
               f"{pr['dbscan_noise_points']} noise points)")
     print()
-    mem = rep["memory"]
-    if "error" in mem:
-        print(f"memory    : child failed: {mem['error']}")
-    else:
-        print(f"memory    : dualgrasp child peak RSS {mem['peak_rss_mb']:.1f} MB (RUSAGE_CHILDREN ru_maxrss; "
-              f"imports + scene load + {mem['child_runs']} runs)")
-        print(f"            cross-check: child VmHWM {mem['child_vmhwm_mb']:.1f} MB, of which "
-              f"{mem['child_vmhwm_after_load_mb']:.1f} MB before the first run; parent RSS at spawn "
-              f"{mem['parent_rss_at_spawn_mb']:.1f} MB")
-        if mem["peak_rss_mb"] > mem["child_vmhwm_mb"] + 1.0:
-            print("            WARNING: ru_maxrss exceeds the child's own VmHWM: it includes the parent's "
-                  "footprint at spawn (Linux counts the pre-exec image); trust VmHWM")
+    print_child_memory(rep["memory"], "dualgrasp child", "scene load + {child_runs} runs", "child_vmhwm_after_load_mb",
+                       " (Linux counts the pre-exec image); trust VmHWM")
     print()
     print("notes:")
     for note in rep["notes"]:
@@ -497,11 +404,8 @@ def notes(dbscan_min_points: int, min_cluster: int, orient_cam: str, with_open3d
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--repeats", type=int, default=25, help="timed runs per implementation (default 25)")
-    p.add_argument("--warmup", type=int, default=3, help="untimed warm-up runs per implementation (default 3)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
+    p = timing_parser(__doc__, repeats=(25, "timed runs per implementation"),
+                      warmup=(3, "untimed warm-up runs per implementation"))
     p.add_argument("--data", type=Path, default=DEFAULT_DATA, help="ARC 2017 two-camera folder (default: the sample)")
     p.add_argument("--dbscan-min-points", type=int, default=1,
                    help="Open3D cluster_dbscan min_points (default 1: plain Euclidean clustering)")
@@ -509,19 +413,13 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                    help="also cProfile the dualgrasp part (10 runs) and print where its time goes")
     p.add_argument("--skip-open3d", action="store_true", help="do not run the Open3D comparison")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # memory-measurement child
-    args = p.parse_args(argv)
-    if args.repeats < 1 or args.warmup < 0:
-        p.error("--repeats must be >= 1 and --warmup >= 0")
-    return args
+    return parse_timing_args(p, argv)
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    argv, args = start(argv, parse_args)
     if args.child:
-        child_main(args.data)
-        return 0
+        return child_main(args.data)
 
     # First, while this process is still small (see measure_child_memory).
     memory = measure_child_memory(args.data)
@@ -532,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         o3d, o3d_error = import_open3d()
         if o3d_error is not None:
             o3d_error = f"open3d could not be imported ({o3d_error}); {OPEN3D_MISSING_HINT}"
-    machine = machine_info(o3d)
+    machine = fusion_machine_info(o3d)
 
     obs = load_observation(args.data)
     fusion_cfg, proposal_cfg = FusionConfig(), ProposalConfig()
@@ -544,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     v0 = obs.views[0]
     report: dict[str, Any] = {
         "machine": machine,
-        "command": reproduce_command(argv),
+        "command": reproduce_command(__file__, argv),
         "scene": {
             "path": os.path.relpath(args.data.resolve(), REPO),
             "views": len(obs.views),
@@ -577,10 +475,7 @@ def main(argv: list[str] | None = None) -> int:
                          else report["open3d"]["median_ms"] / report["dualgrasp"]["median_ms"])
     report["targets"] = check_targets(report["dualgrasp"], report["open3d"], memory)
     print_report(report)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
-        print(f"\nwrote {args.json}")
+    write_json(args.json, report)
     return 0  # a benchmark reports; it does not fail CI
 
 

@@ -35,12 +35,7 @@ import argparse
 import dataclasses
 import gc
 import json
-import logging
 import os
-import platform
-import resource
-import shlex
-import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -62,7 +57,12 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.scene import Observation, Workspace, make_view
 
-REPO = Path(__file__).resolve().parent.parent
+if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import (REPO, fmt_ms, git_state, kb_to_mb, machine_info, measure_child, module_version,  # noqa: E402
+                     parse_timing_args, print_child_memory, print_header, proc_status_kb, reproduce_command, start,
+                     summarize_ms, timing_parser, write_json)
+
 TESTS = REPO / "tests"
 
 #: Targets from the issue (main scene, fixed seed, default GraspConfig).
@@ -282,14 +282,6 @@ def timed_generation(cloud: SceneCloud, proposals: SceneProposals, obs: Observat
     return (time.perf_counter() - t0) * 1e3, grasps, stats
 
 
-def summarize(times_ms: list[float]) -> dict[str, Any]:
-    a = np.asarray(times_ms)
-    q1, med, q3 = np.percentile(a, [25, 50, 75])
-    return {"median_ms": float(med), "p25_ms": float(q1), "p75_ms": float(q3), "iqr_ms": float(q3 - q1),
-            "min_ms": float(a.min()), "max_ms": float(a.max()), "n": int(len(a)),
-            "times_ms": [round(float(t), 3) for t in a]}
-
-
 def stats_dict(stats: GenerationStats) -> dict[str, Any]:
     return {"hypotheses": stats.hypotheses, "pairs": stats.pairs, "collision_free": stats.collision_free,
             "returned": stats.returned, "per_proposal": {str(k): v for k, v in stats.per_object.items()}}
@@ -356,7 +348,7 @@ def benchmark_scene(scene: Scene, warmup: int, repeats: int) -> dict[str, Any]:
         varying_ms.append(ms)
         varying.append((seed, ms, grasps, stats))
 
-    fixed = {"seed": FIXED_SEED, **summarize(fixed_ms), "stats": stats_dict(fixed_stats)}
+    fixed = {"seed": FIXED_SEED, **summarize_ms(fixed_ms), "stats": stats_dict(fixed_stats)}
     fixed["hypotheses_per_s"] = fixed_stats.hypotheses / (fixed["median_ms"] / 1e3)
     fixed["exact"] = evaluate(fixed_grasps, exact, match)
 
@@ -367,7 +359,7 @@ def benchmark_scene(scene: Scene, warmup: int, repeats: int) -> dict[str, Any]:
         runs.append({"seed": seed, "ms": ms, **stats_dict(stats), "hypotheses_per_s": stats.hypotheses / (ms / 1e3),
                      "valid": int(masks["valid"].sum()),
                      "min_valid_per_object": min(per_obj[n]["valid"] for n in OBJECT_NAMES)})
-    seeds = {"seeds": [r["seed"] for r in runs], **summarize(varying_ms), "runs": runs}
+    seeds = {"seeds": [r["seed"] for r in runs], **summarize_ms(varying_ms), "runs": runs}
     for key in ("hypotheses", "pairs", "collision_free", "returned", "valid", "min_valid_per_object",
                 "hypotheses_per_s"):
         vals = np.array([r[key] for r in runs], dtype=float)
@@ -395,55 +387,31 @@ def benchmark_scene(scene: Scene, warmup: int, repeats: int) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def _proc_status_kb(field: str) -> int | None:
-    """A ``kB`` field of /proc/self/status (Linux), e.g. VmHWM, VmRSS."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith(field + ":"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return None
-
-
-def _kb_to_mb(kb: int | None) -> float | None:
-    return None if kb is None else kb * 1024 / 1e6
-
-
-def child_main(scene_name: str) -> None:
-    """``--child``: render the scene, run fusion + proposals + generation, print memory facts as JSON."""
+def child_main(scene_name: str) -> int:
+    """``--child``: render the scene, run fusion + proposals + generation, print memory facts as JSON.
+    Returns the exit status, 0."""
     scenes, _ = build_scenes(import_synthetic(), [scene_name])
     scene = scenes[scene_name]
-    hwm_rendered = _proc_status_kb("VmHWM")
+    hwm_rendered = proc_status_kb("VmHWM")
     returned = 0
     for _ in range(CHILD_RUNS):
         cloud, proposals = fuse_and_propose(scene.obs)
         grasps, _ = generate_grasps(cloud, proposals, rng=np.random.default_rng(FIXED_SEED), views=scene.obs)
         returned = len(grasps)
-    print(json.dumps({"vmhwm_after_render_kb": hwm_rendered, "vmhwm_kb": _proc_status_kb("VmHWM"),
+    print(json.dumps({"vmhwm_after_render_kb": hwm_rendered, "vmhwm_kb": proc_status_kb("VmHWM"),
                       "runs": CHILD_RUNS, "returned": returned}))
+    return 0
 
 
 def measure_child_memory(scene_name: str) -> dict[str, Any]:
-    """Peak RSS of a child that renders ``scene_name`` and runs the whole pipeline.
-
-    Call this before the parent grows: on Linux a child's ``ru_maxrss`` also counts the
-    memory image it had between fork and exec (the parent's resident set at spawn); the
-    child's own ``VmHWM`` (which exec resets) is reported as a cross-check.
-    """
-    parent_rss_kb = _proc_status_kb("VmRSS")
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--child", "--scene", scene_name]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    ru_maxrss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    out: dict[str, Any] = {"scene": scene_name, "command": shlex.join(cmd),
-                           "parent_rss_at_spawn_mb": _kb_to_mb(parent_rss_kb)}
-    if proc.returncode != 0:
-        out["error"] = f"child exited with {proc.returncode}: {proc.stderr.strip()[-2000:]}"
-        return out
-    child = json.loads(proc.stdout.strip().splitlines()[-1])
-    out.update({"peak_rss_mb": _kb_to_mb(ru_maxrss_kb), "child_vmhwm_mb": _kb_to_mb(child["vmhwm_kb"]),
-                "child_vmhwm_after_render_mb": _kb_to_mb(child["vmhwm_after_render_kb"]),
-                "child_runs": child["runs"], "child_returned": child["returned"]})
+    """Peak RSS of a child that renders ``scene_name`` and runs the whole pipeline (see
+    ``_common.measure_child``: call this before the parent grows; the child's own ``VmHWM`` is
+    reported as a cross-check)."""
+    out, child = measure_child(__file__, ["--child", "--scene", scene_name], head={"scene": scene_name})
+    if child is not None:
+        out.update({"child_vmhwm_mb": kb_to_mb(child["vmhwm_kb"]),
+                    "child_vmhwm_after_render_mb": kb_to_mb(child["vmhwm_after_render_kb"]),
+                    "child_runs": child["runs"], "child_returned": child["returned"]})
     return out
 
 
@@ -452,64 +420,14 @@ def measure_child_memory(scene_name: str) -> dict[str, Any]:
 # --------------------------------------------------------------------------------------------
 
 
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = None
-    threads = {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-               if k in os.environ}
-    return {
-        "cpu": cpu,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": usable,
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-        "dualgrasp": getattr(dualgrasp, "__version__", None) or _dist_version("dualgrasp"),
-        "git": git_state(),
-        "thread_env": threads,
-        "load_average_at_start": list(os.getloadavg()),
-    }
+def grasps_machine_info() -> dict[str, Any]:
+    return machine_info({"numpy": np.__version__, "scipy": scipy.__version__, "dualgrasp": module_version(dualgrasp),
+                         "git": git_state()})  # untracked files do not count as changes
 
 
-def _dist_version(name: str) -> str | None:
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return None
-
-
-def git_state() -> str | None:
-    """Commit and whether the working tree differs from it (the benchmark measures the tree)."""
-    try:
-        head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + (" + uncommitted changes" if dirty else "")
-
-
-def reproduce_command(argv: list[str]) -> str:
-    exe = Path(sys.executable)
-    try:
-        exe_s = str(exe.relative_to(REPO))
-    except ValueError:
-        exe_s = str(exe)
-    return f"cd {shlex.quote(str(REPO))} && {shlex.join([exe_s, 'benchmarks/grasps.py', *argv])}"
+def versions_line(m: dict[str, Any]) -> str:
+    return (f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, dualgrasp {m['dualgrasp']} "
+            f"(git {m['git'] or '-'})")
 
 
 def check_targets(main: dict[str, Any], mem: dict[str, Any]) -> list[dict[str, Any]]:
@@ -534,12 +452,6 @@ def check_targets(main: dict[str, Any], mem: dict[str, Any]) -> list[dict[str, A
     ]
 
 
-def _fmt_stats(s: dict[str, Any]) -> str:
-    return (f"median {s['median_ms']:7.1f} ms   IQR {s['iqr_ms']:6.1f} ms "
-            f"[p25 {s['p25_ms']:.1f}, p75 {s['p75_ms']:.1f}]   min {s['min_ms']:.1f}  max {s['max_ms']:.1f}  "
-            f"(n={s['n']})")
-
-
 def _pct(x: float | None) -> str:
     return "-" if x is None else f"{100 * x:.1f} %"
 
@@ -560,8 +472,8 @@ def print_scene(name: str, sc: dict[str, Any], is_main: bool) -> None:
     print(f"  proposals: {props}")
     if sc["objects_without_proposal"]:
         print(f"  WARNING: no proposal for {', '.join(sc['objects_without_proposal'])}")
-    print(f"generate_grasps, seed {fixed['seed']}      : {_fmt_stats(fixed)}")
-    print(f"generate_grasps, seed per run: {_fmt_stats(seeds)}")
+    print(f"generate_grasps, seed {fixed['seed']}      : {fmt_ms(fixed, width=7)}")
+    print(f"generate_grasps, seed per run: {fmt_ms(seeds, width=7)}")
     print(f"  seed {fixed['seed']}: {st['hypotheses']} hypotheses evaluated ({fixed['hypotheses_per_s']:,.0f} /s at "
           f"the median), {st['pairs']} antipodal pairs, {st['collision_free']} collision-free hand poses, "
           f"{st['returned']} grasps returned")
@@ -588,16 +500,8 @@ def print_scene(name: str, sc: dict[str, Any], is_main: bool) -> None:
 
 
 def print_report(rep: dict[str, Any]) -> None:
-    m = rep["machine"]
-    print("dualgrasp benchmark: antipodal grasp generation (synthetic four-object tabletop, two views)")
-    print("=" * 96)
-    print(f"machine   : {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), {m['platform']}")
-    print(f"versions  : Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, dualgrasp {m['dualgrasp']} "
-          f"(git {m['git'] or '-'})")
-    print(f"load avg  : start {', '.join(f'{x:.2f}' for x in m['load_average_at_start'])}; "
-          f"end {', '.join(f'{x:.2f}' for x in rep['load_average_at_end'])}"
-          + (f"; thread env {m['thread_env']}" if m["thread_env"] else ""))
-    print(f"reproduce : {rep['command']}")
+    title = "dualgrasp benchmark: antipodal grasp generation (synthetic four-object tabletop, two views)"
+    print_header(rep, title, 96, versions_line(rep["machine"]))
     print(f"scene     : tests/synthetic.py four_objects() (box, can, sphere, tall box on a table), exact depth from "
           f"its two CAMERA_POSES; 640x480 rendered here with intrinsics_from_fov(640, 480, {FOV_Y_DEG:g}) "
           f"(this renderer reproduces synthetic.render at 320x240 exactly: "
@@ -620,18 +524,9 @@ def print_report(rep: dict[str, Any]) -> None:
           f"the table plane and the camera shadows; GPD: a hand orientation at a sampled point), and so do the "
           f"machines")
     print()
-    mem = rep["memory"]
-    if "error" in mem:
-        print(f"memory    : child failed: {mem['error']}")
-    else:
-        print(f"memory    : child peak RSS {mem['peak_rss_mb']:.1f} MB (RUSAGE_CHILDREN ru_maxrss; imports + "
-              f"rendering the {mem['scene']} scene + {mem['child_runs']} x fusion, proposals, generation)")
-        print(f"            cross-check: child VmHWM {mem['child_vmhwm_mb']:.1f} MB, of which "
-              f"{mem['child_vmhwm_after_render_mb']:.1f} MB before the first run; parent RSS at spawn "
-              f"{mem['parent_rss_at_spawn_mb']:.1f} MB")
-        if mem["peak_rss_mb"] > mem["child_vmhwm_mb"] + 1.0:
-            print("            WARNING: ru_maxrss exceeds the child's own VmHWM: it includes the parent's "
-                  "footprint at spawn; the target uses VmHWM")
+    print_child_memory(rep["memory"], "child",
+                       "rendering the {scene} scene + {child_runs} x fusion, proposals, generation",
+                       "child_vmhwm_after_render_mb", "; the target uses VmHWM")
     print()
     print("notes:")
     for note in rep["notes"]:
@@ -669,36 +564,26 @@ def notes() -> list[str]:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--repeats", type=int, default=10, help="timed runs per series (default 10)")
-    p.add_argument("--warmup", type=int, default=2, help="untimed warm-up runs per scene (default 2)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
+    p = timing_parser(__doc__, repeats=(10, "timed runs per series"), warmup=(2, "untimed warm-up runs per scene"))
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)  # memory-measurement child
     p.add_argument("--scene", choices=list(SCENES), default=MAIN_SCENE, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
-    if args.repeats < 1 or args.warmup < 0:
-        p.error("--repeats must be >= 1 and --warmup >= 0")
-    return args
+    return parse_timing_args(p, argv)
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    argv, args = start(argv, parse_args)
     if args.child:
-        child_main(args.scene)
-        return 0
+        return child_main(args.scene)
 
     # First, while this process is still small (see measure_child_memory).
     memory = measure_child_memory(MAIN_SCENE)
-    machine = machine_info()
+    machine = grasps_machine_info()
     scenes, renderer_ok = build_scenes(import_synthetic(), list(SCENES))
     results = {name: benchmark_scene(scene, args.warmup, args.repeats) for name, scene in scenes.items()}
 
     report: dict[str, Any] = {
         "machine": machine,
-        "command": reproduce_command(argv),
+        "command": reproduce_command(__file__, argv),
         "main_scene": MAIN_SCENE,
         "renderer_matches_helper": renderer_ok,
         "warmup": args.warmup,
@@ -714,10 +599,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     report["targets"] = check_targets(results[MAIN_SCENE], memory)
     print_report(report)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2, default=str) + "\n")
-        print(f"\nwrote {args.json}")
+    write_json(args.json, report, default=str)
     return 0  # a benchmark reports; it does not fail CI
 
 

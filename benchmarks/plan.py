@@ -41,9 +41,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import logging
 import os
-import platform
 import re
 import shlex
 import shutil
@@ -54,7 +52,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parent.parent
+if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import (REPO, add_json_option, dist_version, git_state, kb_to_mb, machine_info,  # noqa: E402
+                     make_parser, print_header, proc_status_kb, reproduce_command, start, summarize, write_json)
+
 TESTS = REPO / "tests"
 
 #: Targets from the issue.
@@ -120,34 +122,11 @@ def child_simulate(scene_id: str, seed: int, out: Path) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def summarize(values: list[float]) -> dict[str, Any]:
-    import numpy as np  # noqa: PLC0415
-
-    a = np.asarray(values, dtype=float)
-    q1, med, q3 = np.percentile(a, [25, 50, 75])
-    return {"median": float(med), "p25": float(q1), "p75": float(q3), "iqr": float(q3 - q1),
-            "min": float(a.min()), "max": float(a.max()), "n": int(len(a))}
-
-
 def _fmt(s: dict[str, Any], unit: str = "s", scale: float = 1.0, digits: int = 3) -> str:
     f = f"{{:.{digits}f}}"
     return (f"median {f.format(s['median'] * scale)} {unit}  IQR {f.format(s['iqr'] * scale)} "
             f"[p25 {f.format(s['p25'] * scale)}, p75 {f.format(s['p75'] * scale)}]  "
             f"min {f.format(s['min'] * scale)}  max {f.format(s['max'] * scale)}  (n={s['n']})")
-
-
-def _proc_status_kb(pid: int | str, field: str) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith(field + ":"):
-                return int(line.split()[1])
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def _kb_to_mb(kb: int | None) -> float | None:
-    return None if kb is None else kb * 1024 / 1e6
 
 
 def grounding_correct(plan, truth: dict) -> bool:
@@ -170,7 +149,7 @@ def grounding_correct(plan, truth: dict) -> bool:
 def run_child(cmd: list[str], workdir: Path, label: str) -> dict[str, Any]:
     """Run ``cmd``; its own rusage (``os.wait4``), exit code, wall time and a VmHWM lower bound."""
     out_f, err_f = workdir / f"{label}.stdout", workdir / f"{label}.stderr"
-    parent_rss = _proc_status_kb("self", "VmRSS")
+    parent_rss = proc_status_kb("VmRSS")
     t0 = time.perf_counter()
     with open(out_f, "wb") as so, open(err_f, "wb") as se:
         proc = subprocess.Popen(cmd, stdout=so, stderr=se, cwd=REPO, env={**os.environ, "COLUMNS": "200"})
@@ -179,14 +158,14 @@ def run_child(cmd: list[str], workdir: Path, label: str) -> dict[str, Any]:
             pid, status, ru = os.wait4(proc.pid, os.WNOHANG)
             if pid == proc.pid:
                 break
-            h = _proc_status_kb(proc.pid, "VmHWM")
+            h = proc_status_kb("VmHWM", proc.pid)
             if h is not None:
                 hwm = max(hwm or 0, h)
             time.sleep(0.02)
         proc.returncode = os.waitstatus_to_exitcode(status)  # reaped here; keep Popen consistent
     return {"command": shlex.join(cmd), "returncode": proc.returncode, "seconds": time.perf_counter() - t0,
-            "ru_maxrss_mb": _kb_to_mb(ru.ru_maxrss), "vmhwm_polled_mb": _kb_to_mb(hwm),
-            "parent_rss_at_spawn_mb": _kb_to_mb(parent_rss),
+            "ru_maxrss_mb": kb_to_mb(ru.ru_maxrss), "vmhwm_polled_mb": kb_to_mb(hwm),
+            "parent_rss_at_spawn_mb": kb_to_mb(parent_rss),
             "stdout": out_f.read_text(errors="replace"), "stderr": err_f.read_text(errors="replace")}
 
 
@@ -430,19 +409,7 @@ def bench_vlm(scenes: dict, oracle: dict, vlm_repeats: int, warmup: int, delay: 
 # --------------------------------------------------------------------------------------------
 
 
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        usable = len(os.sched_getaffinity(0))
-    except AttributeError:
-        usable = None
+def plan_machine_info() -> dict[str, Any]:
     import numpy as np  # noqa: PLC0415
     import openai  # noqa: PLC0415
     import scipy  # noqa: PLC0415
@@ -450,44 +417,17 @@ def machine_info() -> dict[str, Any]:
     try:
         import pybullet  # noqa: PLC0415, F401
 
-        pyb = _dist_version("pybullet")
+        pyb = dist_version("pybullet")
     except ImportError:
         pyb = None
-    git = None
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain"], cwd=REPO, capture_output=True, text=True,
-                               check=True).stdout.strip()
-        git = rev + (" + uncommitted changes" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return {
-        "cpu": cpu, "logical_cores": os.cpu_count(), "usable_cores": usable, "platform": platform.platform(),
-        "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-        "openai": openai.__version__, "pybullet": pyb, "dualgrasp": _dist_version("dualgrasp"), "git": git,
-        "thread_env": {k: os.environ[k] for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-                       if k in os.environ},
-        "load_average_at_start": list(os.getloadavg()),
-    }
+    return machine_info({"numpy": np.__version__, "scipy": scipy.__version__, "openai": openai.__version__,
+                         "pybullet": pyb, "dualgrasp": dist_version("dualgrasp"),
+                         "git": git_state(untracked=True)})
 
 
-def _dist_version(name: str) -> str | None:
-    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
-
-    try:
-        return version(name)
-    except PackageNotFoundError:
-        return None
-
-
-def reproduce_command(argv: list[str]) -> str:
-    exe = Path(sys.executable)
-    try:
-        exe_s = str(exe.relative_to(REPO))
-    except ValueError:
-        exe_s = str(exe)
-    return f"cd {shlex.quote(str(REPO))} && {shlex.join([exe_s, 'benchmarks/plan.py', *argv])}"
+def versions_line(m: dict[str, Any]) -> str:
+    return (f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, openai {m['openai']}, "
+            f"pybullet {m['pybullet'] or '-'}, dualgrasp {m['dualgrasp']} (git {m['git'] or '-'})")
 
 
 def check_targets(rep: dict[str, Any]) -> list[dict[str, Any]]:
@@ -519,16 +459,8 @@ def check_targets(rep: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def print_report(rep: dict[str, Any]) -> None:
-    m = rep["machine"]
-    print("dualgrasp benchmark: plan_task on simulated two-view 640x480 scenes")
-    print("=" * 96)
-    print(f"machine   : {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), {m['platform']}")
-    print(f"versions  : Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, openai {m['openai']}, "
-          f"pybullet {m['pybullet'] or '-'}, dualgrasp {m['dualgrasp']} (git {m['git'] or '-'})")
-    print(f"load avg  : start {', '.join(f'{x:.2f}' for x in m['load_average_at_start'])}; "
-          f"end {', '.join(f'{x:.2f}' for x in rep['load_average_at_end'])}"
-          + (f"; thread env {m['thread_env']}" if m["thread_env"] else ""))
-    print(f"reproduce : {rep['command']}")
+    print_header(rep, "dualgrasp benchmark: plan_task on simulated two-view 640x480 scenes", 96,
+                 versions_line(rep["machine"]))
     print(f"scenes    : simulate(task, seed) for seeds {rep['scene_seeds']} (not timed): "
           + "; ".join(f"{sid} {rep['rules'][sid]['sentence']!r}" + (f" objects={SCENES[sid][1]}" if SCENES[sid][1]
                                                                     else "") for sid in SCENES))
@@ -623,15 +555,14 @@ def notes(rep: dict[str, Any]) -> list[str]:
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = make_parser(__doc__)
     p.add_argument("--scenes", type=int, default=3, help="scene seeds 0..N-1 per scene kind (default 3)")
     p.add_argument("--repeats", type=int, default=3, help="rules-reasoner plans per scene (default 3)")
     p.add_argument("--vlm-repeats", type=int, default=2,
                    help="OpenAI-reasoner plans per three-object scene (default 2)")
     p.add_argument("--warmup", type=int, default=1, help="untimed warm-up plans per scene kind (default 1)")
     p.add_argument("--delay", type=float, default=1.0, help="loopback server answer delay, s (default 1.0)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
+    add_json_option(p)
     p.add_argument("--skip-memory", action="store_true", help="do not run the memory children")
     p.add_argument("--child-simulate", metavar="SCENE", help=argparse.SUPPRESS)
     p.add_argument("--seed", type=int, default=0, help=argparse.SUPPRESS)
@@ -643,9 +574,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    args = parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    argv, args = start(argv, parse_args)
     if args.child_simulate:
         child_simulate(args.child_simulate, args.seed, args.out)
         return 0
@@ -653,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     # First, while this process is still small (see the module docstring).
     memory = {"runs": {}} if args.skip_memory else measure_memory(seed=0)
 
-    machine = machine_info()
+    machine = plan_machine_info()
     from dualgrasp.sim.world import simulate  # noqa: PLC0415
 
     seeds = list(range(args.scenes))
@@ -663,7 +592,7 @@ def main(argv: list[str] | None = None) -> int:
 
     report: dict[str, Any] = {
         "machine": machine,
-        "command": reproduce_command(argv),
+        "command": reproduce_command(__file__, argv),
         "scene_seeds": seeds,
         "repeats": args.repeats,
         "vlm_repeats": args.vlm_repeats,
@@ -676,10 +605,7 @@ def main(argv: list[str] | None = None) -> int:
     report["notes"] = notes(report)
     report["targets"] = check_targets(report)
     print_report(report)
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(report, indent=2, default=str) + "\n")
-        print(f"\nwrote {args.json}")
+    write_json(args.json, report, default=str)
     return 0  # a benchmark reports; it does not fail CI
 
 

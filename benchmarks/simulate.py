@@ -19,17 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import cpu_model  # noqa: E402
+
 TARGET_S = 5.0
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,8 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     from dualgrasp.sim.world import save_simulated, simulate
 
     print("dualgrasp benchmark: simulate (pybullet DIRECT, tiny renderer, two 640x480 RGB-D views)")
-    print(f"machine   : {cpu_model()}, {os.cpu_count()} logical cores; Python {platform.python_version()}, "
-          f"numpy {np.__version__}")
+    print(f"machine   : {cpu_model(unknown='unknown')}, {os.cpu_count()} logical cores; "
+          f"Python {platform.python_version()}, numpy {np.__version__}")
     print(f"reproduce : .venv/bin/python benchmarks/simulate.py --seeds {args.seeds}")
     simulate("stir", 0)  # warm-up: imports, pybullet data paths
     rows = {}
