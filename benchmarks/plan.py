@@ -528,17 +528,15 @@ def print_report(rep: dict[str, Any]) -> None:
 
 def notes(rep: dict[str, Any]) -> list[str]:
     v = rep["vlm"]["stages"]
-    pg = v["perception"]["median"] + v["grasps"]["median"]
     out = [
         "'on top' = wall time of plan_task minus its perception and grasps stages: grounding, "
         "allocation, cells (grid crops + the reasoner), choice (which may re-sample grasps densely in a chosen "
         "region) and the untimed glue between stages.",
-        f"With the 1 s endpoint the reasoner-bound part is two sequential round trips plus local work; the whole "
-        f"plan also pays perception + grasp generation (medians {v['perception']['median']:.2f} s + "
-        f"{v['grasps']['median']:.2f} s = {pg:.2f} s here)"
-        + (f", more than the {TARGET_VLM_TOTAL_S - 2 * rep['vlm']['delay_s']:.1f} s the budget leaves after the "
-           "two round trips on this machine: the whole-plan target misses because of perception + grasp "
-           "generation, not the reasoner." if pg > TARGET_VLM_TOTAL_S - 2 * rep["vlm"]["delay_s"] else "."),
+        f"plan_task asks the reasoner (grounding, allocation, cells: two sequential round trips with the 1 s "
+        f"endpoint) in a thread while it generates grasps, so the whole plan is about perception + the longer of "
+        f"grasp generation ({v['grasps']['median']:.2f} s median here) and the reasoner "
+        f"({v['allocation']['median'] + v['cells']['median']:.2f} s) + the choice; 'on top' then no longer "
+        f"contains the reasoner's wait.",
         "The scripted answers are the rules reasoner's answers for the same scene and rng seed, served over "
         "HTTP (the prompt text gives the object, arm and cell count, not which cells cover the object); "
         "'plan = the rules plan' confirms the HTTP path delivered them intact.",

@@ -31,6 +31,8 @@ class PerceptionConfig:
 
     Attributes:
         refine: Refine every non-reference camera's extrinsics by ICP before fusing.
+        measure: Measure the cross-view disagreement (always done when refining). Costs a
+            few hundred milliseconds on two 640x480 views.
         reference: Index or name of the camera whose calibration anchors the others.
         fusion: Fusion options.
         registration: Cross-view measurement and ICP options.
@@ -38,6 +40,7 @@ class PerceptionConfig:
     """
 
     refine: bool = False
+    measure: bool = True
     reference: int | str = 0
     fusion: FusionConfig = field(default_factory=FusionConfig)
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
@@ -75,12 +78,11 @@ def perceive(obs: Observation, config: PerceptionConfig = PerceptionConfig(), *,
     rng = np.random.default_rng(0) if rng is None else rng
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if len(obs.views) > 1:
+    if len(obs.views) > 1 and (config.measure or config.refine):
         obs, alignment = align_views(obs, refine=config.refine, reference=config.reference,
                                      fusion=config.fusion, config=config.registration)
     else:
-        v = obs.views[0]
-        alignment = [ViewAlignment(v.name, True, 0, None, None, v.T_base_cam)]
+        alignment = [ViewAlignment(v.name, i == 0, 0, None, None, v.T_base_cam) for i, v in enumerate(obs.views)]
     timings["align"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     cloud = fuse(obs, config.fusion)

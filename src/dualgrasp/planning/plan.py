@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,7 +60,9 @@ class PlanConfig:
     cell_size: float = 0.08
     wide_object: float = 0.25
     min_region_grasps: int = 5
-    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    # Plans trust the calibration (``dualgrasp fuse`` measures it): skipping the cross-view
+    # measure saves a few hundred milliseconds per plan.
+    perception: PerceptionConfig = field(default_factory=lambda: PerceptionConfig(measure=False))
     grasp: GraspConfig = field(default_factory=GraspConfig)
     choice: ChoiceConfig = field(default_factory=ChoiceConfig)
 
@@ -207,62 +210,27 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
     t = time.perf_counter()
     perception = perceive(obs, config.perception, rng=rng)
     timings["perception"] = time.perf_counter() - t
-    t = time.perf_counter()
-    if grasps is None:
-        candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                        views=perception.observation)
-    else:
-        from dualgrasp.grasps.objects import assign_objects
+    # The reasoner's questions (objects, grounding, allocation, cells) need only the
+    # proposals: they run in a thread while the grasps are generated, so a VLM's two round
+    # trips overlap with the heaviest local step.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config)
+        t = time.perf_counter()
+        if grasps is None:
+            candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                            views=perception.observation)
+        else:
+            from dualgrasp.grasps.objects import assign_objects
 
-        candidates = assign_objects(grasps, perception.cloud, perception.proposals)
-    timings["grasps"] = time.perf_counter() - t
+            candidates = assign_objects(grasps, perception.cloud, perception.proposals)
+        timings["grasps"] = time.perf_counter() - t
+        names, ground, summaries, allocation, grids, plans, step1_timings = step1.result()
+    timings.update(step1_timings)
+    use_regions = config.method in ("ours", "region-only", "part-seg")
     if len(candidates) == 0:
         warnings.append("no grasp candidate on any object")
 
-    t = time.perf_counter()
-    names = list(objects) if objects else list(reasoner.extract_objects(task).objects)
-    if not names:
-        raise InputError(f"the task {task!r} names no object to grasp", field="--task")
-    ground = _ground(task, names, perception, reasoner, config.grounding)
-    timings["grounding"] = time.perf_counter() - t
-    summaries = tuple(_summary(n, ground[n]) for n in names)
 
-    # Step 1: allocation (the reasoner's, or the geometry-only baseline's).
-    t = time.perf_counter()
-    if config.method in ("geometry-only", "region-only", "part-seg"):
-        allocation = {s.name: ("bimanual" if s.extent[0] > config.wide_object else
-                               "left" if s.center[1] > 0 else "right") for s in summaries}
-    else:
-        allocation = reasoner.allocate(AllocationRequest(task=task, objects=summaries,
-                                                         image=_marks_image(perception))).as_dict()
-    if config.method == "region-only":
-        # Region-only: the reasoner's regions, but arms by proximity (its allocation is unused).
-        pass
-    timings["allocation"] = time.perf_counter() - t
-
-    # Step 2: cells on gridded crops.
-    t = time.perf_counter()
-    grids = {n: make_grid(n, ground[n], perception.observation, perception.proposals.plane,
-                          cell_size=config.cell_size) for n in names}
-    plans = {n: ObjectPlan(n, ground[n].id, np.asarray(ground[n].center), np.asarray(ground[n].extent), grids[n],
-                           {"left": [], "right": []}) for n in names}
-    use_regions = config.method in ("ours", "region-only", "part-seg")
-    if use_regions:
-        requests = [CellRequest(task=task, obj=s, arm=allocation[s.name], image=grids[s.name].image,
-                                rows=grids[s.name].rows, cols=grids[s.name].cols, cells=grids[s.name].cells,
-                                image_right_in_base=grids[s.name].image_right_in_base, variant=config.variant)
-                    for s in summaries if grids[s.name] is not None]
-        if config.method == "part-seg":
-            answers = [_generic_part_cells(r) for r in requests]
-        else:
-            answers = reasoner.select_cells(requests)
-        for req, ans in zip(requests, answers):
-            plans[req.obj.name].cells["left"] = [str(c) for c in ans.cell_robot_left]
-            plans[req.obj.name].cells["right"] = [str(c) for c in ans.cell_robot_right]
-        if config.method in ("region-only", "part-seg"):
-            for name in names:
-                plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name]))
-    timings["cells"] = time.perf_counter() - t
 
     # Choice.
     t = time.perf_counter()
@@ -343,6 +311,54 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         if pool.any():
             warnings.append(f"{obj.name}: no grasp in cells {cells} for the {hand} hand; widened to {wider}")
     return candidates, pool
+
+
+def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, reasoner: Reasoner,
+                            config: PlanConfig):
+    """Target names, their proposals, step 1 (the reasoner's allocation, or the geometric
+    baselines') and step 2 (cells on the gridded crops):
+    ``(names, {name: proposal}, summaries, allocation, grids, object plans, timings)``."""
+    timings = {}
+    t = time.perf_counter()
+    names = list(objects) if objects else list(reasoner.extract_objects(task).objects)
+    if not names:
+        raise InputError(f"the task {task!r} names no object to grasp", field="--task")
+    ground = _ground(task, names, perception, reasoner, config.grounding)
+    timings["grounding"] = time.perf_counter() - t
+    summaries = tuple(_summary(n, ground[n]) for n in names)
+    t = time.perf_counter()
+    if config.method in ("geometry-only", "region-only", "part-seg"):
+        # Nearest arm; both arms for a wide object (region-only and part-seg: arms by proximity).
+        allocation = {s.name: ("bimanual" if s.extent[0] > config.wide_object else
+                               "left" if s.center[1] > 0 else "right") for s in summaries}
+    else:
+        allocation = reasoner.allocate(AllocationRequest(task=task, objects=summaries,
+                                                         image=_marks_image(perception))).as_dict()
+    timings["allocation"] = time.perf_counter() - t
+    # Step 2: cells on gridded crops.
+    t = time.perf_counter()
+    grids = {n: make_grid(n, ground[n], perception.observation, perception.proposals.plane,
+                          cell_size=config.cell_size) for n in names}
+    plans = {n: ObjectPlan(n, ground[n].id, np.asarray(ground[n].center), np.asarray(ground[n].extent), grids[n],
+                           {"left": [], "right": []}) for n in names}
+    use_regions = config.method in ("ours", "region-only", "part-seg")
+    if use_regions:
+        requests = [CellRequest(task=task, obj=s, arm=allocation[s.name], image=grids[s.name].image,
+                                rows=grids[s.name].rows, cols=grids[s.name].cols, cells=grids[s.name].cells,
+                                image_right_in_base=grids[s.name].image_right_in_base, variant=config.variant)
+                    for s in summaries if grids[s.name] is not None]
+        if config.method == "part-seg":
+            answers = [_generic_part_cells(r) for r in requests]
+        else:
+            answers = reasoner.select_cells(requests)
+        for req, ans in zip(requests, answers):
+            plans[req.obj.name].cells["left"] = [str(c) for c in ans.cell_robot_left]
+            plans[req.obj.name].cells["right"] = [str(c) for c in ans.cell_robot_right]
+        if config.method in ("region-only", "part-seg"):
+            for name in names:
+                plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name]))
+    timings["cells"] = time.perf_counter() - t
+    return names, ground, summaries, allocation, grids, plans, timings
 
 
 def _cells_by_proximity(obj: ObjectPlan, arm: str) -> dict[str, list[str]]:
