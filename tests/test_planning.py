@@ -76,6 +76,23 @@ def test_almost_every_task_gets_all_its_hands(plans):
     assert complete >= 8
 
 
+def test_no_grasp_in_the_cells_re_asks_the_reasoner_with_feedback(plans):
+    from dualgrasp.grasps.graspset import GraspSet
+
+    sc, _ = plans["drill"]
+    reasoner = RulesReasoner()
+    # Another generator that found nothing: no cell can hold a grasp.
+    plan = plan_task(sc.observation, sc.task.sentence, reasoner=reasoner, rng=np.random.default_rng(0),
+                     grasps=GraspSet.empty())
+    assert plan.arms["right"] is None
+    cells = [e for e in reasoner.transcript.entries if e["step"] == "cells"]
+    assert len(cells) == 2  # asked again once
+    first, second = (e["parsed"]["cell_robot_right"] for e in cells)
+    assert first != second  # the feedback named the first cells; the reasoner moved away from them
+    assert any("choose other cells" in w and "instead" in w for w in plan.warnings), plan.warnings
+    assert any("no reachable grasp for the right hand" in w for w in plan.warnings)
+
+
 def test_baselines_run_and_differ(plans):
     sc, ours = plans["pour"]
     for method in ("geometry-only", "arm-only", "region-only", "part-seg"):

@@ -246,7 +246,7 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
         pools = {}
         for hand in hands:
             candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                            warnings)
+                                            warnings, builtin=grasps is None)
             if use_regions and not pool.any() and obj.grid is not None and config.method == "ours":
                 # Ask the reasoner again, saying why its cells could not be used.
                 feedback = (f"no reachable grasp for the {hand} hand fits cell(s) {obj.cells[hand]} or the cells "
@@ -266,7 +266,7 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
                         warnings.append(f"{name}: {feedback}; the reasoner chose {new[hand]} instead")
                         obj.cells[hand] = new[hand]
                         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception,
-                                                        config, rng, warnings)
+                                                        config, rng, warnings, builtin=grasps is None)
             pools[hand] = pool
         if len(hands) == 2:
             pair = choose_pair(candidates, pools["left"], pools["right"], config.choice)
@@ -289,15 +289,16 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
 
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
-                 perception: Perception, config: PlanConfig, rng: np.random.Generator, warnings: list[str]
-                 ) -> tuple[GraspSet, np.ndarray]:
+                 perception: Perception, config: PlanConfig, rng: np.random.Generator, warnings: list[str],
+                 builtin: bool = True) -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask in its cells: sampled densely there when few fit, widened
     to the neighbouring cells (with a warning) when none does. ``pools`` of other hands are
     extended in place when candidates are added."""
     cells = obj.cells[hand] if use_regions else None
     pool = _hand_pool(candidates, obj, hand, cells, config)
-    if use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
-        # Few candidates in the chosen cells: sample the region itself densely.
+    if builtin and use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
+        # Few candidates in the chosen cells: sample the region itself densely (with the built-in
+        # generator only: grasps given from another generator are the user's choice).
         extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
                                    objects=[obj.proposal], views=perception.observation, focus=obj.grid.region(cells))
         if len(extra):
