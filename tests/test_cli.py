@@ -7,7 +7,6 @@ file/field, exit with code 2, never print a traceback and never leave output beh
 from __future__ import annotations
 
 import json
-import logging
 import os
 import subprocess
 import sys
@@ -16,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualgrasp.cli import main
 from dualgrasp.io.atomic import MARKER
 
 ARC2 = "arc2017_tote_2cam"

@@ -66,7 +66,9 @@ def test_two_views_of_one_object_do_not_double_it():
     shapes = [Plane(), box]
     obs = synthetic.render(shapes)
     both = fuse(obs)
-    top = lambda c: c.points[(np.abs(c.points[:, 2] - 0.1025) < 0.003) & (np.abs(box.sdf(c.points)) < 0.003)]
+    def top(c):
+        return c.points[(np.abs(c.points[:, 2] - 0.1025) < 0.003) & (np.abs(box.sdf(c.points)) < 0.003)]
+
     top_both = top(both)
     # The top face is seen by both cameras: one layer, at the voxel spacing, not two interleaved.
     assert np.std(top_both[:, 2]) < 0.001

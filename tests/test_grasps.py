@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from dualgrasp.errors import InputError
 from dualgrasp.geometry.primitives import Box, Cylinder, Sphere, sample_surface
 from dualgrasp.geometry.transforms import apply, invert, make_transform
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.generator import generate_grasps
 from dualgrasp.grasps.graspset import GraspSet, load_graspnet_npy
 from dualgrasp.grasps.gripper import PANDA
 

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from dualgrasp.errors import InputError
 from dualgrasp.io.images import read_color, read_depth

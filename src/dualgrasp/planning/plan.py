@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dualgrasp.errors import DualgraspError, InputError
+from dualgrasp.errors import InputError
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
@@ -230,8 +230,6 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
     if len(candidates) == 0:
         warnings.append("no grasp candidate on any object")
 
-
-
     # Choice.
     t = time.perf_counter()
     arms: dict[str, ArmPlan | None] = {"left": None, "right": None}
@@ -251,8 +249,8 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
                 # Ask the reasoner again, saying why its cells could not be used.
                 feedback = (f"no reachable grasp for the {hand} hand fits cell(s) {obj.cells[hand]} or the cells "
                             f"around them; choose other cells")
-                req = CellRequest(task=task, obj=_summary(name, ground[name]), arm=allocation[name], image=obj.grid.image,
-                                  rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
+                req = CellRequest(task=task, obj=_summary(name, ground[name]), arm=allocation[name],
+                                  image=obj.grid.image, rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
                                   image_right_in_base=obj.grid.image_right_in_base, variant=config.variant,
                                   feedback=feedback)
                 try:
@@ -315,7 +313,7 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
 
 
 def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, reasoner: Reasoner,
-                            config: PlanConfig):
+                  config: PlanConfig):
     """Target names, their proposals, step 1 (the reasoner's allocation, or the geometric
     baselines') and step 2 (cells on the gridded crops):
     ``(names, {name: proposal}, summaries, allocation, grids, object plans, timings)``."""

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from dualgrasp.geometry.proposals import ObjectProposal, SupportPlane
-from dualgrasp.geometry.transforms import apply, invert
+from dualgrasp.geometry.transforms import apply
 from dualgrasp.reasoning.base import CellGeometry
 from dualgrasp.scene import Observation
 
