@@ -164,3 +164,64 @@ def test_plan_cli_bad_input(tmp_path, capsys):
         code, stdout, err = run(capsys, ["plan", scene, "--task", "Pick up the drill", "--out", out, *argv])
         assert_input_error(code, stdout, err, *names)
         assert_nothing_written(out)
+
+
+def test_grounding_by_user_masks_and_their_scene_round_trip(tmp_path):
+    from dataclasses import replace
+
+    from dualgrasp.io.scene_format import load_scene, save_scene
+    from dualgrasp.scene import Observation
+
+    sc = simulate("pour", 4)
+    legend = {int(k): v for k, v in sc.truth["labels"].items()}
+    views = []
+    for v in sc.observation.views:
+        labels = sc.part_labels[v.name]
+        # A segmenter's masks, named as the user names the objects.
+        masks = {user: np.isin(labels, [k for k, e in legend.items() if e["object"] == obj])
+                 for user, obj in (("water bottle", "bottle"), ("mug", "cup"))}
+        views.append(replace(v, masks=masks))
+    obs = Observation(tuple(views), sc.observation.workspace)
+    path = save_scene(obs, tmp_path / "scene")
+    loaded = load_scene(path)
+    assert sorted(loaded.views[0].masks) == ["mug", "water bottle"]
+    np.testing.assert_array_equal(loaded.views[1].masks["mug"], views[1].masks["mug"])
+    plan = plan_task(loaded, "Pour from the water bottle into the mug", reasoner=RulesReasoner(),
+                     objects=["water bottle", "mug"], rng=np.random.default_rng(0),
+                     config=PlanConfig(grounding="masks"))
+    truth = {o["name"]: np.array(o["T_base_object"])[:3, 3] for o in sc.truth["objects"]}
+    for name, obj in (("water bottle", "bottle"), ("mug", "cup")):
+        o = next(x for x in plan.objects if x.name == name)
+        assert np.linalg.norm(o.center[:2] - truth[obj][:2]) < 0.03, name
+    from dualgrasp.errors import InputError
+
+    with pytest.raises(InputError, match="no camera has a mask named 'kettle'"):
+        plan_task(loaded, "Lift the kettle", reasoner=RulesReasoner(), objects=["kettle"],
+                  rng=np.random.default_rng(0), config=PlanConfig(grounding="masks"))
+
+
+def test_vlm_grounding_on_a_set_of_marks_image(chat_server, monkeypatch):
+    from dualgrasp.reasoning.openai_reasoner import OpenAIReasoner
+
+    monkeypatch.setenv("DG_TEST_KEY", "sk-test-grounding")
+    sc = simulate("drill", 6)
+
+    def handler(received):
+        text = received.text()
+        if "give the number of the mark" in text:
+            return answer({"objects": [{"name": "drill", "mark": 0}]})
+        if "Decide for each object" in text:
+            return answer({"objects": [{"name": "drill", "arm": "right"}]})
+        n = text.split("numbered 1 to ")[1].split(",")[0]
+        return answer({"objects": ["drill"], "num_hands_robot": 1, "cell_robot_right": [n], "cell_robot_left": []})
+
+    chat_server.handler = handler
+    reasoner = OpenAIReasoner(model="test-vlm", base_url=chat_server.base_url, api_key_env="DG_TEST_KEY",
+                              backoff_s=0.05)
+    plan = plan_task(sc.observation, "Pick up the drill", reasoner=reasoner, objects=["drill"],
+                     rng=np.random.default_rng(0), config=PlanConfig(grounding="vlm"))
+    grounding = chat_server.requests[0]
+    assert "give the number of the mark" in grounding.text() and "0:" in grounding.text()
+    assert grounding.image_urls()[0].startswith("data:image/png;base64,")  # the set-of-marks image
+    assert plan.objects[0].proposal == 0 and plan.allocation == {"drill": "right"}
+    assert [e["step"] for e in reasoner.transcript.entries][:2] == ["ground", "allocate"]

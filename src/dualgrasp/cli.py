@@ -260,7 +260,9 @@ def plan(
     transcript: Annotated[Optional[Path], typer.Option(help="replay: the transcript.jsonl to answer from.")] = None,
     method: Annotated[str, typer.Option(help="ours, geometry-only, arm-only, region-only or part-seg.")] = "ours",
     prompt_variant: Annotated[str, typer.Option(help="Step-2 prompt: roles (ours) or paper.")] = "roles",
-    grounding: Annotated[str, typer.Option(help="geometric or vlm.")] = "geometric",
+    grounding: Annotated[str, typer.Option(help="geometric, vlm, or masks (the scene's per-camera object masks).")] = "geometric",
+    cell_size: Annotated[float, typer.Option(help="Grid cell on the object, metres (default: the Panda's opening).", min=0.01, max=0.5)] = 0.08,
+    pregrasp: Annotated[float, typer.Option(help="Pre-grasp distance back along the approach, metres.", min=0.0, max=0.5)] = 0.10,
     external: Annotated[Optional[Path], typer.Option("--grasps", help="Candidate grasps (graspnet .npy, base frame).")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the plane fit and the grasp sampling.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
@@ -288,7 +290,10 @@ def plan(
     with err_console.status("loading scene"):
         obs = load_scene(scene)
     names = None if objects is None else [o.strip() for o in objects.split(",") if o.strip()]
-    config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding)
+    from dualgrasp.planning.choose import ChoiceConfig
+
+    config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding, cell_size=cell_size,
+                        choice=ChoiceConfig(pregrasp_distance=pregrasp))
     with err_console.status("planning"):
         result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, config=config,
                                                  rng=np.random.default_rng(seed), grasps=loaded))

@@ -35,6 +35,8 @@ class CameraView:
         background_depth: Optional (H, W) float32 depth of the same camera looking at
             the empty workspace (a fixed rig's "clean plate"). Pixels that match it are
             static background: kept for collision checks, never proposed as objects.
+        masks: Optional user-given object masks, ``{object name: (H, W) bool}`` (from a
+            segmenter or by hand), used by ``--grounding masks``.
     """
 
     name: str
@@ -43,6 +45,7 @@ class CameraView:
     color: np.ndarray
     depth: np.ndarray
     background_depth: np.ndarray | None = None
+    masks: dict[str, np.ndarray] | None = None
 
     @property
     def width(self) -> int:
@@ -164,6 +167,7 @@ def make_view(
     K: np.ndarray,
     T_base_cam: np.ndarray,
     background_depth: np.ndarray | None = None,
+    masks: dict[str, np.ndarray] | None = None,
     field_prefix: str | None = None,
     color_path=None,
     depth_path=None,
@@ -180,6 +184,7 @@ def make_view(
         K: (3, 3) intrinsics.
         T_base_cam: (4, 4) camera-to-base transform.
         background_depth: Optional (H, W) depth of the empty scene, same conventions as ``depth``.
+        masks: Optional ``{object name: (H, W) mask}``; nonzero pixels are the object.
         field_prefix: How error messages name this view (``cameras[1]``).
         color_path, depth_path, background_path, scene_path: Files named in error messages.
 
@@ -225,13 +230,24 @@ def make_view(
                              path=background_path or scene_path, field=bg_field)
         background_depth = _clean_depth(background_depth, path=background_path or scene_path, field=bg_field)
         background_depth.setflags(write=False)
+    clean_masks = None
+    if masks is not None:
+        clean_masks = {}
+        for obj_name, m in masks.items():
+            m = np.asarray(m)
+            if m.shape != depth.shape:
+                raise SceneError(f"mask is {m.shape[1] if m.ndim > 1 else '?'}x{m.shape[0]}, the images are "
+                                 f"{width}x{height}", path=scene_path, field=f"{prefix}.masks.{obj_name}")
+            m = m != 0
+            m.setflags(write=False)
+            clean_masks[str(obj_name)] = m
     color = np.ascontiguousarray(color)
     color.setflags(write=False)
     depth.setflags(write=False)
     K.setflags(write=False)
     T.setflags(write=False)
     return CameraView(name=name, camera=PinholeCamera(K=K, width=width, height=height), T_base_cam=T,
-                      color=color, depth=depth, background_depth=background_depth)
+                      color=color, depth=depth, background_depth=background_depth, masks=clean_masks)
 
 
 def _clean_depth(depth: np.ndarray, *, path, field: str) -> np.ndarray:

@@ -11,7 +11,8 @@ from PIL import Image
 
 from dualgrasp.errors import SceneError
 
-__all__ = ["read_color", "read_depth", "write_color_png", "write_depth_png", "MAX_PIXELS"]
+__all__ = ["read_color", "read_depth", "read_mask", "write_color_png", "write_depth_png", "write_mask_png",
+           "MAX_PIXELS"]
 
 #: Largest image accepted (pixels), checked from the header before decoding.
 MAX_PIXELS = 64_000_000
@@ -112,4 +113,22 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -
         raise ValueError(f"depth up to {d.max():.3f} m does not fit 16 bits at {depth_scale:g} m per unit")
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     Image.fromarray(units.astype(np.uint16)).save(tmp, format="PNG")
+    os.replace(tmp, path)
+
+
+def read_mask(path: str | Path, *, field: str = "mask") -> np.ndarray:
+    """Read a single-channel PNG mask -> (H, W) bool (nonzero = inside)."""
+    path = Path(path)
+    img = _open_png(path, field)
+    if img.mode not in ("1", "L", "I;16", "I;16B", "I;16L", "I", "P"):
+        raise SceneError(f"expected a single-channel mask PNG, got PIL mode {img.mode!r}", path=path, field=field)
+    arr = _decode(img, path, field)
+    return np.asarray(arr) != 0
+
+
+def write_mask_png(path: str | Path, mask: np.ndarray) -> None:
+    """Write a bool mask as an 8-bit PNG (255 inside), atomically."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    Image.fromarray((np.asarray(mask) != 0).astype(np.uint8) * 255).save(tmp, format="PNG")
     os.replace(tmp, path)

@@ -31,7 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from dualgrasp.errors import SceneError
 from dualgrasp.io.atomic import atomic_output_dir, safe_stem, write_json
-from dualgrasp.io.images import read_color, read_depth, write_color_png, write_depth_png
+from dualgrasp.io.images import read_color, read_depth, read_mask, write_color_png, write_depth_png, write_mask_png
 from dualgrasp.scene import CameraView, Observation, Workspace, make_view
 
 __all__ = ["SCHEMA", "load_scene", "save_scene", "write_scene_files", "SceneFile", "CameraSpec"]
@@ -59,6 +59,8 @@ class CameraSpec(_Strict):
     depth: str = Field(min_length=1)
     #: Optional depth of the empty workspace from this camera (same format and scale as ``depth``).
     background_depth: str | None = Field(default=None, min_length=1)
+    #: Optional object masks from this camera, ``{object name: single-channel PNG}`` (nonzero = object).
+    masks: dict[str, str] | None = None
 
     @field_validator("K")
     @classmethod
@@ -150,7 +152,14 @@ def load_scene(path: str | Path) -> Observation:
         if cam.background_depth is not None:
             bg_path = _resolve(root, cam.background_depth)
             background = read_depth(bg_path, cam.depth_scale, field=f"{prefix}.background_depth")
+        masks = None
+        if cam.masks:
+            masks = {}
+            for obj_name, rel in cam.masks.items():
+                mpath = _resolve(root, rel)
+                masks[obj_name] = read_mask(mpath, field=f"{prefix}.masks.{obj_name}")
         images = [("color", color, color_path), ("depth", depth, depth_path)]
+        images += [(f"masks.{k}", m, _resolve(root, cam.masks[k])) for k, m in (masks or {}).items()]
         if background is not None:
             images.append(("background_depth", background, bg_path))
         for label, arr, p in images:
@@ -168,6 +177,7 @@ def load_scene(path: str | Path) -> Observation:
                 K=np.array(cam.K),
                 T_base_cam=np.array(cam.T_base_cam),
                 background_depth=background,
+                masks=masks,
                 field_prefix=prefix,
                 color_path=color_path,
                 depth_path=depth_path,
@@ -249,6 +259,12 @@ def write_scene_files(obs: Observation, root: Path, *, depth_format: str = "png"
         if view.background_depth is not None:
             entry["background_depth"] = _write_depth(tmp, f"{stem}.background", view.background_depth,
                                                      depth_format, depth_scale)
+        if view.masks:
+            entry["masks"] = {}
+            for k, (obj_name, m) in enumerate(view.masks.items()):
+                mname = f"{stem}.mask{k:02d}_{safe_stem(obj_name)}.png"
+                write_mask_png(tmp / mname, m)
+                entry["masks"][obj_name] = mname
         cameras.append(entry)
     doc: dict[str, Any] = {"schema": SCHEMA, "cameras": cameras}
     if obs.workspace is not None:

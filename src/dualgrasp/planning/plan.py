@@ -45,8 +45,8 @@ class PlanConfig:
     Attributes:
         method: ``ours`` or a baseline (see docs/planning.md).
         variant: Step-2 prompt variant: ``roles`` (ours) or ``paper``.
-        grounding: ``geometric`` (size and shape priors, optimal assignment) or ``vlm``
-            (the reasoner reads a set-of-marks image).
+        grounding: ``geometric`` (size and shape priors, optimal assignment), ``vlm`` (the
+            reasoner reads a set-of-marks image) or ``masks`` (the scene's user-given masks).
         cell_size: Grid cell edge on the object, metres (the gripper's opening).
         wide_object: Geometry-only baseline: objects wider than this get both arms, metres.
         min_region_grasps: With fewer candidates than this in a hand's cells, the generator
@@ -139,6 +139,8 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
         raise InputError("no object on the table: the scene has no object proposal", field="scene")
     req = GroundingRequest(task=task, names=tuple(names), image=_marks_image(perception),
                            marks={pid: _summary(f"#{pid}", p) for pid, p in props.items()})
+    if grounding == "masks":
+        return _ground_by_masks(names, perception)
     if grounding == "vlm":
         ans = reasoner.ground(req)
     else:
@@ -146,6 +148,35 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
 
         ans = RulesReasoner().ground(req)
     return {o.name: props[o.mark] for o in ans.objects}
+
+
+def _ground_by_masks(names: list[str], perception: Perception) -> dict:
+    """Each name's proposal: the one whose per-view masks overlap the user's masks most
+    (intersection over union, summed over the views that have a mask of that name)."""
+    views = perception.observation.views
+    out = {}
+    for name in names:
+        scores = {p.id: 0.0 for p in perception.proposals.objects}
+        seen = False
+        for vi, view in enumerate(views):
+            mask = (view.masks or {}).get(name)
+            if mask is None:
+                continue
+            seen = True
+            for p in perception.proposals.objects:
+                vm = p.views[vi]
+                if vm is not None:
+                    union = int((vm.mask | mask).sum())
+                    scores[p.id] += int((vm.mask & mask).sum()) / max(union, 1)
+        if not seen:
+            known = sorted({k for v in views for k in (v.masks or {})})
+            raise InputError(f"no camera has a mask named {name!r} (masks: {', '.join(known) or 'none'})",
+                             field="--grounding masks")
+        best = max(scores, key=scores.get)
+        if scores[best] <= 0:
+            raise InputError(f"the mask of {name!r} overlaps no object proposal", field="--grounding masks")
+        out[name] = next(p for p in perception.proposals.objects if p.id == best)
+    return out
 
 
 def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
@@ -203,8 +234,8 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
         raise InputError(f"unknown method {config.method!r}; methods: {', '.join(METHODS)}", field="--method")
     if config.variant not in ("paper", "roles"):
         raise InputError(f"unknown prompt variant {config.variant!r}; variants: paper, roles", field="--prompt-variant")
-    if config.grounding not in ("geometric", "vlm"):
-        raise InputError(f"unknown grounding {config.grounding!r}; choose geometric or vlm", field="--grounding")
+    if config.grounding not in ("geometric", "vlm", "masks"):
+        raise InputError(f"unknown grounding {config.grounding!r}; choose geometric, vlm or masks", field="--grounding")
     timings: dict[str, float] = {}
     warnings: list[str] = []
     t = time.perf_counter()
