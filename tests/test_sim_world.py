@@ -184,3 +184,34 @@ def test_simulate_cli_bad_input(tmp_path, capsys):
     code, stdout, err = run(capsys, ["simulate", "stir", "--seed", "one", "--out", out])
     assert code == 2 and "Traceback" not in err
     assert_nothing_written(out)
+
+
+def test_execute_a_plan_lifts_the_object(tmp_path, capsys):
+    import numpy as np
+
+    from dualgrasp.io.plan_output import plan_document, write_plan
+    from dualgrasp.planning.plan import plan_task
+    from dualgrasp.reasoning.rules import RulesReasoner
+    from dualgrasp.sim.execute import execute_plan
+    from dualgrasp.sim.world import save_simulated
+
+    sc = simulate("pour", 1)
+    plan = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0))
+    doc = plan_document(plan)
+    outcome = execute_plan("pour", 1, doc)
+    assert set(outcome) == {"left", "right"}
+    for hand, o in outcome.items():
+        assert o.reached and o.ik_error_m < 0.01, (hand, o)
+        # The object came up with the hand, touched by the fingers.
+        assert o.lifted and o.lift_m > 0.05, (hand, o)
+        assert any(t.startswith(f"{o.object}.") for t in o.touched_parts)
+    # The same through the CLI, deterministically.
+    scene = save_simulated(sc, tmp_path / "scene")
+    write_plan(plan, tmp_path / "plan")
+    code, stdout, err = run(capsys, ["execute", scene, tmp_path / "plan", "--out", tmp_path / "outcome.json"])
+    assert code == 0, err
+    got = json.loads((tmp_path / "outcome.json").read_text())
+    assert {h: got[h]["lifted"] for h in got} == {h: o.lifted for h, o in outcome.items()}
+    assert "LIFTED" in stdout
+    code, stdout, err = run(capsys, ["execute", tmp_path / "nowhere", tmp_path / "plan"])
+    assert_input_error(code, stdout, err, "truth.json")

@@ -330,6 +330,50 @@ def demo(
     _print_plan_summary(result, out / "plan")
 
 
+@app.command()
+def execute(
+    scene: Annotated[Path, typer.Argument(help="A simulated scene directory (with truth.json).")],
+    plan_dir: Annotated[Path, typer.Argument(metavar="PLAN", help="A plan directory (with plan.json), or the file.")],
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Also write the outcome as JSON here.")] = None,
+) -> None:
+    """Run a plan in the simulated world: reach, approach, close, lift 10 cm; report per arm.
+
+    Example: dualgrasp execute runs/demo/scene runs/demo/plan
+    """
+    import json
+    from dataclasses import asdict
+
+    from dualgrasp.io.atomic import write_json
+    from dualgrasp.sim.execute import execute_plan
+
+    truth_path = scene / "truth.json"
+    plan_path = plan_dir / "plan.json" if plan_dir.is_dir() else plan_dir
+    docs = {}
+    for label, path in (("scene", truth_path), ("plan", plan_path)):
+        try:
+            docs[label] = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError as exc:
+            raise InputError("file not found (execute needs a simulated scene's truth.json and a plan.json)",
+                             path=path) from exc
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"cannot read ({exc})", path=path) from exc
+    truth, plan_doc = docs["scene"], docs["plan"]
+    if not isinstance(truth, dict) or "task" not in truth or "seed" not in truth:
+        raise InputError("expected a dualgrasp.truth/1 document with task and seed", path=truth_path, field="task")
+    if not isinstance(plan_doc, dict) or plan_doc.get("schema") != "dualgrasp.plan/1":
+        raise InputError("expected a dualgrasp.plan/1 document", path=plan_path, field="schema")
+    with err_console.status("executing in the simulator"):
+        outcome = execute_plan(truth["task"], int(truth["seed"]), plan_doc)
+    for hand, o in outcome.items():
+        console.print(f"  {hand} arm ({o.object}): {'reached' if o.reached else 'did not reach'} "
+                      f"(IK error {1000 * o.ik_error_m:.1f} mm), {'LIFTED' if o.lifted else 'not lifted'} "
+                      f"({100 * o.lift_m:.1f} cm), fingers on: {', '.join(o.touched_parts) or 'nothing'}")
+    if not outcome:
+        console.print("the plan uses no arm")
+    if out is not None:
+        write_json(out, {h: asdict(o) for h, o in outcome.items()})
+
+
 def _run_reasoner(fn):
     from dualgrasp.reasoning.base import ReasonerError
 

@@ -269,23 +269,26 @@ def render_view(p, cid: int, rig: CameraRig, name: str, rng: np.random.Generator
     return rgb, depth.astype(np.float32), seg
 
 
-def _build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]) -> list[PlacedObject]:
+def _build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]
+                 ) -> tuple[list[PlacedObject], dict[str, int]]:
     sx, sy, sz = config.table_size
     table_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=cid)
     table_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2],
                                     rgbaColor=[0.62, 0.50, 0.38, 1.0], physicsClientId=cid)
     p.createMultiBody(0.0, table_col, table_vis, [config.table_center_x, 0.0, -sz / 2], physicsClientId=cid)
+    robots = {}
     for arm, base in config.robot_bases.items():
         robot = p.loadURDF("franka_panda/panda.urdf", list(base), useFixedBase=True, physicsClientId=cid)
         for j, q in enumerate(PANDA_HOME):
             p.resetJointState(robot, j, q, physicsClientId=cid)
         for j in (9, 10):
             p.resetJointState(robot, j, 0.04, physicsClientId=cid)
+        robots[arm] = robot
     out = []
     for po in placed:
         body = create_multibody(cid, po.spec, po.T_base_object)
         out.append(PlacedObject(po.name, po.spec, po.target, po.T_base_object, body))
-    return out
+    return out, robots
 
 
 def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -> SimulatedScene:
@@ -297,7 +300,7 @@ def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -
     rng = np.random.default_rng(seed)
     placed = place_objects(task, rng, randomize=config.randomize)
     with pybullet_client() as (p, cid):
-        bodies = _build_world(p, cid, config, placed)
+        bodies, _ = _build_world(p, cid, config, placed)
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
         # The truth is where the objects came to rest.
