@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
-from dualgrasp.sim.world import WorldConfig, _build_world, place_objects, pybullet_client
+from dualgrasp.sim.world import WorldConfig, build_world, place_objects, pybullet_client
 
 __all__ = ["ArmOutcome", "execute_plan"]
 
@@ -86,7 +86,7 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
     arms = {h: a for h, a in plan["arms"].items() if a is not None}
     out: dict[str, ArmOutcome] = {}
     with pybullet_client() as (p, cid):
-        bodies, robots = _build_world(p, cid, config, placed)
+        bodies, robots = build_world(p, cid, config, placed)
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
         start_z = {o.body: get_object_pose(cid, o.body)[2, 3] for o in bodies}

@@ -28,7 +28,7 @@ from dualgrasp.sim.parts import ObjectSpec
 from dualgrasp.sim.tasks import Task, load_task
 
 __all__ = ["CameraRig", "WorldConfig", "SimulatedScene", "PlacedObject", "simulate", "save_simulated", "render_view",
-           "pybullet_client", "place_objects", "PANDA_HOME"]
+           "pybullet_client", "place_objects", "build_world", "PANDA_HOME"]
 
 log = logging.getLogger(__name__)
 
@@ -269,8 +269,10 @@ def render_view(p, cid: int, rig: CameraRig, name: str, rng: np.random.Generator
     return rgb, depth.astype(np.float32), seg
 
 
-def _build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]
-                 ) -> tuple[list[PlacedObject], dict[str, int]]:
+def build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]
+                ) -> tuple[list[PlacedObject], dict[str, int]]:
+    """Create the table, the two Pandas (home pose, fingers open) and the placed objects in a
+    pybullet client; return the objects with their body ids and the robots' ids by arm."""
     sx, sy, sz = config.table_size
     table_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=cid)
     table_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2],
@@ -300,7 +302,7 @@ def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -
     rng = np.random.default_rng(seed)
     placed = place_objects(task, rng, randomize=config.randomize)
     with pybullet_client() as (p, cid):
-        bodies, _ = _build_world(p, cid, config, placed)
+        bodies, _ = build_world(p, cid, config, placed)
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
         # The truth is where the objects came to rest.
