@@ -10,7 +10,20 @@ from dualgrasp.geometry.proposals import SceneProposals
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 
-__all__ = ["assign_objects"]
+__all__ = ["assign_objects", "nearest_held_point"]
+
+
+def nearest_held_point(grasps: GraspSet, tree: cKDTree, hand: PandaHand = PANDA) -> tuple[np.ndarray, np.ndarray]:
+    """Distance (N,) and index (N,) of the point in ``tree`` nearest to what each grasp holds.
+
+    A grasp holds what is near the point between its finger pads or near its grasp point,
+    whichever is nearer (deep grasps reach past thin parts); the surface of a held object is
+    at most half the opening from there.
+    """
+    d1, i1 = tree.query(hand.contact_centers(grasps), k=1)
+    d2, i2 = tree.query(grasps.translations, k=1)
+    use2 = d2 < d1
+    return np.where(use2, d2, d1), np.where(use2, i2, i1)
 
 
 def assign_objects(grasps: GraspSet, cloud: SceneCloud, proposals: SceneProposals, *, max_distance: float = 0.02,
@@ -29,14 +42,8 @@ def assign_objects(grasps: GraspSet, cloud: SceneCloud, proposals: SceneProposal
     if not np.any(on_object):
         ids = np.full(len(grasps), -1)
     else:
-        tree = cKDTree(cloud.points[on_object])
         labels = proposals.labels[on_object]
-        # Whichever is nearer: the pad centre or the grasp point (deep grasps reach past thin parts).
-        d1, i1 = tree.query(hand.contact_centers(grasps), k=1)
-        d2, i2 = tree.query(grasps.translations, k=1)
-        use2 = d2 < d1
-        d = np.where(use2, d2, d1)
-        idx = np.where(use2, i2, i1)
+        d, idx = nearest_held_point(grasps, cKDTree(cloud.points[on_object]), hand)
         ids = np.where(d <= max_distance + grasps.widths / 2, labels[idx], -1)
     return GraspSet(grasps.scores, grasps.widths, grasps.heights, grasps.depths, grasps.rotations,
                     grasps.translations, ids.astype(np.int64))

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
+from dualgrasp.grasps.objects import nearest_held_point
 
 __all__ = ["ChoiceConfig", "ArmModel", "ARMS", "in_region", "reachable", "choose_single", "choose_pair",
            "fold_wrist", "pregrasp"]
@@ -67,13 +68,12 @@ class ChoiceConfig:
 
 
 def in_region(grasps: GraspSet, region: np.ndarray, margin: float, hand: PandaHand = PANDA) -> np.ndarray:
-    """(N,) True for grasps whose contact centre lies within ``margin`` + half their opening of the region."""
+    """(N,) True for grasps that hold the region: what they hold (see
+    :func:`~dualgrasp.grasps.objects.nearest_held_point`) is within ``margin`` + half their opening of it."""
     if len(grasps) == 0 or len(region) == 0:
         return np.zeros(len(grasps), dtype=bool)
-    tree = cKDTree(region)
-    d, _ = tree.query(hand.contact_centers(grasps), k=1)
-    d2, _ = tree.query(grasps.translations, k=1)
-    return np.minimum(d, d2) <= margin + grasps.widths / 2
+    d, _ = nearest_held_point(grasps, cKDTree(region), hand)
+    return d <= margin + grasps.widths / 2
 
 
 def reachable(grasps: GraspSet, arm: ArmModel, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:
