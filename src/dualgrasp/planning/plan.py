@@ -133,11 +133,12 @@ def _marks_image(perception: Perception) -> np.ndarray:
     return draw_proposals(perception.observation.views[best], perception.proposals.objects, best)
 
 
-def _ground(task: str, names: list[str], perception: Perception, reasoner: Reasoner, grounding: str) -> dict:
+def _ground(task: str, names: list[str], perception: Perception, reasoner: Reasoner, grounding: str,
+            marks_image: np.ndarray) -> dict:
     props = {p.id: p for p in perception.proposals.objects}
     if not props:
         raise InputError("no object on the table: the scene has no object proposal", field="scene")
-    req = GroundingRequest(task=task, names=tuple(names), image=_marks_image(perception),
+    req = GroundingRequest(task=task, names=tuple(names), image=marks_image,
                            marks={pid: _summary(f"#{pid}", p) for pid, p in props.items()})
     if grounding == "masks":
         return _ground_by_masks(names, perception)
@@ -353,7 +354,8 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
     names = list(objects) if objects else list(reasoner.extract_objects(task).objects)
     if not names:
         raise InputError(f"the task {task!r} names no object to grasp", field="--task")
-    ground = _ground(task, names, perception, reasoner, config.grounding)
+    marks_image = _marks_image(perception)  # the set-of-marks overview, for grounding and allocation
+    ground = _ground(task, names, perception, reasoner, config.grounding, marks_image)
     timings["grounding"] = time.perf_counter() - t
     summaries = tuple(_summary(n, ground[n]) for n in names)
     t = time.perf_counter()
@@ -362,8 +364,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
         allocation = {s.name: ("bimanual" if s.extent[0] > config.wide_object else
                                "left" if s.center[1] > 0 else "right") for s in summaries}
     else:
-        allocation = reasoner.allocate(AllocationRequest(task=task, objects=summaries,
-                                                         image=_marks_image(perception))).as_dict()
+        allocation = reasoner.allocate(AllocationRequest(task=task, objects=summaries, image=marks_image)).as_dict()
     timings["allocation"] = time.perf_counter() - t
     # Step 2: cells on gridded crops.
     t = time.perf_counter()
