@@ -259,7 +259,7 @@ def profile_dualgrasp(obs: Observation, runs: int) -> dict[str, Any]:
         ("backproject_view", "fusion.py", 1),
         ("_valid_depth_mask", "fusion.py", 2), ("_pixel_normals", "fusion.py", 2), ("_background_mask", "fusion.py", 2),
         ("voxel_downsample", "pointcloud.py", 1), ("mean", "pointcloud.py", 1),
-        ("estimate_normals", "pointcloud.py", 1), ("orient_normals_towards", "pointcloud.py", 1),
+        ("grid_normals", "pointcloud.py", 1), ("orient_normals_towards", "pointcloud.py", 1),
         ("propose_objects", "proposals.py", 0),
         ("fit_support_plane", "proposals.py", 1), ("cluster_points", "proposals.py", 1),
         ("_view_masks", "proposals.py", 1), ("oriented_box", "proposals.py", 1),

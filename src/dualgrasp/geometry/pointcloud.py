@@ -7,9 +7,8 @@ from functools import cached_property
 
 import numpy as np
 from scipy import sparse
-from scipy.spatial import cKDTree
 
-__all__ = ["VoxelGrid", "voxel_downsample", "estimate_normals", "grid_normals", "orient_normals_towards"]
+__all__ = ["VoxelGrid", "voxel_downsample", "grid_normals", "orient_normals_towards"]
 
 
 @dataclass(frozen=True)
@@ -126,50 +125,11 @@ def voxel_downsample(points: np.ndarray, voxel_size: float, *, bounds: tuple[np.
     return VoxelGrid(points=mean, first=first, inverse=inverse, counts=counts, keys=keys, dims=dims)
 
 
-def estimate_normals(
-    points: np.ndarray,
-    *,
-    k: int = 16,
-    tree: cKDTree | None = None,
-    query: np.ndarray | None = None,
-    workers: int = -1,
-) -> np.ndarray:
-    """Unit normals from PCA of the ``k`` nearest neighbours (sign arbitrary).
-
-    Args:
-        points: (N, 3) cloud.
-        k: Neighbours per normal (including the point itself).
-        tree: A ``cKDTree`` of ``points``, to reuse one already built.
-        query: Bool mask or index of the points that need a normal (default: all).
-
-    Returns:
-        (Q, 3) float32 normals of the queried points: the eigenvector of the smallest
-        eigenvalue of the neighbourhood covariance; zero where the neighbourhood is degenerate.
-    """
-    q = points if query is None else points[query]
-    n = len(q)
-    if n == 0:
-        return np.zeros((0, 3), dtype=np.float32)
-    k = int(min(k, len(points)))
-    if k < 3:
-        return np.zeros((n, 3), dtype=np.float32)
-    tree = tree if tree is not None else cKDTree(points)
-    _, nbr = tree.query(q, k=k, workers=workers)
-    nb = points[nbr].astype(np.float64)  # (N, k, 3)
-    nb -= nb.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", nb, nb)
-    w, v = np.linalg.eigh(cov)
-    normals = v[:, :, 0]
-    degenerate = w[:, 1] <= 1e-12
-    normals[degenerate] = 0.0
-    return normals.astype(np.float32)
-
-
 def grid_normals(grid: VoxelGrid, voxels: np.ndarray) -> np.ndarray:
     """PCA normals (Q, 3) of voxels from the occupied voxels of their 3x3x3 block (sign arbitrary).
 
-    A k-d tree free stand-in for k-NN normals, for a few voxels of a large grid: the
-    neighbourhood is the 26 adjacent cells. Zero where fewer than 3 neighbours exist.
+    No k-d tree: the neighbourhood is the 26 adjacent cells, looked up in the grid's sorted
+    keys. Zero where fewer than 3 neighbours exist.
     """
     voxels = np.asarray(voxels)
     if voxels.dtype == bool:

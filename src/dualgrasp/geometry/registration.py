@@ -1,7 +1,7 @@
 """Cross-view consistency: measure how far views disagree, and refine extrinsics by ICP.
 
 Real rigs drift: the ARC 2017 two-camera sample's published poses disagree by about
-9 cm. :func:`measure_disagreement` puts a number on it and :func:`refine_extrinsics`
+9 cm. :func:`measure_disagreement` puts a number on it and :func:`align_views`
 moves every non-reference camera onto the reference with robust point-to-plane ICP.
 """
 
@@ -16,17 +16,17 @@ from scipy.spatial.transform import Rotation
 
 from dualgrasp.geometry.fusion import FusionConfig, ViewPoints, backproject_view
 from dualgrasp.geometry.pointcloud import voxel_downsample
-from dualgrasp.geometry.transforms import apply, invert
+from dualgrasp.geometry.transforms import apply, invert, rotation_angle
 from dualgrasp.scene import CameraView, Observation, Workspace
 
-__all__ = ["RegistrationConfig", "ViewAlignment", "measure_disagreement", "refine_extrinsics", "align_views"]
+__all__ = ["RegistrationConfig", "ViewAlignment", "measure_disagreement", "align_views"]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class RegistrationConfig:
-    """Options of :func:`refine_extrinsics`.
+    """Options of :func:`align_views`.
 
     Attributes:
         voxel_size: Downsampling of both clouds for ICP, metres.
@@ -209,7 +209,7 @@ def align_views(
                         1e3 * (before or 0), "n/a" if after is None else f"{1e3 * after:.1f}")
             report.append(ViewAlignment(view.name, False, n_before, before, before, view.T_base_cam))
             continue
-        angle = float(np.degrees(np.linalg.norm(Rotation.from_matrix(correction[:3, :3]).as_rotvec())))
+        angle = float(np.degrees(rotation_angle(correction[:3, :3])))
         shift = float(np.linalg.norm(T_new[:3, 3] - view.T_base_cam[:3, 3]))
         log.info("camera %s: disagreement %.1f -> %.1f mm (moved %.1f mm, %.2f deg)", view.name,
                  1e3 * (before or 0), 1e3 * after, 1e3 * shift, angle)
@@ -218,5 +218,3 @@ def align_views(
         report.append(ViewAlignment(view.name, False, n_after, before, after, T_new, shift, angle))
     return Observation(tuple(views), obs.workspace, obs.meta), report
 
-
-refine_extrinsics = align_views
