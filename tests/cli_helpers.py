@@ -14,10 +14,12 @@ from dualgrasp.cli import main
 def _restore_root_logger():
     """The CLI reconfigures the root logger (basicConfig(force=True)); undo that after each test."""
     root = logging.getLogger()
-    handlers, level = root.handlers[:], root.level
+    ours = logging.getLogger("dualgrasp")
+    handlers, level, our_level = root.handlers[:], root.level, ours.level
     yield
     root.handlers[:] = handlers
     root.setLevel(level)
+    ours.setLevel(our_level)
 
 
 def call(argv: list[str]) -> int:

@@ -26,19 +26,9 @@ def scenes():
 
 def truth_parts(truth: dict):
     """{(object, part): [Shape]} from truth.json content."""
-    from dualgrasp.geometry.primitives import Box, Cylinder, Sphere
+    from dualgrasp.sim.truth import parse_truth
 
-    out = {}
-    for o in truth["objects"]:
-        for part in o["parts"]:
-            shapes = []
-            for sh in part["shapes"]:
-                T = np.array(sh["T_base_shape"])
-                kind, size = sh["primitive"], sh["size"]
-                shapes.append(Box(T, np.array(size)) if kind == "box" else
-                              Cylinder(T, size[0], size[1]) if kind == "cylinder" else Sphere(T, size[0]))
-            out[(o["name"], part["name"])] = shapes
-    return out
+    return {(o.name, p.name): list(p.shapes) for o in parse_truth(truth).objects for p in o.parts}
 
 
 def test_nine_tasks_are_defined_in_the_papers_order():

@@ -40,8 +40,12 @@ class ImportFormat(str, Enum):
 
 def _setup_logging(verbose: bool, quiet: bool) -> None:
     level = logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(message)s", handlers=[RichHandler(console=err_console,
-                        show_time=False, show_path=False, markup=False)], force=True)
+    # Our own messages at the chosen level; other libraries' (matplotlib's font cache...)
+    # only when they warn, unless --verbose.
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(message)s",
+                        handlers=[RichHandler(console=err_console, show_time=False, show_path=False, markup=False)],
+                        force=True)
+    logging.getLogger("dualgrasp").setLevel(level)
 
 
 @app.callback()
@@ -372,6 +376,111 @@ def execute(
         console.print("the plan uses no arm")
     if out is not None:
         write_json(out, {h: asdict(o) for h, o in outcome.items()})
+
+
+def _names(text: str, option: str) -> tuple[str, ...]:
+    """``all`` -> () (every one), else the comma-separated names."""
+    if text.strip() == "all":
+        return ()
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    if not names:
+        raise InputError(f"expected 'all' or comma-separated names, got {text!r}", field=option)
+    return names
+
+
+@app.command()
+def bench(
+    out: Annotated[Path, typer.Option("--out", "-o", help="Benchmark directory (resumed if it holds this run).")],
+    tasks: Annotated[str, typer.Option(help="'all' or comma-separated task ids.")] = "all",
+    trials: Annotated[int, typer.Option(help="Seeds per task (0 .. TRIALS-1).")] = 10,
+    methods: Annotated[str, typer.Option(help="'all' or comma-separated: ours, geometry-only, arm-only, "
+                                                "region-only, part-seg.")] = "all",
+    reasoner: Annotated[str, typer.Option(help="rules (offline), openai or replay.")] = "rules",
+    model: Annotated[Optional[str], typer.Option(help="openai: the model name.")] = None,
+    base_url: Annotated[Optional[str], typer.Option(help="openai: endpoint, e.g. http://localhost:8000/v1.")] = None,
+    api_key_env: Annotated[str, typer.Option(help="openai: environment variable holding the API key.")] = "OPENAI_API_KEY",
+    transcripts: Annotated[Optional[Path], typer.Option(help="replay: a previous benchmark directory.")] = None,
+    prompt_variant: Annotated[str, typer.Option(help="Step-2 prompt: roles (ours) or paper.")] = "roles",
+    grounding: Annotated[str, typer.Option(help="geometric or vlm.")] = "geometric",
+    execute: Annotated[bool, typer.Option("--execute", help="Also run every plan in physics: grasp success.")] = False,
+    workers: Annotated[int, typer.Option(help="Worker processes.", min=1, max=64)] = 2,
+    force: Annotated[bool, typer.Option(help="Start again in an OUT that holds another run.")] = False,
+) -> None:
+    """Strategy alignment of the methods on the nine simulated tasks (the seed's Table I).
+
+    Writes results.jsonl (a line per trial), table.md, table.png and trials/ (plans, and
+    scenes of failed trials). Rerunning with the same --out skips finished trials.
+
+    Example: dualgrasp bench --trials 10 --workers 2 --out runs/bench
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+
+    from dualgrasp.evaluation.bench import BenchConfig, check_bench_dir, run_bench
+
+    config = BenchConfig(tasks=_names(tasks, "--tasks"), trials=trials, methods=_names(methods, "--methods"),
+                         reasoner=reasoner, model=model, base_url=base_url, api_key_env=api_key_env,
+                         replay_from=None if transcripts is None else str(transcripts), variant=prompt_variant,
+                         grounding=grounding, execute=execute).resolved()
+    check_bench_dir(out, config, force=force)  # before the progress bar: a refusal is one line
+    successes = 0
+    with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
+                  TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
+                  console=err_console, transient=False) as bar:
+        task_id = bar.add_task("bench", total=None, ok="")
+
+        def progress(record: dict, done: int, total: int) -> None:
+            nonlocal successes
+            successes += bool(record["success"])
+            bar.update(task_id, completed=done, total=total, ok=f"{successes} aligned")
+
+        run = run_bench(config, out, workers=workers, force=force, progress=progress)
+    from dualgrasp.evaluation.table import rates
+
+    r = rates(run.records, run.config.methods, run.config.tasks)
+    table = Table(title=f"strategy alignment (%) -> {out / 'table.md'}", show_edge=False)
+    table.add_column("method")
+    for col in ("mean", "lowest task"):
+        table.add_column(col, justify="right")
+    for m in run.config.methods:
+        low = min(run.config.tasks, key=lambda t: r[m][t])
+        table.add_row(m, f"{r[m]['mean']:.1f}", f"{low} {r[m][low]:.0f}")
+    console.print(table)
+    console.print(f"{len(run.records)} trials ({run.resumed} resumed) in {run.seconds:.0f} s -> {out}")
+
+
+@app.command()
+def score(
+    scene: Annotated[Path, typer.Argument(help="A simulated scene directory (with truth.json), or the file.")],
+    plan_dir: Annotated[Path, typer.Argument(metavar="PLAN", help="A plan directory (with plan.json), or the file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the verdict as JSON.")] = False,
+) -> None:
+    """Score one plan against the scene's ground truth: arms, hands, regions.
+
+    Exits 0 whether or not the plan is aligned (2 on unreadable input).
+
+    Example: dualgrasp score runs/demo/scene runs/demo/plan --json
+    """
+    import json
+
+    from dualgrasp.evaluation.score import load_plan_document, score_plan
+    from dualgrasp.sim.truth import load_truth
+
+    truth = load_truth(scene)
+    verdict = score_plan(truth, load_plan_document(plan_dir))
+    if as_json:
+        doc = verdict.to_json()
+        console.print_json(json.dumps({k: doc[k] for k in ("success", "criteria", "reasons")} |
+                                      {"cause": verdict.cause, "matches": doc["matches"], "grasps": doc["grasps"]}))
+        return
+    console.print(f"task {truth.task!r} seed {truth.seed}: {'ALIGNED' if verdict.success else 'NOT ALIGNED'}")
+    for crit, ok in verdict.criteria.items():
+        console.print(f"  {crit}: {'ok' if ok else 'FAIL'}")
+    for hand, g in verdict.grasps.items():
+        console.print(f"  {hand} grasp: {g.object or 'no object'} {g.part if g.object else ''} "
+                      f"({100 * g.distance_m:+.1f} cm from its surface, {g.side} side)")
+    for reason in verdict.reasons:
+        console.print(f"  - {escape(reason)}")
 
 
 def _run_reasoner(fn):

@@ -30,7 +30,7 @@ from dualgrasp.reasoning.grid import ObjectGrid, make_grid
 from dualgrasp.reasoning.schemas import CellAnswer
 from dualgrasp.scene import Observation
 
-__all__ = ["METHODS", "PlanConfig", "ArmPlan", "ObjectPlan", "Plan", "plan_task"]
+__all__ = ["METHODS", "PlanConfig", "ArmPlan", "ObjectPlan", "Plan", "Prepared", "prepare", "plan_task"]
 
 log = logging.getLogger(__name__)
 
@@ -213,50 +213,105 @@ def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: st
                    quat_xyzw=q, width=float(g.widths[0]), score=float(g.scores[0]), pre_position=pre, pre_quat_xyzw=q)
 
 
-def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[str] | None = None,
-              config: PlanConfig = PlanConfig(), rng: np.random.Generator,
-              grasps: GraspSet | None = None) -> Plan:
-    """Plan which arm grasps which object, where, with which grasp.
+@dataclass(frozen=True)
+class Prepared:
+    """What plans of one observation share, whatever the method: perception and candidates.
 
-    Args:
-        obs: The calibrated views (e.g. ``dualgrasp.load_scene(...)`` or live images).
-        task: The task sentence.
-        reasoner: A :class:`~dualgrasp.reasoning.base.Reasoner` (rules, openai, replay).
-        objects: Target object names; default: the reasoner extracts them from the task.
-        config: Options.
-        rng: Randomness (RANSAC, grasp sampling).
-        grasps: Candidate grasps from another generator (base frame); default: the built-in one.
-
-    Raises:
-        InputError: bad options, or nothing to plan on (no object, a task naming nothing).
-        ReasonerError: the reasoner gave no usable answer.
+    Attributes:
+        perception: Fused cloud and object proposals.
+        candidates: Grasp candidates, base frame, attached to proposals.
+        builtin: The candidates come from the built-in generator (the planner may then sample
+            more inside the chosen cells).
+        timings_s: Seconds per stage (``perception``, ``grasps``).
     """
+
+    perception: Perception
+    candidates: GraspSet
+    builtin: bool
+    timings_s: dict[str, float]
+
+
+def prepare(obs: Observation, *, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
+            grasps: GraspSet | None = None) -> Prepared:
+    """Perceive ``obs`` and generate (or attach) the grasp candidates, once for many plans.
+
+    The benchmark plans every method on one :class:`Prepared` per scene, as the seed's
+    protocol compares methods on the same candidates.
+    """
+    t = time.perf_counter()
+    perception = perceive(obs, config.perception, rng=rng)
+    t_perception = time.perf_counter() - t
+    t = time.perf_counter()
+    candidates = _candidates(perception, config, rng, grasps)
+    return Prepared(perception, candidates, grasps is None,
+                    {"perception": t_perception, "grasps": time.perf_counter() - t})
+
+
+def _candidates(perception: Perception, config: PlanConfig, rng: np.random.Generator,
+                grasps: GraspSet | None) -> GraspSet:
+    if grasps is None:
+        candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                        views=perception.observation)
+        return candidates
+    from dualgrasp.grasps.objects import assign_objects
+
+    return assign_objects(grasps, perception.cloud, perception.proposals)
+
+
+def _check_config(config: PlanConfig) -> None:
     if config.method not in METHODS:
         raise InputError(f"unknown method {config.method!r}; methods: {', '.join(METHODS)}", field="--method")
     if config.variant not in ("paper", "roles"):
         raise InputError(f"unknown prompt variant {config.variant!r}; variants: paper, roles", field="--prompt-variant")
     if config.grounding not in ("geometric", "vlm", "masks"):
         raise InputError(f"unknown grounding {config.grounding!r}; choose geometric, vlm or masks", field="--grounding")
-    timings: dict[str, float] = {}
-    warnings: list[str] = []
-    t = time.perf_counter()
-    perception = perceive(obs, config.perception, rng=rng)
-    timings["perception"] = time.perf_counter() - t
-    # The reasoner's questions (objects, grounding, allocation, cells) need only the
-    # proposals: they run in a thread while the grasps are generated, so a VLM's two round
-    # trips overlap with the heaviest local step.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config)
-        t = time.perf_counter()
-        if grasps is None:
-            candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                            views=perception.observation)
-        else:
-            from dualgrasp.grasps.objects import assign_objects
 
-            candidates = assign_objects(grasps, perception.cloud, perception.proposals)
-        timings["grasps"] = time.perf_counter() - t
-        names, ground, summaries, allocation, grids, plans, step1_timings = step1.result()
+
+def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects: list[str] | None = None,
+              config: PlanConfig = PlanConfig(), rng: np.random.Generator,
+              grasps: GraspSet | None = None, prepared: Prepared | None = None) -> Plan:
+    """Plan which arm grasps which object, where, with which grasp.
+
+    Args:
+        obs: The calibrated views (e.g. ``dualgrasp.load_scene(...)`` or live images); None
+            when ``prepared`` is given.
+        task: The task sentence.
+        reasoner: A :class:`~dualgrasp.reasoning.base.Reasoner` (rules, openai, replay).
+        objects: Target object names; default: the reasoner extracts them from the task.
+        config: Options.
+        rng: Randomness (RANSAC, grasp sampling).
+        grasps: Candidate grasps from another generator (base frame); default: the built-in one.
+        prepared: Perception and candidates from :func:`prepare` (``obs`` and ``grasps`` are
+            then not used): plan several methods on one scene without repeating them.
+
+    Raises:
+        InputError: bad options, or nothing to plan on (no object, a task naming nothing).
+        ReasonerError: the reasoner gave no usable answer.
+    """
+    _check_config(config)
+    warnings: list[str] = []
+    if prepared is not None:
+        perception, candidates, builtin = prepared.perception, prepared.candidates, prepared.builtin
+        timings = dict(prepared.timings_s)
+        names, ground, summaries, allocation, grids, plans, step1_timings = _ask_reasoner(
+            task, objects, perception, reasoner, config)
+    else:
+        if obs is None:
+            raise InputError("plan_task needs an observation or a prepared scene", field="obs")
+        timings = {}
+        builtin = grasps is None
+        t = time.perf_counter()
+        perception = perceive(obs, config.perception, rng=rng)
+        timings["perception"] = time.perf_counter() - t
+        # The reasoner's questions (objects, grounding, allocation, cells) need only the
+        # proposals: they run in a thread while the grasps are generated, so a VLM's two round
+        # trips overlap with the heaviest local step.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config)
+            t = time.perf_counter()
+            candidates = _candidates(perception, config, rng, grasps)
+            timings["grasps"] = time.perf_counter() - t
+            names, ground, summaries, allocation, grids, plans, step1_timings = step1.result()
     timings.update(step1_timings)
     use_regions = config.method in ("ours", "region-only", "part-seg")
     if len(candidates) == 0:
@@ -276,7 +331,7 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
         pools = {}
         for hand in hands:
             candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                            warnings, builtin=grasps is None)
+                                            warnings, builtin=builtin)
             if use_regions and not pool.any() and obj.grid is not None and config.method == "ours":
                 # Ask the reasoner again, saying why its cells could not be used.
                 feedback = (f"no reachable grasp for the {hand} hand fits cell(s) {obj.cells[hand]} or the cells "
@@ -296,7 +351,7 @@ def plan_task(obs: Observation, task: str, *, reasoner: Reasoner, objects: list[
                         warnings.append(f"{name}: {feedback}; the reasoner chose {new[hand]} instead")
                         obj.cells[hand] = new[hand]
                         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception,
-                                                        config, rng, warnings, builtin=grasps is None)
+                                                        config, rng, warnings, builtin=builtin)
             pools[hand] = pool
         if len(hands) == 2:
             pair = choose_pair(candidates, pools["left"], pools["right"], config.choice)
@@ -368,8 +423,9 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
     timings["allocation"] = time.perf_counter() - t
     # Step 2: cells on gridded crops.
     t = time.perf_counter()
+    import os
     grids = {n: make_grid(n, ground[n], perception.observation, perception.proposals.plane,
-                          cell_size=config.cell_size) for n in names}
+                          cell_size=config.cell_size, min_cells=int(os.environ.get("MINC", "1"))) for n in names}
     plans = {n: ObjectPlan(n, ground[n].id, np.asarray(ground[n].center), np.asarray(ground[n].extent), grids[n],
                            {"left": [], "right": []}) for n in names}
     use_regions = config.method in ("ours", "region-only", "part-seg")

@@ -26,6 +26,7 @@ from dualgrasp.scene import Observation, Workspace, make_view
 from dualgrasp.sim.objects import build_object, create_multibody, get_object_pose
 from dualgrasp.sim.parts import ObjectSpec
 from dualgrasp.sim.tasks import Task, load_task
+from dualgrasp.sim.truth import truth_document
 
 __all__ = ["CameraRig", "WorldConfig", "SimulatedScene", "PlacedObject", "simulate", "save_simulated", "render_view",
            "pybullet_client", "place_objects", "build_world", "PANDA_HOME"]
@@ -323,7 +324,7 @@ def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -
             labels[name] = _part_label_image(seg, label_of)
     ws = Workspace(np.array(config.workspace[0]), np.array(config.workspace[1]))
     obs = Observation(tuple(views), ws, meta={"simulator": "pybullet", "task": task.id, "seed": int(seed)})
-    truth = _truth(task, seed, settled, legend)
+    truth = truth_document(task, seed, settled, legend)
     return SimulatedScene(observation=obs, truth=truth, part_labels=labels, task=task, seed=int(seed))
 
 
@@ -335,32 +336,6 @@ def _part_label_image(seg: np.ndarray, label_of: dict[tuple[int, int], int]) -> 
     for (b, part), value in label_of.items():
         out[(body == b) & (link == part - 1)] = value
     return out
-
-
-def _truth(task: Task, seed: int, objects: list[PlacedObject], legend: dict) -> dict:
-    return {
-        "schema": "dualgrasp.truth/1",
-        "task": task.id,
-        "sentence": task.sentence,
-        "seed": int(seed),
-        "group": task.group,
-        "objects": [
-            {
-                "name": o.name,
-                "kind": o.spec.kind,
-                "target": o.target,
-                "T_base_object": np.round(o.T_base_object, 6).tolist(),
-                "dimensions": {k: (round(float(v), 6) if isinstance(v, (int, float, np.floating)) else v)
-                               for k, v in o.spec.meta.items()},
-                "parts": [{"name": part.name, "shapes": [s.to_json(o.T_base_object) for s in part.shapes]}
-                          for part in o.spec.parts],
-            }
-            for o in objects
-        ],
-        "strategy": task.strategy.model_dump(),
-        "rationale": task.rationale,
-        "labels": legend,
-    }
 
 
 def save_simulated(scene: SimulatedScene, out, *, force: bool = False):

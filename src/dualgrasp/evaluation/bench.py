@@ -1,0 +1,417 @@
+"""The strategy-alignment benchmark: the nine tasks x seeds x methods, in simulation.
+
+One *trial* is (task, seed, method). Trials of one (task, seed) share the simulated scene,
+its perception and its grasp candidates (:func:`dualgrasp.planning.plan.prepare`): only the
+reasoning and the choice differ between methods, as in the seed paper's protocol.
+
+Output directory::
+
+    bench.json       settings (a rerun with other settings refuses the directory)
+    results.jsonl    one line per finished trial, appended and flushed as it finishes
+    table.md         rates per task, per group and mean, beside the seed's Table I
+    table.png        the same as a grouped bar chart
+    trials/<task>-<seed>/truth.json, <method>/plan.json, <method>/transcript.jsonl
+                     and, for failed trials, the whole plan directory and the scene
+
+A killed run loses only the trials in flight: rerunning with the same ``--out`` skips every
+trial that has a line. Everything is a pure function of (task, seed, method, settings), so
+a resumed run ends with the same table as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from dualgrasp.errors import DualgraspError, InputError, OutputError
+from dualgrasp.evaluation.score import ScoreConfig, score_plan
+from dualgrasp.io.atomic import MARKER, write_json
+
+__all__ = ["BENCH_SCHEMA", "BenchConfig", "TrialKey", "BenchRun", "run_bench", "check_bench_dir", "read_results",
+           "trial_keys"]
+
+log = logging.getLogger(__name__)
+
+BENCH_SCHEMA = "dualgrasp.bench/1"
+RESULTS = "results.jsonl"
+SETTINGS = "bench.json"
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """What a benchmark run measures.
+
+    Attributes:
+        tasks: Task ids (default: the nine, in the paper's order).
+        trials: Seeds per task: 0 .. trials - 1 (the paper: 10 object positions).
+        methods: Methods (``dualgrasp.planning.plan.METHODS``).
+        reasoner: ``rules``, ``openai`` or ``replay``.
+        model, base_url, api_key_env: The ``openai`` reasoner's endpoint (the key itself is
+            read from the environment, never stored).
+        replay_from: ``replay``: a previous benchmark directory whose per-trial transcripts
+            answer again.
+        variant: Step-2 prompt variant (``roles`` or ``paper``).
+        grounding: ``geometric`` or ``vlm``.
+        execute: Also run each plan in the physics simulation and report grasp success.
+        score: Tolerances of the metric.
+    """
+
+    tasks: tuple[str, ...] = ()
+    trials: int = 10
+    methods: tuple[str, ...] = ()
+    reasoner: str = "rules"
+    model: str | None = None
+    base_url: str | None = None
+    api_key_env: str = "OPENAI_API_KEY"
+    replay_from: str | None = None
+    variant: str = "roles"
+    grounding: str = "geometric"
+    execute: bool = False
+    score: ScoreConfig = field(default_factory=ScoreConfig)
+
+    def resolved(self) -> BenchConfig:
+        """With defaults filled in and every option checked (raises InputError)."""
+        from dualgrasp.planning.plan import METHODS
+        from dualgrasp.reasoning.factory import REASONERS
+        from dualgrasp.sim.tasks import load_task, task_ids
+
+        tasks = self.tasks or task_ids()
+        for t in tasks:
+            load_task(t)
+        methods = self.methods or METHODS
+        for m in methods:
+            if m not in METHODS:
+                raise InputError(f"unknown method {m!r}; methods: {', '.join(METHODS)}", field="--methods")
+        if len(set(tasks)) != len(tasks) or len(set(methods)) != len(methods):
+            raise InputError("a task or method is listed twice", field="--tasks/--methods")
+        if not 1 <= self.trials <= 1000:
+            raise InputError(f"expected 1 to 1000 trials per task, got {self.trials}", field="--trials")
+        if self.reasoner not in REASONERS:
+            raise InputError(f"unknown reasoner {self.reasoner!r}; reasoners: {', '.join(REASONERS)}",
+                             field="--reasoner")
+        if self.reasoner == "openai" and not self.model:
+            raise InputError("the openai reasoner needs --model", field="--model")
+        if self.reasoner == "replay" and not self.replay_from:
+            raise InputError("the replay reasoner needs --transcripts DIR (a previous benchmark directory)",
+                             field="--transcripts")
+        if self.variant not in ("roles", "paper"):
+            raise InputError(f"unknown prompt variant {self.variant!r}; variants: paper, roles",
+                             field="--prompt-variant")
+        if self.grounding not in ("geometric", "vlm"):
+            raise InputError(f"unknown grounding {self.grounding!r}; choose geometric or vlm", field="--grounding")
+        replay = None if self.replay_from is None else str(Path(self.replay_from).resolve())
+        return replace(self, tasks=tuple(tasks), methods=tuple(methods), replay_from=replay)
+
+    def settings(self) -> dict:
+        """The settings recorded in ``bench.json`` (what makes two runs comparable)."""
+        from dualgrasp import __version__
+
+        d = asdict(self)
+        d["tasks"], d["methods"] = list(self.tasks), list(self.methods)
+        d["version"] = __version__
+        return d
+
+
+@dataclass(frozen=True)
+class TrialKey:
+    task: str
+    seed: int
+    method: str
+
+    @property
+    def scene_dir(self) -> str:
+        return f"{self.task}-{self.seed}"
+
+
+def trial_keys(config: BenchConfig) -> list[TrialKey]:
+    """Every trial of a (resolved) config, tasks in order, then seeds, then methods."""
+    return [TrialKey(t, s, m) for t in config.tasks for s in range(config.trials) for m in config.methods]
+
+
+@dataclass(frozen=True)
+class BenchRun:
+    """A finished (or resumed) run: ``records`` are the results.jsonl lines of this
+    config's trials, in trial order; ``resumed`` of them were already on disk."""
+
+    out: Path
+    config: BenchConfig
+    records: list[dict]
+    resumed: int
+    seconds: float
+
+
+def read_results(path: str | Path, *, repair: bool = False) -> list[dict]:
+    """The records of a ``results.jsonl``.
+
+    A run killed while writing can leave a partial last line; with ``repair`` it is cut
+    off (the trial is simply run again), otherwise it is ignored.
+
+    Raises:
+        OutputError: a line other than the last is not a record.
+    """
+    path = Path(path)
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline, else a partly written line
+    records, good_end = [], 0
+    for i, line in enumerate(lines):
+        if line.strip():
+            try:
+                rec = json.loads(line)
+                if not isinstance(rec, dict) or not {"task", "seed", "method", "success"} <= rec.keys():
+                    raise ValueError("not a trial record")
+            except ValueError as exc:
+                raise OutputError(f"{path}: line {i + 1} is not a trial record ({exc}); "
+                                  "pass --force to start the benchmark again") from exc
+            records.append(rec)
+        good_end += len(line) + 1
+    if tail:
+        log.warning("%s: dropping a partly written last line (its trial runs again)", path)
+        if repair:
+            with open(path, "r+b") as f:
+                f.truncate(good_end)
+    return records
+
+
+def _append_line(path: Path, record: dict) -> None:
+    # One write() on an O_APPEND descriptor: lines of parallel workers never interleave,
+    # and a kill leaves at most one partial last line (which read_results drops).
+    line = (json.dumps(record, ensure_ascii=False) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _settings_document(config: BenchConfig) -> dict:
+    return {"schema": BENCH_SCHEMA, "settings": config.settings()}
+
+
+def check_bench_dir(out: str | Path, config: BenchConfig, *, force: bool = False) -> None:
+    """Refuse ``out`` if it is not ours, or holds a run with other settings (without ``force``).
+
+    ``config`` must be resolved (:meth:`BenchConfig.resolved`).
+
+    Raises:
+        OutputError: what is in the way, and what to do about it.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"{out}: exists and is not a directory")
+    if not (out.is_dir() and any(out.iterdir())):
+        return
+    if not (out / MARKER).exists():
+        raise OutputError(f"{out}: directory exists, is not empty and was not written by dualgrasp; "
+                          "choose another --out")
+    if force:
+        return
+    try:
+        previous = json.loads((out / SETTINGS).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise OutputError(f"{out}: not a benchmark directory ({SETTINGS} unreadable); pass --force to "
+                          "replace it") from exc
+    settings = _settings_document(config)
+    if previous != settings:
+        old, new = previous.get("settings", {}), settings["settings"]
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        raise OutputError(f"{out}: holds a benchmark run with other settings (differs in: "
+                          f"{', '.join(diff) or 'schema'}); pass --force to start again, or choose "
+                          "another --out")
+
+
+def _prepare_out(out: Path, config: BenchConfig, force: bool) -> None:
+    check_bench_dir(out, config, force=force)
+    if force and out.is_dir():
+        import shutil
+
+        for child in out.iterdir():
+            if child.is_dir():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / MARKER).write_text(json.dumps({"kind": "bench"}) + "\n")
+        write_json(out / SETTINGS, _settings_document(config))
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot write the benchmark directory ({exc.strerror})") from exc
+
+
+def _make_reasoner(config: BenchConfig, out: Path, key: TrialKey):
+    from dualgrasp.reasoning.factory import make_reasoner
+
+    transcript = None
+    if config.reasoner == "replay":
+        transcript = Path(config.replay_from) / "trials" / key.scene_dir / key.method / "transcript.jsonl"
+        if not transcript.exists():
+            raise InputError("no transcript for this trial in the replayed benchmark", path=transcript)
+    return make_reasoner(config.reasoner, model=config.model, base_url=config.base_url,
+                         api_key_env=config.api_key_env, transcript=transcript)
+
+
+def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig, out: Path) -> list[dict]:
+    """Simulate (task, seed), prepare once, and run and record the given methods."""
+    from dualgrasp.io.plan_output import plan_document, write_plan
+    from dualgrasp.planning.plan import PlanConfig, plan_task, prepare
+    from dualgrasp.reasoning.base import ReasonerError
+    from dualgrasp.reasoning.replay import write_transcript
+    from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.sim.world import save_simulated, simulate
+
+    scene_dir = out / "trials" / f"{task_id}-{seed}"
+    scene_dir.mkdir(parents=True, exist_ok=True)
+    t = time.perf_counter()
+    scene = simulate(task_id, seed)
+    t_sim = time.perf_counter() - t
+    write_json(scene_dir / "truth.json", scene.truth)
+    truth = parse_truth(scene.truth)
+    base = PlanConfig(variant=config.variant, grounding=config.grounding)
+    t = time.perf_counter()
+    prepared = prepare(scene.observation, config=base, rng=np.random.default_rng(seed))
+    t_prepare = time.perf_counter() - t
+    records = []
+    for method in methods:
+        key = TrialKey(task_id, seed, method)
+        trial_dir = scene_dir / method
+        record = {"task": task_id, "seed": seed, "method": method, "group": scene.task.group,
+                  "reasoner": config.reasoner, "success": False,
+                  "criteria": {"arms": False, "hands": False, "regions": False}, "cause": None, "reasons": [],
+                  "allocation": {}, "mode": None, "warnings": [], "execution": None, "error": None}
+        t = time.perf_counter()
+        reasoner = None
+        try:
+            reasoner = _make_reasoner(config, out, key)
+            plan = plan_task(None, scene.task.sentence, reasoner=reasoner, config=replace(base, method=method),
+                             rng=np.random.default_rng(seed), prepared=prepared)
+        except (DualgraspError, ReasonerError) as exc:
+            plan = None
+            record["error"] = str(exc)
+            record["cause"] = "error.reasoner" if isinstance(exc, ReasonerError) else "error.input"
+            record["reasons"] = [str(exc)]
+        except Exception as exc:  # noqa: BLE001 - a bug in one trial is recorded, not fatal to the run
+            log.exception("%s seed %d %s: internal error", task_id, seed, method)
+            plan = None
+            record["error"] = f"{type(exc).__name__}: {exc}"
+            record["cause"] = "error.internal"
+            record["reasons"] = [record["error"]]
+        t_plan = time.perf_counter() - t
+        trial_dir.mkdir(exist_ok=True)
+        if reasoner is not None:
+            write_transcript(reasoner.transcript, trial_dir / "transcript.jsonl")
+        execution_s = None
+        if plan is not None:
+            doc = plan_document(plan)
+            score = score_plan(truth, doc, config.score)
+            record.update(success=score.success, criteria=score.criteria, cause=score.cause, reasons=score.reasons,
+                          causes=score.causes, allocation=doc["allocation"], mode=doc["mode"],
+                          warnings=doc["warnings"], matches=score.matches,
+                          grasps=score.to_json()["grasps"])
+            write_json(trial_dir / "plan.json", doc)
+            if not score.success:
+                # Failed trials keep what the report needs: the whole plan directory and the scene.
+                write_plan(plan, trial_dir / "plan", transcript=reasoner.transcript.entries, force=True)
+                if not (scene_dir / "scene").exists():
+                    save_simulated(scene, scene_dir / "scene", force=True)
+            if config.execute:
+                from dualgrasp.sim.execute import execute_plan
+
+                t = time.perf_counter()
+                outcome = execute_plan(task_id, seed, doc)
+                execution_s = time.perf_counter() - t
+                record["execution"] = {
+                    "success": bool(outcome) and all(o.lifted for o in outcome.values()),
+                    "arms": {h: asdict(o) for h, o in outcome.items()},
+                }
+        record["timings_s"] = {"simulate": round(t_sim, 4), "prepare": round(t_prepare, 4),
+                               "plan": round(t_plan, 4)}
+        if execution_s is not None:
+            record["timings_s"]["execute"] = round(execution_s, 4)
+        _append_line(out / RESULTS, record)
+        records.append(record)
+    return records
+
+
+def run_bench(config: BenchConfig, out: str | Path, *, workers: int = 1, force: bool = False,
+              progress: Callable[[dict, int, int], None] | None = None) -> BenchRun:
+    """Run (or resume) the benchmark into ``out`` and write its tables.
+
+    Args:
+        config: What to run (resolved here).
+        out: The benchmark directory (created; resumed if it holds a run with the same settings).
+        workers: Worker processes; scenes are spread over them.
+        force: Replace a run with other settings (or start a finished one again).
+        progress: Called with ``(record, done, total)`` after every trial (resumed ones too).
+
+    Raises:
+        InputError: a bad option. OutputError: ``out`` holds something else.
+    """
+    from dualgrasp.evaluation.table import write_tables
+
+    config = config.resolved()
+    if not 1 <= workers <= 64:
+        raise InputError(f"expected 1 to 64 workers, got {workers}", field="--workers")
+    out = Path(out)
+    _prepare_out(out, config, force)
+    keys = trial_keys(config)
+    wanted = {(k.task, k.seed, k.method) for k in keys}
+    done: dict[tuple, dict] = {}
+    for rec in read_results(out / RESULTS, repair=True):
+        k = (rec["task"], rec["seed"], rec["method"])
+        if k in wanted:
+            done[k] = rec
+    resumed = len(done)
+    total = len(keys)
+    count = 0
+    for k in keys:
+        rec = done.get((k.task, k.seed, k.method))
+        if rec is not None:
+            count += 1
+            if progress:
+                progress(rec, count, total)
+    todo: dict[tuple[str, int], list[str]] = {}
+    for k in keys:
+        if (k.task, k.seed, k.method) not in done:
+            todo.setdefault((k.task, k.seed), []).append(k.method)
+    if resumed:
+        log.info("%s: %d of %d trials already done; running the other %d", out, resumed, total, total - resumed)
+    t0 = time.perf_counter()
+
+    def finished(records: Iterable[dict]) -> None:
+        nonlocal count
+        for rec in records:
+            done[(rec["task"], rec["seed"], rec["method"])] = rec
+            count += 1
+            if progress:
+                progress(rec, count, total)
+
+    if workers == 1 or len(todo) <= 1:
+        for (task_id, seed), methods in todo.items():
+            finished(_run_scene(task_id, seed, methods, config, out))
+    else:
+        # spawn: workers start clean (no inherited pybullet or thread state).
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_run_scene, t, s, m, config, out) for (t, s), m in todo.items()]
+            try:
+                for fut in as_completed(futures):
+                    finished(fut.result())
+            except BaseException:
+                for fut in futures:
+                    fut.cancel()
+                raise
+    records = [done[(k.task, k.seed, k.method)] for k in keys]
+    run = BenchRun(out=out, config=config, records=records, resumed=resumed, seconds=time.perf_counter() - t0)
+    write_tables(run)
+    return run
