@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: demo real-demo test bench clean
+.PHONY: demo real-demo test bench alignment clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/fusion.py
 	$(BIN)/python benchmarks/grasps.py
 	$(BIN)/python benchmarks/simulate.py
+
+# The strategy-alignment benchmark (docs/benchmark.md): 9 tasks x 10 seeds x 5 methods.
+alignment: $(STAMP)
+	$(BIN)/dualgrasp bench --trials 10 --workers 2 --out $(OUT)/bench
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
