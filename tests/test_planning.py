@@ -86,11 +86,68 @@ def test_no_grasp_in_the_cells_re_asks_the_reasoner_with_feedback(plans):
                      grasps=GraspSet.empty())
     assert plan.arms["right"] is None
     cells = [e for e in reasoner.transcript.entries if e["step"] == "cells"]
-    assert len(cells) == 2  # asked again once
-    first, second = (e["parsed"]["cell_robot_right"] for e in cells)
-    assert first != second  # the feedback named the first cells; the reasoner moved away from them
+    assert len(cells) == 1 + PlanConfig().max_reasks  # asked again, up to max_reasks times
+    answers = [tuple(e["parsed"]["cell_robot_right"]) for e in cells]
+    # Each feedback names every cell tried so far; the reasoner moves away from all of them.
+    assert len(set(answers)) == len(answers)
+    assert all(f"'{a[0]}'" in cells[-1]["request"]["feedback"] for a in answers[:-1])
     assert any("choose other cells" in w and "instead" in w for w in plan.warnings), plan.warnings
     assert any("no reachable grasp for the right hand" in w for w in plan.warnings)
+
+
+def test_small_objects_get_cells_smaller_than_the_gripper(plans):
+    from dualgrasp.reasoning.grid import cell_edge
+
+    assert cell_edge(0.07, 0.22) == pytest.approx(0.044)  # a bottle: 1/5 of its height
+    assert cell_edge(0.45, 0.20) == 0.08  # a tray: the gripper's opening
+    assert cell_edge(0.03, 0.05) == 0.025  # never under a finger pad
+    _, plan = plans["open_bottle"]
+    grid = plan.objects[0].grid
+    assert grid.rows >= 4  # cap, neck, body get cells of their own
+
+
+def test_cells_of_maps_the_cells_points_back_to_their_cells(plans):
+    _, plan = plans["pour"]
+    grid = plan.objects[0].grid
+    for label, pts in grid.cell_points.items():
+        if len(pts):
+            got = grid.cells_of(pts)
+            assert np.mean(got == label) > 0.95
+            assert grid.in_cells(pts, [label], 0.0).mean() > 0.85  # continuous: a border pixel row may fall out
+    assert grid.cells_of(np.array([[5.0, 5.0, -5.0]]))[0] == ""
+
+
+def test_the_grasp_shows_in_the_chosen_cells(plans):
+    # The contact centre projects into the hand's cells (the cap's cell, not the neck's below).
+    from dualgrasp.grasps.gripper import PANDA
+
+    for task in ("open_bottle", "drill"):
+        _, plan = plans[task]
+        for hand, arm in plan.arms.items():
+            if arm is not None and not any("widened" in w for w in plan.warnings):
+                grid = next(o for o in plan.objects if o.name == arm.object).grid
+                g = plan.candidates[[arm.grasp]]
+                assert grid.in_cells(PANDA.contact_centers(g), arm.cells, PlanConfig().cell_grow)[0], (task, hand)
+
+
+def test_two_objects_on_one_cluster_never_share_a_grasp(plans):
+    # Open the pot: pot and lid are one proposal (the lid touches the pot); the two hands are
+    # chosen together, apart and clear of each other.
+    _, plan = plans["open_pot"]
+    left, right = plan.arms["left"], plan.arms["right"]
+    assert left is not None and right is not None
+    assert left.object == "pot" and right.object == "lid"
+    assert np.linalg.norm(left.center - right.center) > PlanConfig().choice.min_hand_distance
+
+
+def test_clear_of():
+    from dualgrasp.grasps.graspset import GraspSet
+    from dualgrasp.planning.choose import ChoiceConfig, clear_of
+
+    R = np.tile(np.eye(3), (3, 1, 1))
+    t = np.array([[0.5, 0.0, 0.1], [0.52, 0.0, 0.1], [0.5, 0.4, 0.1]])
+    g = GraspSet(np.ones(3), np.full(3, 0.04), np.full(3, 0.02), np.full(3, 0.02), R, t, np.zeros(3, dtype=np.int64))
+    assert clear_of(g, 0, ChoiceConfig()).tolist() == [False, False, True]
 
 
 def test_baselines_run_and_differ(plans):
@@ -212,8 +269,10 @@ def test_vlm_grounding_on_a_set_of_marks_image(chat_server, monkeypatch):
             return answer({"objects": [{"name": "drill", "mark": 0}]})
         if "Decide for each object" in text:
             return answer({"objects": [{"name": "drill", "arm": "right"}]})
-        n = text.split("numbered 1 to ")[1].split(",")[0]
-        return answer({"objects": ["drill"], "num_hands_robot": 1, "cell_robot_right": [n], "cell_robot_left": []})
+        n = int(text.split("numbered 1 to ")[1].split(",")[0])
+        middle = str(n // 2 + 1)  # a cell on the object (the grid spans the object's crop)
+        return answer({"objects": ["drill"], "num_hands_robot": 1, "cell_robot_right": [middle],
+                       "cell_robot_left": []})
 
     chat_server.handler = handler
     reasoner = OpenAIReasoner(model="test-vlm", base_url=chat_server.base_url, api_key_env="DG_TEST_KEY",

@@ -702,6 +702,31 @@ def test_cells_feedback_moves_only_the_named_hand():
     assert cell_y(req, again.cell_robot_left[0]) > float(req.obj.center[1])  # still on its own side
 
 
+def test_cells_feedback_offers_the_cells_with_grasps():
+    # The planner's re-ask names where the generator found reachable grasps: the reasoner keeps to
+    # its rule among those cells.
+    req, parts = cell_request("Pour from the bottle into the cup", "right", [place("bottle", 0.5, -0.1, 30)])
+    (first,) = select(req).cell_robot_right
+    body = [lab for lab in parts if lab != first and dominant(parts, lab) == "body"]
+    other = body[-1]
+    fb = (_planner_feedback("right", [first]) + f"; reachable grasps exist in cell(s) ['{other}', '{first}'] "
+          "for the right hand")
+    r = RulesReasoner()
+    assert select(CellRequest(**{**req.__dict__, "feedback": fb}), r).cell_robot_right == [other]
+    assert "grasps in cell(s)" in r.transcript.entries[-1]["response"]
+
+
+def test_cells_a_handle_filling_a_small_cell_partly_is_a_handle():
+    # Small cells on a pot: its own-side handle fills a cell only partly (8 % of the fullest cell's
+    # points); it is still the left hand's handle, not the body's +y extreme.
+    obj = ObjectSummary("pot", 0, np.array([0.5, 0.0, 0.06]), np.array([0.32, 0.22, 0.12]))
+    body = dict(n=1000, top=0.12, bottom=0.0, radial=0.10, thick=0.10)
+    spec = {(0, 0): {**body, "y": 0.09}, (0, 1): {**body, "y": 0.0}, (1, 0): {**body, "y": -0.05},
+            (1, 1): {"n": 80, "y": 0.08, "top": 0.10, "bottom": 0.08, "radial": 0.17, "thick": 0.02}}
+    ans = select(hand_request("Hold the pot", "left", obj, 2, 2, spec))
+    assert ans.cell_robot_left == ["4"]
+
+
 def test_cells_without_points_raise():
     obj = summary("bottle")
     empty = hand_request("Open the bottle", "right", obj, 1, 2, {})

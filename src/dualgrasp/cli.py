@@ -446,7 +446,8 @@ def bench(
         low = min(run.config.tasks, key=lambda t: r[m][t])
         table.add_row(m, f"{r[m]['mean']:.1f}", f"{low} {r[m][low]:.0f}")
     console.print(table)
-    console.print(f"{len(run.records)} trials ({run.resumed} resumed) in {run.seconds:.0f} s -> {out}")
+    console.print(f"{len(run.records)} trials ({run.resumed} resumed) in {run.seconds:.0f} s -> {out} "
+                  f"(report: {out / 'report.html'})")
 
 
 @app.command()
@@ -483,6 +484,30 @@ def score(
         console.print(f"  - {escape(reason)}")
 
 
+@app.command()
+def report(
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN_DIR", help="A plan directory (plan.json) or a bench directory.")],
+) -> None:
+    """Write RUN_DIR/report.html: one self-contained page that opens offline.
+
+    A plan's report shows the task, the allocation, the camera views with the proposals,
+    each grid crop as sent with the chosen cells and the raw answer, a 3-D view (cloud,
+    regions, candidates, final grasps and pre-grasps) and the transcript. A bench's report
+    shows the table, the chart and a link to the report of every failed trial. `plan`,
+    `demo` and `bench` write it themselves.
+
+    Example: dualgrasp report runs/demo/plan
+    """
+    from dualgrasp.report.bench_report import write_bench_report
+    from dualgrasp.report.plan_report import write_plan_report
+
+    if not run_dir.is_dir():
+        raise InputError("not a directory (expected a plan or bench output directory)", path=run_dir)
+    with err_console.status("writing the report"):
+        page = write_bench_report(run_dir) if (run_dir / "bench.json").is_file() else write_plan_report(run_dir)
+    console.print(f"report -> {page} ({page.stat().st_size / 1e6:.1f} MB)")
+
+
 def _run_reasoner(fn):
     from dualgrasp.reasoning.base import ReasonerError
 
@@ -507,7 +532,7 @@ def _print_plan_summary(result, out: Path) -> None:
                           f"score {a.score:.2f}")
     for w in result.warnings:
         console.print(f"  [yellow]warning:[/] {escape(w)}")
-    console.print(f"plan -> {out}")
+    console.print(f"plan -> {out}  (open {out / 'report.html'} to see what the reasoner saw and chose)")
 
 
 def _print_grasp_summary(result, candidates, out: Path, stats) -> None:

@@ -322,7 +322,12 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
             write_json(trial_dir / "plan.json", doc)
             if not score.success:
                 # Failed trials keep what the report needs: the whole plan directory and the scene.
-                write_plan(plan, trial_dir / "plan", transcript=reasoner.transcript.entries, force=True)
+                from dualgrasp.report.plan_report import PLOTLY_FILE, write_plan_report
+
+                write_plan(plan, trial_dir / "plan", transcript=reasoner.transcript.entries, force=True,
+                           report=False)
+                # The page loads one shared plotly.js (bench dir), not 4.5 MB of it per trial.
+                write_plan_report(trial_dir / "plan", embed_plotly=False, plotly_js=out / PLOTLY_FILE)
                 if not (scene_dir / "scene").exists():
                     save_simulated(scene, scene_dir / "scene", force=True)
             if config.execute:
@@ -414,4 +419,7 @@ def run_bench(config: BenchConfig, out: str | Path, *, workers: int = 1, force: 
     records = [done[(k.task, k.seed, k.method)] for k in keys]
     run = BenchRun(out=out, config=config, records=records, resumed=resumed, seconds=time.perf_counter() - t0)
     write_tables(run)
+    from dualgrasp.report.bench_report import write_bench_report
+
+    write_bench_report(out)
     return run

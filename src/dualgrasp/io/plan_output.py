@@ -56,9 +56,13 @@ def plan_document(plan: Plan) -> dict:
     }
 
 
-def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = None, force: bool = False) -> Path:
+def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = None, force: bool = False,
+               report: bool = True) -> Path:
     """Write ``plan.json``, ``crops/<object>.png`` (the grid as sent, chosen cells marked:
-    left hand blue, right red), ``transcript.jsonl`` and ``candidates.npy``, atomically."""
+    left hand blue, right red), ``transcript.jsonl``, ``candidates.npy``, what the report shows
+    (``overview/``, ``scene3d.npz``) and, with ``report``, ``report.html``, atomically."""
+    from dualgrasp.report.data import write_report_data
+
     out = Path(out)
     with atomic_output_dir(out, force=force, kind="plan") as tmp:
         write_json(tmp / "plan.json", plan_document(plan))
@@ -72,6 +76,11 @@ def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = N
             for entry in transcript or []:
                 f.write(json.dumps(entry, default=_json_default) + "\n")
         plan.candidates.save_npy(tmp / "candidates.npy")
+        write_report_data(plan, tmp)
+        if report:
+            from dualgrasp.report.plan_report import write_plan_report
+
+            write_plan_report(tmp)
     return out
 
 

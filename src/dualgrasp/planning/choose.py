@@ -16,7 +16,7 @@ from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.grasps.objects import nearest_held_point
 
 __all__ = ["ChoiceConfig", "ArmModel", "ARMS", "in_region", "reachable", "choose_single", "choose_pair",
-           "fold_wrist", "pregrasp"]
+           "clear_of", "fold_wrist", "pregrasp"]
 
 log = logging.getLogger(__name__)
 
@@ -133,6 +133,18 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
     total = np.where(ok, total, -np.inf)
     a, b = np.unravel_index(int(np.argmax(total)), total.shape)
     return int(li[a]), int(ri[b])
+
+
+def clear_of(grasps: GraspSet, index: int, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:
+    """(N,) True for grasps another hand can take while grasp ``index`` is held: contact centres
+    more than ``min_hand_distance`` apart and the hands' key points ``hand_clearance`` clear."""
+    if len(grasps) == 0:
+        return np.zeros(0, dtype=bool)
+    c = hand.contact_centers(grasps)
+    apart = np.linalg.norm(c - c[index], axis=1) > config.min_hand_distance
+    k = _key_points(grasps, hand)
+    gap = np.linalg.norm(k[:, :, None] - k[index][None, None], axis=-1).min(axis=(1, 2))
+    return apart & (gap > config.hand_clearance)
 
 
 def fold_wrist(rotation_hand: np.ndarray, arm: ArmModel, tcp: np.ndarray) -> np.ndarray:

@@ -22,8 +22,8 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
-from dualgrasp.planning.choose import ARMS, ChoiceConfig, choose_pair, choose_single, fold_wrist, in_region, \
-    pregrasp, reachable
+from dualgrasp.planning.choose import ARMS, ChoiceConfig, choose_pair, choose_single, clear_of, fold_wrist, \
+    in_region, pregrasp, reachable
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
 from dualgrasp.reasoning.grid import ObjectGrid, make_grid
@@ -51,6 +51,11 @@ class PlanConfig:
         wide_object: Geometry-only baseline: objects wider than this get both arms, metres.
         min_region_grasps: With fewer candidates than this in a hand's cells, the generator
             samples those cells densely before widening to the neighbouring cells.
+        min_cells: Small objects get at least this many cells along their longest side in the
+            crop (cells then smaller than ``cell_size``, see :func:`~dualgrasp.reasoning.grid.cell_edge`).
+        cell_grow: A grasp's contact centre shows in a cell if it projects into the cell grown by
+            this fraction of a cell on every side (a thin object's axis may run along a border).
+        max_reasks: Times the reasoner is asked again, with feedback, when no grasp fits its cells.
         perception, grasp, choice: Stage options.
     """
 
@@ -60,6 +65,9 @@ class PlanConfig:
     cell_size: float = 0.08
     wide_object: float = 0.25
     min_region_grasps: int = 5
+    min_cells: int = 5
+    cell_grow: float = 0.1
+    max_reasks: int = 3
     # Plans trust the calibration (``dualgrasp fuse`` measures it): skipping the cross-view
     # measure saves a few hundred milliseconds per plan.
     perception: PerceptionConfig = field(default_factory=lambda: PerceptionConfig(measure=False))
@@ -192,13 +200,31 @@ def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
     return sorted(out, key=int)
 
 
-def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str] | None, config: PlanConfig
-               ) -> np.ndarray:
+def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str] | None, config: PlanConfig,
+               strict: bool = True) -> np.ndarray:
+    """(N,) candidates on the object, reachable by the hand and, with ``cells``, holding their
+    points. ``strict``: only those whose contact centre also shows in the cells (what the
+    reasoner pointed at: a cap, not the neck just under it), when there are any."""
     mask = candidates.object_ids == obj.proposal
     mask &= reachable(candidates, ARMS[hand], config.choice)
     if cells is not None and obj.grid is not None:
         mask &= in_region(candidates, obj.grid.region(cells), config.choice.region_margin)
+        if strict and mask.any():
+            shown = mask & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow)
+            if shown.any():
+                return shown
     return mask
+
+
+def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig) -> list[str]:
+    """Labels of the cells where the hand's reachable candidates on the object show their contact
+    centre, the most candidates first (what the planner tells the reasoner when re-asking)."""
+    mask = _hand_pool(candidates, obj, hand, None, config)
+    if obj.grid is None or not mask.any():
+        return []
+    labels = obj.grid.cells_of(PANDA.contact_centers(candidates[np.flatnonzero(mask)]))
+    names, counts = np.unique(labels[labels != ""], return_counts=True)
+    return [str(n) for n in names[np.argsort(-counts, kind="stable")]]
 
 
 def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: str, config: PlanConfig) -> ArmPlan:
@@ -322,55 +348,103 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     arms: dict[str, ArmPlan | None] = {"left": None, "right": None}
     bimanual = [n for n in names if allocation[n] == "bimanual"]
     mode = "coordinated" if bimanual else ("parallel" if len({allocation[n] for n in names}) > 1 else "single")
+    pools: dict[tuple[str, str], np.ndarray] = {}  # (object, hand) -> candidate mask
+    planned: list[str] = []
+    used: set[str] = set()
     for name in names:
         obj = plans[name]
         hands = list(HANDS) if allocation[name] == "bimanual" else [allocation[name]]
-        if any(arms[h] is not None for h in hands):
+        if used & set(hands):
             warnings.append(f"{name}: its arm is already used by another object; not planned")
             continue
-        pools = {}
+        used |= set(hands)
+        planned.append(name)
         for hand in hands:
-            candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                            warnings, builtin=builtin)
-            if use_regions and not pool.any() and obj.grid is not None and config.method == "ours":
-                # Ask the reasoner again, saying why its cells could not be used.
-                feedback = (f"no reachable grasp for the {hand} hand fits cell(s) {obj.cells[hand]} or the cells "
-                            f"around them; choose other cells")
-                req = CellRequest(task=task, obj=_summary(name, ground[name]), arm=allocation[name],
-                                  image=obj.grid.image, rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
-                                  image_right_in_base=obj.grid.image_right_in_base, variant=config.variant,
-                                  feedback=feedback)
-                try:
-                    again = reasoner.select_cells([req])[0]
-                except ReasonerError as exc:
-                    warnings.append(f"{name}: re-asking the reasoner failed: {exc}")
-                else:
-                    new = {"left": [str(c) for c in again.cell_robot_left],
-                           "right": [str(c) for c in again.cell_robot_right]}
-                    if new[hand] and new[hand] != obj.cells[hand]:
-                        warnings.append(f"{name}: {feedback}; the reasoner chose {new[hand]} instead")
-                        obj.cells[hand] = new[hand]
-                        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception,
-                                                        config, rng, warnings, builtin=builtin)
-            pools[hand] = pool
-        if len(hands) == 2:
-            pair = choose_pair(candidates, pools["left"], pools["right"], config.choice)
-            if pair is None:
-                warnings.append(f"{name}: no collision-free left/right grasp pair in the chosen regions")
-                continue
+            candidates, pools[name, hand] = _hand_region(candidates, pools, obj, hand, use_regions, task,
+                                                         ground[name], allocation[name], reasoner, perception,
+                                                         config, rng, warnings, builtin)
+    # Both hands are chosen together (the best-scoring pair clear of each other) whether they
+    # hold one object or two: two objects may be close, or share one cluster (a lid on its pot).
+    by_hand = {h: n for n in planned for h in (HANDS if allocation[n] == "bimanual" else [allocation[n]])}
+    if len(by_hand) == 2:
+        pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
+                           config.choice)
+        if pair is not None:
             for hand, i in zip(HANDS, pair):
-                arms[hand] = _arm_plan(candidates, i, name, obj.cells[hand], hand, config)
+                arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config)
+        elif by_hand["left"] == by_hand["right"]:
+            warnings.append(f"{by_hand['left']}: no collision-free left/right grasp pair in the chosen regions")
         else:
-            hand = hands[0]
-            i = choose_single(candidates, pools[hand])
-            if i is None:
-                warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
-                continue
-            arms[hand] = _arm_plan(candidates, i, name, obj.cells[hand], hand, config)
+            warnings.append("no collision-free left/right pair: each arm takes its best grasp alone, in turn")
+    for hand, name in by_hand.items():
+        if arms[hand] is not None or (len(by_hand) == 2 and by_hand["left"] == by_hand["right"]):
+            continue
+        pool = pools[name, hand]
+        for other in arms.values():
+            if other is not None:
+                pool = pool & clear_of(candidates, other.grasp, config.choice)
+        i = choose_single(candidates, pool)
+        if i is None:
+            warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
+            continue
+        arms[hand] = _arm_plan(candidates, i, name, plans[name].cells[hand], hand, config)
     timings["choice"] = time.perf_counter() - t
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception)
+
+
+def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
+                 prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
+                 rng: np.random.Generator, warnings: list[str], builtin: bool) -> tuple[GraspSet, np.ndarray]:
+    """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
+    cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
+    cells failed and in which cells the generator found grasps this hand can reach."""
+    candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
+                                    warnings, builtin=builtin)
+    if not (use_regions and obj.grid is not None and config.method == "ours"):
+        return candidates, pool
+    if not pool.any() and builtin and not _hand_pool(candidates, obj, hand, None, config).any():
+        # The whole-scene generator left this object without a grasp the hand can reach (thin
+        # handles and knobs on a large cluster get few samples): sample the object alone, so the
+        # feedback below can say where grasps are.
+        extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                   objects=[obj.proposal], views=perception.observation)
+        candidates = _append(candidates, extra, pools)
+    tried: list[str] = []
+    for _ in range(config.max_reasks):
+        if pool.any():
+            break
+        tried += [c for c in obj.cells[hand] if c not in tried]
+        feedback = f"no reachable grasp for the {hand} hand fits cell(s) {tried} or the cells around them; choose other cells"
+        usable = [c for c in _cells_with_grasps(candidates, obj, hand, config) if c not in tried]
+        if usable:
+            feedback += f"; reachable grasps exist in cell(s) {usable} for the {hand} hand"
+        req = CellRequest(task=task, obj=_summary(obj.name, prop), arm=arm, image=obj.grid.image,
+                          rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
+                          image_right_in_base=obj.grid.image_right_in_base, variant=config.variant, feedback=feedback)
+        try:
+            again = reasoner.select_cells([req])[0]
+        except ReasonerError as exc:
+            warnings.append(f"{obj.name}: re-asking the reasoner failed: {exc}")
+            break
+        new = [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
+        if not new or new == obj.cells[hand]:
+            break
+        warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
+        obj.cells[hand] = new
+        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
+                                        warnings, builtin=builtin)
+    return candidates, pool
+
+
+def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
+    """``candidates`` with ``extra`` appended; the masks in ``pools`` are extended in place."""
+    if not len(extra):
+        return candidates
+    for k in list(pools):
+        pools[k] = np.r_[pools[k], np.zeros(len(extra), dtype=bool)]
+    return GraspSet.concatenate([candidates, extra])
 
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
@@ -381,15 +455,15 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     extended in place when candidates are added."""
     cells = obj.cells[hand] if use_regions else None
     pool = _hand_pool(candidates, obj, hand, cells, config)
-    if builtin and use_regions and obj.grid is not None and cells and pool.sum() < config.min_region_grasps:
+    shown = pool & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow) \
+        if use_regions and obj.grid is not None and cells else pool
+    if builtin and use_regions and obj.grid is not None and cells and shown.sum() < config.min_region_grasps:
         # Few candidates in the chosen cells: sample the region itself densely (with the built-in
         # generator only: grasps given from another generator are the user's choice).
         extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
                                    objects=[obj.proposal], views=perception.observation, focus=obj.grid.region(cells))
         if len(extra):
-            candidates = GraspSet.concatenate([candidates, extra])
-            for h in list(pools):
-                pools[h] = np.r_[pools[h], np.zeros(len(extra), dtype=bool)]
+            candidates = _append(candidates, extra, pools)
             pool = _hand_pool(candidates, obj, hand, cells, config)
     if use_regions and not pool.any() and obj.grid is not None and cells:
         wider = _neighbours(obj.grid, cells)
@@ -423,9 +497,8 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
     timings["allocation"] = time.perf_counter() - t
     # Step 2: cells on gridded crops.
     t = time.perf_counter()
-    import os
     grids = {n: make_grid(n, ground[n], perception.observation, perception.proposals.plane,
-                          cell_size=config.cell_size, min_cells=int(os.environ.get("MINC", "1"))) for n in names}
+                          cell_size=config.cell_size, min_cells=config.min_cells) for n in names}
     plans = {n: ObjectPlan(n, ground[n].id, np.asarray(ground[n].center), np.asarray(ground[n].extent), grids[n],
                            {"left": [], "right": []}) for n in names}
     use_regions = config.method in ("ours", "region-only", "part-seg")

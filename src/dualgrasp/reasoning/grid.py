@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from dualgrasp.geometry.camera import PinholeCamera
 from dualgrasp.geometry.proposals import ObjectProposal, SupportPlane
 from dualgrasp.geometry.transforms import apply
 from dualgrasp.reasoning.base import CellGeometry
@@ -46,6 +47,8 @@ class ObjectGrid:
         cells: Geometry per cell, in label order.
         cell_points: Per cell label, (N, 3) base-frame points of the object's pixels in it.
         image_right_in_base: (3,) base direction of the image's +u axis.
+        camera: The view's pinhole camera; ``T_base_cam``: (4, 4) its pose (to project points
+            into the crop, :meth:`cells_of`).
     """
 
     name: str
@@ -60,6 +63,8 @@ class ObjectGrid:
     cells: tuple[CellGeometry, ...]
     cell_points: dict[str, np.ndarray]
     image_right_in_base: np.ndarray
+    camera: PinholeCamera
+    T_base_cam: np.ndarray
 
     @property
     def labels(self) -> list[str]:
@@ -73,6 +78,42 @@ class ObjectGrid:
         return (int(round(c * w / self.cols)), int(round(r * h / self.rows)),
                 int(round((c + 1) * w / self.cols)), int(round((r + 1) * h / self.rows)))
 
+    def grid_coords(self, points: np.ndarray) -> np.ndarray:
+        """(N, 2) continuous ``(col, row)`` grid coordinates of base-frame points (N, 3) projected
+        into the crop (cell ``r * cols + c + 1`` spans ``[c, c + 1) x [r, r + 1)``); NaN behind
+        the camera."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        uv, _ = self.camera.project(apply(np.linalg.inv(self.T_base_cam), pts))
+        u0, v0, u1, v1 = self.box
+        return np.stack([(uv[:, 0] - u0) * self.cols / (u1 - u0), (uv[:, 1] - v0) * self.rows / (v1 - v0)], axis=1)
+
+    def cells_of(self, points: np.ndarray) -> np.ndarray:
+        """(N,) label of the cell each base-frame point (N, 3) falls in when projected into the
+        crop (what the reasoner sees there), "" outside the crop or behind the camera."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        uv, _ = self.camera.project(apply(np.linalg.inv(self.T_base_cam), pts))
+        u0, v0, u1, v1 = self.box
+        with np.errstate(invalid="ignore"):
+            # The pixel, then its cell by the same integer rule as the cells' own pixels.
+            du, dv = np.rint(uv[:, 0]) - u0, np.rint(uv[:, 1]) - v0
+            inside = (du >= 0) & (du < u1 - u0) & (dv >= 0) & (dv < v1 - v0)
+            col = np.where(inside, du, 0) * self.cols // (u1 - u0)
+            row = np.where(inside, dv, 0) * self.rows // (v1 - v0)
+        label = np.where(inside, row * self.cols + col + 1, 0).astype(np.int64)
+        return np.where(inside, label.astype(str), "")
+
+    def in_cells(self, points: np.ndarray, labels: list[str], grow: float = 0.25) -> np.ndarray:
+        """(N,) True for base-frame points (N, 3) that project into the union of cells, each cell
+        grown by ``grow`` of a cell on every side (a thin object's axis runs along a cell border)."""
+        cr = self.grid_coords(points)
+        out = np.zeros(len(cr), dtype=bool)
+        with np.errstate(invalid="ignore"):
+            for lab in labels:
+                r, c = divmod(int(lab) - 1, self.cols)
+                out |= ((cr[:, 0] >= c - grow) & (cr[:, 0] < c + 1 + grow)
+                        & (cr[:, 1] >= r - grow) & (cr[:, 1] < r + 1 + grow))
+        return out
+
     def region(self, labels: list[str]) -> np.ndarray:
         """(N, 3) base-frame points of the union of cells."""
         parts = [self.cell_points[str(lab)] for lab in labels if str(lab) in self.cell_points]
@@ -84,8 +125,20 @@ def _cells_for(extent_m: float, cell: float) -> int:
     return int(np.clip(np.ceil(extent_m / cell - 0.25), 1, MAX_CELLS_PER_AXIS))
 
 
+def cell_edge(width_m: float, height_m: float, cell_size: float = 0.08, min_cells: int = 5,
+              min_cell: float = 0.025) -> float:
+    """The grid's cell edge on an object whose crop shows ``width_m`` x ``height_m``, metres.
+
+    About the gripper (``cell_size``, the Panda's opening) on large objects; on small ones at
+    most 1/``min_cells`` of the longest side, so that a bottle's cap, a drill's grip or a pot's
+    handle gets cells of its own; never under ``min_cell`` (a finger pad).
+    """
+    return float(np.clip(max(width_m, height_m) / min_cells, min_cell, cell_size))
+
+
 def make_grid(name: str, proposal: ObjectProposal, obs: Observation, plane: SupportPlane | None, *,
-              cell_size: float = 0.08, pad: float = 0.12) -> ObjectGrid | None:
+              cell_size: float = 0.08, pad: float = 0.12, min_cells: int = 5,
+              min_cell: float = 0.025) -> ObjectGrid | None:
     """The gridded crop of ``proposal`` in the view that sees most of it (None if no view does)."""
     vi = proposal.best_view()
     if vi is None:
@@ -103,8 +156,11 @@ def make_grid(name: str, proposal: ObjectProposal, obs: Observation, plane: Supp
     # sets the grid, so that one cell is about one gripper wide on the object.
     z_obj = float(np.median(view.depth[vm.mask])) if vm.num_pixels else 1.0
     bu0, bv0, bu1, bv1 = vm.bbox
-    cols = _cells_for((bu1 - bu0 + 1) * z_obj / view.camera.fx, cell_size)
-    rows = _cells_for((bv1 - bv0 + 1) * z_obj / view.camera.fy, cell_size)
+    width_m = (bu1 - bu0 + 1) * z_obj / view.camera.fx
+    height_m = (bv1 - bv0 + 1) * z_obj / view.camera.fy
+    edge = cell_edge(width_m, height_m, cell_size, min_cells, min_cell)
+    cols = _cells_for(width_m, edge)
+    rows = _cells_for(height_m, edge)
     crop = np.ascontiguousarray(view.color[v0:v1, u0:u1])
     scale = max(1.0, MIN_CROP_SIDE / min(crop.shape[:2]))
     plain = cv2.resize(crop, (int(round(crop.shape[1] * scale)), int(round(crop.shape[0] * scale))),
@@ -138,7 +194,7 @@ def make_grid(name: str, proposal: ObjectProposal, obs: Observation, plane: Supp
             cells.append(geom)
     grid = ObjectGrid(name=name, proposal=proposal.id, view=vi, box=(u0, v0, u1, v1), rows=rows, cols=cols,
                       scale=scale, image=plain, plain=plain, cells=tuple(cells), cell_points=cell_points,
-                      image_right_in_base=right.copy())
+                      image_right_in_base=right.copy(), camera=view.camera, T_base_cam=view.T_base_cam)
     return ObjectGrid(**{**grid.__dict__, "image": draw_grid(grid)})
 
 

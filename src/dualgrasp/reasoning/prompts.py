@@ -79,8 +79,8 @@ def cells_prompt(req: CellRequest) -> str:
     common = (
         f"Task: {req.task!r}\n"
         f"The image is a crop of the {req.obj.name} ({_fmt_m(req.obj.extent)}) with a {req.rows} x {req.cols} "
-        f"grid drawn over it; the cells are numbered 1 to {n}, row by row from the top left. One cell is about "
-        f"the size of the gripper. The robot grasps the {req.obj.name} with {hands} ('{req.arm}').\n"
+        f"grid drawn over it; the cells are numbered 1 to {n}, row by row from the top left. One cell is at most "
+        f"the size of the gripper (smaller on a small object, so that its parts get cells of their own). The robot grasps the {req.obj.name} with {hands} ('{req.arm}').\n"
     )
     if req.arm == "bimanual":
         if req.variant == "paper":

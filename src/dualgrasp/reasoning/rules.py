@@ -61,8 +61,8 @@ Cells (:meth:`RulesReasoner.select_cells`)
       radial/r_max``. A lid/cover alone always uses it (the knob).
     - **body** (a bottle or jar held, poured from or opened): mid-height (cell mid-height near 0.4 H),
       populated and wide, never a cell that is only the top (neck, cap).
-    - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a solid
-      cell with radial >= max(0.6 r_max, 1.15 x the median radial: beyond the body's silhouette) and
+    - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a cell with
+      >= 5 % of the fullest cell's points (a handle fills a small cell only partly), radial >= max(0.6 r_max, 1.15 x the median radial: beyond the body's silhouette) and
       thickness <= 0.6 x the 75th percentile; on a two-handled object only one on the hand's side
       (left hand: larger y). Falls back to the body (cup) or to the hand's side. A single hand on a
       pot never takes a cell that is only its top (reaching the top 20 % of the height, not the
@@ -96,7 +96,11 @@ Cells (:meth:`RulesReasoner.select_cells`)
     with the larger y: balanced, and wrong for opening (it gives two body cells, no cap).
     ``feedback`` naming cells ("cell 5", "cells 3 and 4", the planner's "cell(s) ['3']") excludes
     them from the next choice of the hand it names (both hands if it names none) when other
-    candidates remain; the paper variant's single balanced pair does not change.
+    candidates remain; the paper variant's single balanced pair does not change. A clause saying
+    grasps exist in cells (the planner's "reachable grasps exist in cell(s) ['8', '24'] for the left
+    hand") offers them instead: the hand's rule is applied among those first. A single hand holding
+    a pot under its lid, when the filters relax, prefers a cell that is mostly lid to one that is
+    only lid (the knob the other hand lifts).
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
@@ -585,7 +589,8 @@ class _Cells:
         cells (a cell with few points, or a silhouette strip of a round body, is thin too)."""
         body_radius = float(np.median(self.radial[self.solid]))
         far = self.radial >= max(0.6 * self.rmax, 1.15 * body_radius)  # beyond the body's silhouette
-        return self.solid & far & (self.thick <= 0.6 * self.tref)
+        # A handle fills a small cell only partly: 5 % of the fullest cell's points suffice.
+        return (self.n >= 0.05 * self.nmax) & far & (self.thick <= 0.6 * self.tref)
 
 
 @dataclass
@@ -595,11 +600,16 @@ class _Choice:
     rule: str
 
 
-def _pick(cs: _Cells, choice: _Choice, exclude: set[str]) -> int:
-    """Index (into the populated cells) of the best allowed cell; relaxes the filters when needed."""
+def _pick(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str] | None = None) -> int:
+    """Index (into the populated cells) of the best allowed cell; relaxes the filters when needed.
+    ``prefer`` (cells the feedback says have reachable grasps) narrows every filter first."""
     order = np.lexsort((np.arange(cs.count), -cs.n, -choice.score))  # best score, then fuller, then label order
     not_excl = np.array([lab not in exclude for lab in cs.labels])
-    for mask in (choice.allowed & not_excl, cs.solid & not_excl, not_excl, choice.allowed, np.ones(cs.count, bool)):
+    masks = [choice.allowed & not_excl, cs.solid & not_excl, not_excl, choice.allowed, np.ones(cs.count, bool)]
+    if prefer:
+        offered = np.array([lab in prefer for lab in cs.labels])
+        masks = [m & offered for m in masks[:3]] + masks
+    for mask in masks:
         for k in order:
             if mask[k]:
                 return int(k)
@@ -642,15 +652,24 @@ def _has_knob(cs: _Cells) -> bool:
                 and cs.top[k] - np.median(cs.top[cs.solid]) > 0.012)
 
 
-def _under_lid(cs: _Cells) -> np.ndarray:
-    """Cells that are not only the top of the object (a lid on a pot, its rim): not those reaching
-    the top 20 % of the height and not the lower 35 %; when a knob shows a lid on top, not those
-    whose points crowd at their top either (mostly lid, a little body); thin protrusions always."""
-    top_only = (cs.top >= 0.8 * cs.H) & (cs.bottom > 0.35 * cs.H)
+def _lid_cells(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
+    """``(only_top, crowded)``: cells that are only the top of the object (reaching the top 20 %
+    of the height, not the lower 35 %: a lid on a pot, its rim) and, when a knob shows a lid on
+    top, cells whose points crowd at their top (mean height past 65 % of the cell's span: mostly
+    lid, a little body). Thin protrusions are neither."""
+    prot = cs.protrusions()
+    only_top = (cs.top >= 0.8 * cs.H) & (cs.bottom > 0.35 * cs.H) & ~prot
+    crowded = np.zeros(cs.count, bool)
     if _has_knob(cs):
         crowd = (cs.zmean - cs.bottom) / np.maximum(cs.top - cs.bottom, 1e-3)
-        top_only |= (cs.top >= 0.7 * cs.H) & (crowd > 0.65)
-    return ~top_only | cs.protrusions()
+        crowded = (cs.top >= 0.7 * cs.H) & (crowd > 0.65) & ~only_top & ~prot
+    return only_top, crowded
+
+
+def _under_lid(cs: _Cells) -> np.ndarray:
+    """Cells that are not only the top of the object nor mostly its lid (see :func:`_lid_cells`)."""
+    only_top, crowded = _lid_cells(cs)
+    return ~(only_top | crowded)
 
 
 def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False) -> _Choice:
@@ -669,7 +688,13 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
         ch = _rule_body(cs, sign)
         return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
     ch = _rule_side(cs, sign or 1.0)
-    return _Choice(ch.score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""))
+    score = ch.score
+    if under_lid:
+        # When the filters relax (feedback: grasps only elsewhere), a cell that is mostly lid
+        # still beats one that is only lid (the knob the other hand lifts).
+        only_top, crowded = _lid_cells(cs)
+        score = score - 2.0 * only_top - 1.0 * crowded
+    return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""))
 
 
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
@@ -756,17 +781,21 @@ def _paper_pair(cs: _Cells) -> tuple[int, int, str]:
 _FEEDBACK_CELLS = re.compile(r"cells?(?:\(s\))?\s*[\[(]?\s*((?:[\"']?\d+[\"']?(?:\s*,\s*|\s+and\s+|\s+or\s+)?)+)",
                              re.I)
 _FEEDBACK_HAND = re.compile(r"\b(left|right)\s+(?:hand|arm|gripper)", re.I)
+_FEEDBACK_OFFER = re.compile(r"\bgrasps?\s+(?:exists?|are|is|found)\b|\bcan\s+be\s+grasped\b", re.I)
 
 
-def _excluded(req: CellRequest) -> dict[str, set[str]]:
-    """Cells the feedback says could not be used, per hand: ``{"left": {...}, "right": {...}}``.
+def _feedback_cells(req: CellRequest) -> tuple[dict[str, set[str]], dict[str, set[str]]]:
+    """Cells the feedback says could not be used, and cells it says have reachable grasps, per
+    hand: ``({"left": {...}, "right": {...}}, {"left": {...}, "right": {...}})``.
 
     Each clause ("...; ...") naming cells ("cell 5", "cells 3 and 4", "cell(s) ['3']") excludes
-    them for the hand it names ("for the left hand"), or for both when it names none.
+    them for the hand it names ("for the left hand"), or for both when it names none; a clause
+    saying grasps exist there ("reachable grasps exist in cell(s) ['8', '24']") offers them instead.
     """
     out: dict[str, set[str]] = {"left": set(), "right": set()}
+    offered: dict[str, set[str]] = {"left": set(), "right": set()}
     if not req.feedback:
-        return out
+        return out, offered
     valid = set(req.labels)
     for clause in re.split(r"[;.]", req.feedback):
         cells: set[str] = set()
@@ -776,9 +805,15 @@ def _excluded(req: CellRequest) -> dict[str, set[str]]:
         if not cells:
             continue
         hands = {h.lower() for h in _FEEDBACK_HAND.findall(clause)} or {"left", "right"}
+        target = offered if _FEEDBACK_OFFER.search(clause) else out
         for h in hands:
-            out[h] |= cells
-    return out
+            target[h] |= cells
+    return out, offered
+
+
+def _excluded(req: CellRequest) -> dict[str, set[str]]:
+    """Cells the feedback says could not be used, per hand (see :func:`_feedback_cells`)."""
+    return _feedback_cells(req)[0]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1037,20 +1072,23 @@ class RulesReasoner:
         if req.arm == "bimanual" and cs.count < 2:
             self._fail("cells", req.obj.name, info, f"only one cell covers the {req.obj.name}: no room for two hands",
                        t0)
-        excl = _excluded(req)
+        excl, offered = _feedback_cells(req)
         kind = _kind(req.obj.name)
         parsed = _parse(req.task)
         if req.arm == "bimanual":
-            left, right, rule = self._bimanual(cs, kind, parsed, req.variant, excl["left"], excl["right"])
+            left, right, rule = self._bimanual(cs, kind, parsed, req.variant, excl["left"], excl["right"],
+                                               offered["left"], offered["right"])
         else:
             sign = 1.0 if req.arm == "left" else -1.0
             choice = self._single_rule(cs, kind, parsed, sign)
-            k = _pick(cs, choice, excl[req.arm])
+            k = _pick(cs, choice, excl[req.arm], offered[req.arm])
             left, right = (k, None) if req.arm == "left" else (None, k)
             rule = f"{req.arm} hand: {choice.rule}"
         for hand in ("left", "right"):
             if excl[hand] and (req.arm in (hand, "bimanual")):
                 rule += f" (feedback: not cell(s) {', '.join(sorted(excl[hand], key=int))} for the {hand} hand)"
+            if offered[hand] and (req.arm in (hand, "bimanual")):
+                rule += f" (feedback: grasps in cell(s) {', '.join(sorted(offered[hand], key=int))} for the {hand} hand)"
         lab = lambda k: [] if k is None else [cs.labels[k]]  # noqa: E731
         ans = CellAnswer(objects=[req.obj.name], num_hands_robot=2 if req.arm == "bimanual" else 1,
                          cell_robot_right=lab(right), cell_robot_left=lab(left))
@@ -1083,19 +1121,20 @@ class RulesReasoner:
         return _rule_centre(cs)
 
     def _bimanual(self, cs: _Cells, kind: Kind | None, parsed: _Parsed, variant: str,
-                  excl_left: set[str], excl_right: set[str]) -> tuple[int, int, str]:
+                  excl_left: set[str], excl_right: set[str], prefer_left: set[str] | None = None,
+                  prefer_right: set[str] | None = None) -> tuple[int, int, str]:
         if variant == "paper":
             return _paper_pair(cs)  # the paper's rule has one answer: feedback does not change it
         if _opening(parsed, kind):
             top = _rule_top(cs)
-            right = _pick(cs, top, excl_right)
+            right = _pick(cs, top, excl_right, prefer_right)
             if kind is not None and kind.handles == 2:
                 hold = _rule_handle(cs, 1.0, "side", under_lid=True)
             elif kind is not None and (kind.two_hands or kind.seat):
                 hold = _rule_side(cs, 1.0)
             else:
                 hold = _rule_body(cs, 1.0)
-            left = _pick(cs, hold, excl_left | {cs.labels[right]})
+            left = _pick(cs, hold, excl_left | {cs.labels[right]}, prefer_left)
             return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
         # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
         high = kind is not None and kind.seat
@@ -1110,8 +1149,8 @@ class RulesReasoner:
         bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H)
         if high:  # a stool's seat edge, not a cell that runs down a leg
             bonus = bonus - 0.15 * (cs.bottom < 0.5 * cs.H)
-        left = _pick(cs, _Choice(side + bonus, pool, ""), excl_left)
-        right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | {cs.labels[left]})
+        left = _pick(cs, _Choice(side + bonus, pool, ""), excl_left, prefer_left)
+        right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | {cs.labels[left]}, prefer_right)
         what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"
         return left, right, (f"carrying with both hands: each hand on its own side, among {what}: left hand "
                              f"the largest y ({y[left]:+.3f} m{', a handle' if prot[left] else ''}), right hand the "

@@ -1,9 +1,9 @@
 """Physics execution of a plan in the simulated world (pybullet).
 
 The world is rebuilt from the scene's task and seed exactly as ``simulate`` built it. For
-each planned arm: inverse kinematics to the pre-grasp (the arm is placed there), a straight
-approach to the grasp under position control, the fingers close, and both arms lift 10 cm
-together. Reported per arm: whether the IK reached the poses, whether the object came up
+each planned arm: inverse kinematics (:mod:`dualgrasp.planning.kinematics`, within Franka's joint
+limits) for the grasp and the pre-grasp, the arm placed at the pre-grasp, the approach to the
+grasp under position control, the fingers close, and both arms lift 10 cm together. Reported per arm: whether the IK reached the poses, whether the object came up
 with the hand, and which parts the fingers touch.
 """
 
@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dualgrasp.planning.kinematics import base_transform, pose_matrices, reachable_grasps, solve_ik
 from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
 from dualgrasp.sim.world import WorldConfig, build_world, place_objects, pybullet_client
@@ -51,17 +52,6 @@ class ArmOutcome:
     touched_parts: list[str] = field(default_factory=list)
 
 
-def _ik(p, cid, robot, pos, quat_xyzw, iterations: int = 8) -> np.ndarray:
-    """Joint angles (7,) placing the grasp link at ``pos``/``quat_xyzw`` (iterated IK)."""
-    q = None
-    for _ in range(iterations):
-        q = p.calculateInverseKinematics(robot, GRASP_LINK, list(pos), list(quat_xyzw), maxNumIterations=200,
-                                         residualThreshold=1e-5, physicsClientId=cid)
-        for j in ARM_JOINTS:
-            p.resetJointState(robot, j, q[j], physicsClientId=cid)
-    return np.array(q[:7])
-
-
 def _link_pos(p, cid, robot) -> np.ndarray:
     return np.array(p.getLinkState(robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4])
 
@@ -92,44 +82,53 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
         start_z = {o.body: get_object_pose(cid, o.body)[2, 3] for o in bodies}
         part_names = {(o.body, i - 1): f"{o.name}.{part.name}" for o in bodies for i, part in enumerate(o.spec.parts)}
         targets = {}
+        ik_rng = np.random.default_rng(seed)
         for hand, a in arms.items():
             robot = robots[hand]
-            R = Rotation.from_quat(a["grasp"]["quat_xyzw"]).as_matrix()
-            z = R[:, 2]
-            grasp_pos = np.array(a["grasp"]["position"]) + GRASP_LINK_OFFSET * z
-            pre_pos = np.array(a["pregrasp"]["position"]) + GRASP_LINK_OFFSET * z
-            quat = a["grasp"]["quat_xyzw"]
-            q_pre = _ik(p, cid, robot, pre_pos, quat)
+            T_base_robot = base_transform(np.array(config.robot_bases[hand], dtype=float))
+            grasp_tcp = np.array(a["grasp"]["position"], dtype=float)
+            pre_tcp = np.array(a["pregrasp"]["position"], dtype=float)
+            quat = np.array(a["grasp"]["quat_xyzw"], dtype=float)
+            # Our own Panda IK (joint limits respected; pre-grasp on the grasp's branch), then
+            # checked in pybullet: the error is where pybullet puts the grasp link.
+            _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], T_base_robot, ik_rng)
+            q_grasp, q_pre = g.q[0], pre.q[0]
+            z = Rotation.from_quat(quat).as_matrix()[:, 2]
+            grasp_pos, pre_pos = grasp_tcp + GRASP_LINK_OFFSET * z, pre_tcp + GRASP_LINK_OFFSET * z
+            for j, qj in zip(ARM_JOINTS, q_grasp):
+                p.resetJointState(robot, j, qj, physicsClientId=cid)
+            err_grasp = float(np.linalg.norm(_link_pos(p, cid, robot) - grasp_pos))
+            for j, qj in zip(ARM_JOINTS, q_pre):
+                p.resetJointState(robot, j, qj, physicsClientId=cid)
             err_pre = float(np.linalg.norm(_link_pos(p, cid, robot) - pre_pos))
             for j in FINGER_JOINTS:
                 p.resetJointState(robot, j, 0.04, physicsClientId=cid)
             _drive(p, cid, robot, q_pre, 0.04, 0)
-            targets[hand] = (robot, pre_pos, grasp_pos, quat, err_pre, a["object"])
-            out[hand] = ArmOutcome(object=a["object"])
-        # Approach along a straight line, both arms together.
+            targets[hand] = (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, a["object"])
+            out[hand] = ArmOutcome(object=a["object"], ik_error_m=max(err_pre, err_grasp),
+                                   reached=bool(max(err_pre, err_grasp) <= ik_tolerance))
+        # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 0.1 m
+        # apart, so interpolating the joints moves the hand along (nearly) the straight line.
         for k in range(1, 11):
-            for hand, (robot, pre, grasp, quat, _, _) in targets.items():
-                q = np.array(p.calculateInverseKinematics(robot, GRASP_LINK, list(pre + (grasp - pre) * k / 10),
-                                                          list(quat), maxNumIterations=100, physicsClientId=cid)[:7])
-                _drive(p, cid, robot, q, 0.04, 0)
+            for hand, (robot, q_pre, q_grasp, *_rest) in targets.items():
+                _drive(p, cid, robot, q_pre + (q_grasp - q_pre) * k / 10, 0.04, 0)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
-        for hand, (robot, pre, grasp, quat, err_pre, _) in targets.items():
-            err = max(err_pre, float(np.linalg.norm(_link_pos(p, cid, robot) - grasp)))
-            out[hand].ik_error_m = err
-            out[hand].reached = err <= ik_tolerance
-        # Close, then lift together.
-        for hand, (robot, pre, grasp, quat, _, _) in targets.items():
+        # Close, then lift together (the lift's waypoints solved from the grasp's configuration).
+        for hand, (robot, *_rest) in targets.items():
             q = [p.getJointState(robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
             _drive(p, cid, robot, np.array(q), 0.0, 0)
         for _ in range(180):
             p.stepSimulation(physicsClientId=cid)
-        for k in range(1, 11):
-            for hand, (robot, pre, grasp, quat, _, _) in targets.items():
-                up = grasp + np.array([0.0, 0.0, lift * k / 10])
-                q = np.array(p.calculateInverseKinematics(robot, GRASP_LINK, list(up), list(quat),
-                                                          maxNumIterations=100, physicsClientId=cid)[:7])
-                _drive(p, cid, robot, q, 0.0, 0)
+        lifts = {}
+        for hand, (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, _) in targets.items():
+            ups = grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
+            T_up = pose_matrices(ups, np.repeat(quat[None], 10, axis=0))
+            T_up = np.linalg.inv(T_base_robot) @ T_up
+            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(q_grasp[None], 10, axis=0)).q
+        for k in range(10):
+            for hand, (robot, *_rest) in targets.items():
+                _drive(p, cid, robot, lifts[hand][k], 0.0, 0)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
         by_name = {o.name: o.body for o in bodies}

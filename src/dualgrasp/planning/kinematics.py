@@ -1,0 +1,497 @@
+"""Franka Panda arm kinematics in numpy: forward kinematics, Jacobian, batched inverse kinematics.
+
+The planner checks every candidate grasp (and its pre-grasp) against the arm's real kinematics,
+not a reach sphere, and must do so for a few hundred candidates per arm in a fraction of a
+second and without a simulator. Everything here is vectorised over a batch of poses.
+
+The model (:data:`PANDA_ARM`) is Franka's published modified (Craig) DH table with the joint
+limits of Franka's datasheet, the flange 0.107 m along joint 7's axis, the hand turned
+-pi/4 about the flange's z, and the TCP 0.1034 m along the hand's z: the pose that
+:meth:`dualgrasp.grasps.gripper.PandaHand.tcp_poses` returns for a grasp (same position, same
+``quat_xyzw``). It equals pybullet_data's ``franka_panda/panda.urdf`` (links ``panda_link1`` ..
+``panda_link7``, ``panda_link8`` = flange, ``panda_hand``): tests/test_kinematics.py finds them
+within 3e-7 m / 3e-7 rad, the precision of pybullet's single-precision link data. The URDF's joint
+limits are slightly wider than Franka's; we use Franka's, so every solution here is also valid in
+the simulator.
+
+Frames: ``robot`` is the arm's own base (``panda_link0``); ``base`` is dualgrasp's base frame
+(docs/conventions.md). ``T_base_robot`` places an arm: for the default rig, a pure translation
+to (0, +-0.28, 0) (``dualgrasp.planning.choose.ARMS``; the simulator loads both URDFs unrotated).
+
+Inverse kinematics (:func:`solve_ik`) is Levenberg-Marquardt on the 6-D pose error with the
+analytic geometric Jacobian, per-target adaptive damping, joint limits handled by projection
+with an active set (a joint pushed against its limit is frozen for that step, so the others
+do the work instead of the step being cut off), and restarts from random in-limit seeds for
+the targets that did not converge. All targets of a batch iterate together.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+__all__ = ["FRAME_NAMES", "PANDA_ARM", "IKResult", "PandaArm", "base_transform", "forward", "forward_frames",
+           "in_workspace", "jacobian", "pose_matrices", "reachable_grasps", "reachable_poses", "solve_ik"]
+
+log = logging.getLogger(__name__)
+
+
+def _arr(*values: float) -> np.ndarray:
+    a = np.array(values, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class PandaArm:
+    """Kinematic parameters of a Franka Panda with its hand (defaults: Franka's documentation).
+
+    Modified DH (Craig): joint ``i``'s frame is its parent's frame times
+    ``RotX(alpha[i]) TransX(a[i]) RotZ(q[i]) TransZ(d[i])``.
+
+    Attributes:
+        a, d, alpha: (7,) DH parameters, metres and radians.
+        flange: Flange (``panda_link8``) offset along joint 7's z, metres.
+        hand_yaw: Rotation of the hand (``panda_hand``) about the flange z, radians.
+        tcp_offset: TCP along the hand's z, metres (dualgrasp's TCP, docs/grasps.md).
+        q_min, q_max: (7,) joint limits, radians.
+        q_nominal: (7,) the first seed of inverse kinematics when none is given: the
+            simulator's home pose (``dualgrasp.sim.world.PANDA_HOME``), a mid-workspace
+            configuration well inside the limits.
+    """
+
+    a: np.ndarray = field(default_factory=lambda: _arr(0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088))
+    d: np.ndarray = field(default_factory=lambda: _arr(0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0))
+    alpha: np.ndarray = field(default_factory=lambda: _arr(0.0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2,
+                                                           np.pi / 2, np.pi / 2))
+    flange: float = 0.107
+    hand_yaw: float = -np.pi / 4
+    tcp_offset: float = 0.1034
+    q_min: np.ndarray = field(default_factory=lambda: _arr(-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175,
+                                                           -2.8973))
+    q_max: np.ndarray = field(default_factory=lambda: _arr(2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525,
+                                                           2.8973))
+    q_nominal: np.ndarray = field(default_factory=lambda: _arr(0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785))
+
+    def joint_constants(self) -> np.ndarray:
+        """(7, 4, 4) ``RotX(alpha) TransX(a) TransZ(d)`` per joint: the joint's frame is its parent's
+        times this times ``RotZ(q)`` (RotZ and TransZ commute, so ``d`` can go before the joint's rotation)."""
+        out = np.zeros((7, 4, 4))
+        ca, sa = np.cos(self.alpha), np.sin(self.alpha)
+        out[:, 0, 0] = 1.0
+        out[:, 0, 3] = self.a
+        out[:, 1, 1], out[:, 1, 2], out[:, 1, 3] = ca, -sa, -sa * self.d
+        out[:, 2, 1], out[:, 2, 2], out[:, 2, 3] = sa, ca, ca * self.d
+        out[:, 3, 3] = 1.0
+        return out
+
+    def T_link7_flange(self) -> np.ndarray:
+        """(4, 4) the flange (``panda_link8``) in joint 7's frame."""
+        T = np.eye(4)
+        T[2, 3] = self.flange
+        return T
+
+    def T_flange_hand(self) -> np.ndarray:
+        """(4, 4) the hand (``panda_hand``) in the flange frame."""
+        T = np.eye(4)
+        c, s = np.cos(self.hand_yaw), np.sin(self.hand_yaw)
+        T[:2, :2] = [[c, -s], [s, c]]
+        return T
+
+    def T_hand_tcp(self) -> np.ndarray:
+        """(4, 4) dualgrasp's TCP in the hand frame (not pybullet's ``panda_grasptarget``, 0.105 m)."""
+        T = np.eye(4)
+        T[2, 3] = self.tcp_offset
+        return T
+
+    def T_link7_tcp(self) -> np.ndarray:
+        """(4, 4) the TCP in joint 7's frame."""
+        return self.T_link7_flange() @ self.T_flange_hand() @ self.T_hand_tcp()
+
+
+#: The Panda of the default rig (pybullet_data's panda.urdf, Franka's limits).
+PANDA_ARM = PandaArm()
+
+#: Names of the frames :func:`forward_frames` returns, in order.
+FRAME_NAMES = ("link1", "link2", "link3", "link4", "link5", "link6", "link7", "flange", "hand", "tcp")
+
+
+@dataclass(frozen=True)
+class _Consts:
+    """Per-model constants, computed once (the model is frozen)."""
+
+    joints: np.ndarray  # (7, 4, 4)
+    link7_flange: np.ndarray
+    flange_hand: np.ndarray
+    hand_tcp: np.ndarray
+    link7_tcp: np.ndarray
+
+
+_CONSTS: dict[int, tuple[PandaArm, _Consts]] = {}
+
+
+def _consts(model: PandaArm) -> _Consts:
+    hit = _CONSTS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    c = _Consts(model.joint_constants(), model.T_link7_flange(), model.T_flange_hand(), model.T_hand_tcp(),
+                model.T_link7_tcp())
+    _CONSTS[id(model)] = (model, c)  # keeps the model alive, so its id stays unique
+    return c
+
+
+def _joint_frames(q: np.ndarray, c: _Consts) -> list[np.ndarray]:
+    """The seven joint frames (each (..., 4, 4)) for joint angles ``q`` (..., 7), robot frame."""
+    cq, sq = np.cos(q), np.sin(q)
+    frames = []
+    T = None
+    for i in range(7):
+        # parent @ constant, then RotZ(q_i) on the right: only columns 0 and 1 change.
+        M = np.broadcast_to(c.joints[i], q.shape[:-1] + (4, 4)) if T is None else T @ c.joints[i]
+        ci, si = cq[..., i, None], sq[..., i, None]
+        x, y = M[..., :, 0], M[..., :, 1]
+        new_x, new_y = ci * x + si * y, ci * y - si * x
+        T = M.copy() if T is None else M
+        T[..., :, 0] = new_x
+        T[..., :, 1] = new_y
+        frames.append(T)
+    return frames
+
+
+def forward_frames(q: np.ndarray, model: PandaArm = PANDA_ARM) -> np.ndarray:
+    """All frames of the arm for joint angles ``q`` (..., 7): (..., 10, 4, 4) in the robot frame,
+    in the order of :data:`FRAME_NAMES` (``link1`` .. ``link7``, ``flange``, ``hand``, ``tcp``)."""
+    q = np.asarray(q, dtype=float)
+    c = _consts(model)
+    frames = _joint_frames(q, c)
+    flange = frames[-1] @ c.link7_flange
+    hand = flange @ c.flange_hand
+    frames += [flange, hand, hand @ c.hand_tcp]
+    return np.stack(frames, axis=-3)
+
+
+def forward(q: np.ndarray, model: PandaArm = PANDA_ARM) -> np.ndarray:
+    """TCP poses ``T_robot_tcp`` (..., 4, 4) for joint angles ``q`` (..., 7)."""
+    q = np.asarray(q, dtype=float)
+    c = _consts(model)
+    return _joint_frames(q, c)[-1] @ c.link7_tcp
+
+
+def _jacobian_from_frames(frames: list[np.ndarray], p: np.ndarray) -> np.ndarray:
+    """(..., 6, 7) geometric Jacobian at point ``p`` (..., 3): rows (linear; angular), robot frame.
+
+    A revolute joint turning about axis ``z_i`` through ``o_i`` moves ``p`` at ``z_i x (p - o_i)``
+    and turns the hand at ``z_i``."""
+    z = np.stack([T[..., :3, 2] for T in frames], axis=-1)  # (..., 3, 7)
+    o = np.stack([T[..., :3, 3] for T in frames], axis=-1)
+    r = p[..., :, None] - o
+    lin = np.stack([z[..., 1, :] * r[..., 2, :] - z[..., 2, :] * r[..., 1, :],
+                    z[..., 2, :] * r[..., 0, :] - z[..., 0, :] * r[..., 2, :],
+                    z[..., 0, :] * r[..., 1, :] - z[..., 1, :] * r[..., 0, :]], axis=-2)  # z x r
+    return np.concatenate([lin, z], axis=-2)
+
+
+def jacobian(q: np.ndarray, model: PandaArm = PANDA_ARM) -> np.ndarray:
+    """(..., 6, 7) geometric Jacobian of the TCP for ``q`` (..., 7), robot frame: the TCP's linear
+    velocity (rows 0-2) and angular velocity (rows 3-5) per unit joint velocity."""
+    q = np.asarray(q, dtype=float)
+    c = _consts(model)
+    frames = _joint_frames(q, c)
+    tcp = frames[-1] @ c.link7_tcp
+    return _jacobian_from_frames(frames, tcp[..., :3, 3])
+
+
+# ------------------------------------------------------------------------------------------------
+# Inverse kinematics
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Inverse kinematics of N targets.
+
+    Attributes:
+        q: (N, 7) joint angles, within the model's limits: the solution where ``success``, else
+            the best configuration found (smallest weighted pose error).
+        position_error: (N,) TCP position error at ``q``, metres.
+        rotation_error: (N,) TCP rotation error at ``q``, radians (angle of the residual rotation).
+        success: (N,) both errors within the tolerances.
+        attempts: (N,) seeds tried (1 = the first seed converged; 0 = rejected without iterating:
+            outside :func:`in_workspace`).
+    """
+
+    q: np.ndarray
+    position_error: np.ndarray
+    rotation_error: np.ndarray
+    success: np.ndarray
+    attempts: np.ndarray
+
+
+def _pose_error(T_target: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """(M, 6) error (position; rotation vector) taking ``T`` to ``T_target``, both (M, 4, 4), expressed
+    in the robot frame, so that ``e = J dq`` to first order (rotation: ``R_target = exp(e_rot) R``)."""
+    ep = T_target[:, :3, 3] - T[:, :3, 3]
+    R_err = T_target[:, :3, :3] @ np.swapaxes(T[:, :3, :3], -1, -2)
+    return np.concatenate([ep, _log_rotation(R_err)], axis=1)
+
+
+def _log_rotation(R: np.ndarray) -> np.ndarray:
+    """(M, 3) rotation vectors of rotation matrices (M, 3, 3), exact up to an angle of pi.
+
+    Through the quaternion (Shepperd's method: from the largest of w, x, y, z, which is never
+    small), so it stays accurate near 0 and near pi; scipy's ``Rotation`` does the same but costs
+    several times more per call on small batches, and this runs twice per iteration."""
+    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = r00 + r11 + r22
+    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
+    s21, s02, s10 = R[:, 2, 1] + R[:, 1, 2], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 0] + R[:, 0, 1]
+    cand = np.stack([tr, r00, r11, r22], axis=1)
+    k = np.argmax(cand, axis=1)
+    quat = np.empty((len(R), 4))  # (w, x, y, z), times 4 * the chosen component
+    quat[:, 0] = np.choose(k, [1.0 + tr, d21, d02, d10])
+    quat[:, 1] = np.choose(k, [d21, 1.0 + 2 * r00 - tr, s10, s02])
+    quat[:, 2] = np.choose(k, [d02, s10, 1.0 + 2 * r11 - tr, s21])
+    quat[:, 3] = np.choose(k, [d10, s02, s21, 1.0 + 2 * r22 - tr])
+    quat *= np.where(quat[:, :1] < 0, -1.0, 1.0)  # w >= 0: the angle in [0, pi]
+    v = quat[:, 1:]
+    vn = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(vn, quat[:, 0])
+    return v * (angle / np.maximum(vn, 1e-300))[:, None]
+
+
+_REACH: dict[int, tuple[PandaArm, tuple[float, float]]] = {}
+
+
+def _wrist_axis_range(model: PandaArm) -> tuple[float, float]:
+    """Bounds of the distance from the shoulder (joint 2's origin) to the point where the flange axis
+    meets joint 7's frame (``link7``'s origin), over all configurations within the limits, metres.
+
+    The shoulder-to-wrist (joint 5/6 origin) distance depends on joint 4 only (joints 1-3 turn about
+    axes through the shoulder), and ``link7``'s origin is ``a[6]`` from the wrist, so the range is
+    that of the wrist distance over joint 4's range, widened by ``a[6]`` either way (sampled
+    densely, plus a millimetre: a sound bound). For a TCP target, that origin is known exactly (it
+    lies ``flange + tcp_offset`` behind the TCP on its z axis), so targets outside need no iterating.
+    """
+    hit = _REACH.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    q = np.zeros((4001, 7))
+    q[:, 3] = np.linspace(model.q_min[3], model.q_max[3], len(q))
+    F = forward_frames(q, model)
+    d = np.linalg.norm(F[:, 4, :3, 3] - F[:, 1, :3, 3], axis=1)
+    out = (max(0.0, float(d.min()) - abs(model.a[6]) - 1e-3), float(d.max()) + abs(model.a[6]) + 1e-3)
+    _REACH[id(model)] = (model, out)
+    return out
+
+
+def in_workspace(T_target: np.ndarray, model: PandaArm = PANDA_ARM, margin: float = 0.0) -> np.ndarray:
+    """(N,) False for TCP targets (N, 4, 4), robot frame, that no configuration reaches (a necessary
+    condition only: True does not mean reachable). ``margin``: metres of slack (a tolerance)."""
+    T_target = np.asarray(T_target, dtype=float).reshape(-1, 4, 4)
+    lo, hi = _wrist_axis_range(model)
+    link7 = T_target[:, :3, 3] - (model.flange + model.tcp_offset) * T_target[:, :3, 2]
+    r = np.linalg.norm(link7 - np.array([0.0, 0.0, model.d[0]]), axis=1)
+    return (r >= lo - margin) & (r <= hi + margin)
+
+
+def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarray | None = None,
+             restarts: int = 8, iterations: int = 40, tol_pos: float = 0.005, tol_rot: float = 0.05,
+             rotation_weight: float = 0.3, model: PandaArm = PANDA_ARM) -> IKResult:
+    """Joint angles placing the TCP at each target pose, all targets at once.
+
+    Levenberg-Marquardt on ``|W e|^2`` (``e`` the 6-D pose error, position and rotation vector, robot
+    frame; ``W`` = 1 on position, ``rotation_weight`` metres per radian on rotation: a radian of wrist
+    error counts like that many metres of TCP error). Each target keeps its own damping ``lambda``: an
+    accepted step (smaller error) divides it by 3, a rejected one multiplies it by 4, so far from a
+    solution the step is a short gradient step and close to it a Gauss-Newton step (quadratic
+    convergence). Joints that sit at a limit and would be pushed through it are frozen for that step
+    (active set) and the rest re-solved, then the step is projected onto the limits.
+
+    A target is solved when both errors are within the tolerances; it keeps iterating (a step or two,
+    the convergence is quadratic there) until they are 20 times smaller, so solutions are accurate,
+    not just inside the tolerance. An attempt ends there, after ``iterations`` iterations, or when it
+    stalls: damping above 1e6, or less than 10 % cost decrease over 6 iterations while not yet solved
+    (a local minimum: a joint limit, or a target out of reach). Unsolved targets restart from the next
+    seed: ``q_seed`` (or the model's nominal pose) first, then configurations drawn uniformly within
+    the limits from ``rng``. All seeds are drawn up front, so the result depends only on the inputs and
+    the generator's state. Targets that fail :func:`in_workspace` are rejected without iterating.
+
+    Args:
+        T_target: (N, 4, 4) TCP target poses in the robot frame (``T_robot_tcp``).
+        rng: Source of the restart seeds.
+        q_seed: (7,) or (N, 7) first seed; default ``model.q_nominal``. Clipped to the limits.
+        restarts: Random seeds tried after the first one, at most.
+        iterations: Iterations per attempt, at most.
+        tol_pos: Success tolerance on the TCP position, metres.
+        tol_rot: Success tolerance on the TCP rotation, radians.
+        rotation_weight: Metres per radian weighting the rotation error against the position error.
+        model: The arm.
+
+    Returns:
+        :class:`IKResult` with N rows.
+    """
+    T_target = np.asarray(T_target, dtype=float).reshape(-1, 4, 4)
+    n = len(T_target)
+    c = _consts(model)
+    lo, hi = model.q_min, model.q_max
+    seeds = rng.uniform(lo, hi, size=(restarts, n, 7))  # drawn whatever converges: reproducible
+    first = model.q_nominal if q_seed is None else np.asarray(q_seed, dtype=float)
+    first = np.clip(np.broadcast_to(first, (n, 7)), lo, hi)
+
+    w = np.array([1.0, 1.0, 1.0, rotation_weight, rotation_weight, rotation_weight])
+    tol = np.array([tol_pos, tol_rot])
+    best_q = first.copy()
+    best_cost = np.full(n, np.inf)
+    best_err = np.zeros((n, 2))  # position, rotation error of best_q
+    success = np.zeros(n, dtype=bool)
+    attempts = np.zeros(n, dtype=int)
+
+    def evaluate(q, Tt):
+        frames = _joint_frames(q, c)
+        T = frames[-1] @ c.link7_tcp
+        e = _pose_error(Tt, T) * w
+        return frames, T, e, np.einsum("ij,ij->i", e, e)
+
+    def record(idx, q, err, cost):
+        """Keep each target's best configuration; return (solved, accurate) masks."""
+        e = np.stack([np.linalg.norm(err[:, :3], axis=1), np.linalg.norm(err[:, 3:], axis=1) / rotation_weight], 1)
+        solved = (e <= tol).all(axis=1)
+        # A solved state beats any unsolved one (a lower weighted cost may hide a position error over
+        # the tolerance); within each kind the lower cost wins.
+        was = success[idx]
+        better = (solved & ~was) | ((solved == was) & (cost < best_cost[idx]))
+        best_cost[idx[better]], best_q[idx[better]], best_err[idx[better]] = cost[better], q[better], e[better]
+        success[idx[solved]] = True
+        return solved, (e <= tol / 20).all(axis=1)
+
+    todo = np.flatnonzero(in_workspace(T_target, model, margin=tol_pos))
+    for attempt in range(restarts + 1):
+        if len(todo) == 0:
+            break
+        idx = todo  # batch indices of the targets iterating in this attempt
+        q = (first if attempt == 0 else seeds[attempt - 1])[idx].copy()
+        attempts[idx] += 1
+        Tt = T_target[idx]
+        frames, T, err, cost = evaluate(q, Tt)
+        J = _jacobian_from_frames(frames, T[:, :3, 3]) * w[:, None]
+        lam = np.full(len(idx), 1e-2)
+        checkpoint = cost.copy()
+        for it in range(iterations + 1):
+            solved, accurate = record(idx, q, err, cost)
+            if it == iterations:
+                break
+            stalled = lam >= 1e6
+            if it % 6 == 5:
+                stalled |= ~solved & (cost > 0.9 * checkpoint)
+                checkpoint = cost.copy()
+            keep = ~accurate & ~stalled
+            if not keep.all():
+                idx, Tt, q, err, cost, J, lam, checkpoint = (x[keep] for x in (idx, Tt, q, err, cost, J, lam,
+                                                                                checkpoint))
+                if len(idx) == 0:
+                    break
+            # LM step: (J^T J + lambda I) dq = J^T e.
+            g = np.einsum("mji,mj->mi", J, err)
+            A = np.swapaxes(J, 1, 2) @ J + lam[:, None, None] * np.eye(7)
+            dq = np.linalg.solve(A, g[..., None])[..., 0]
+            # Active set: a joint at its limit pushed outwards is frozen (huge diagonal), the rest re-solved.
+            blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
+            rows = np.flatnonzero(blocked.any(axis=1))
+            if len(rows):
+                Ab = A[rows]
+                bi, bj = np.nonzero(blocked[rows])
+                Ab[bi, bj, bj] += 1e9
+                dq[rows] = np.linalg.solve(Ab, g[rows][..., None])[..., 0]
+            # At most half a radian per joint and step: the trust region of the linearisation.
+            dq *= np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
+            q_new = np.clip(q + dq, lo, hi)
+            frames, T_new, err_new, cost_new = evaluate(q_new, Tt)
+            acc = cost_new < cost
+            if acc.any():
+                J[acc] = _jacobian_from_frames([f[acc] for f in frames], T_new[acc, :3, 3]) * w[:, None]
+                q[acc], err[acc], cost[acc] = q_new[acc], err_new[acc], cost_new[acc]
+            lam = np.where(acc, np.maximum(lam / 3.0, 1e-6), lam * 4.0)
+        todo = todo[~success[todo]]
+
+    # Targets rejected before iterating: report the first seed's error.
+    never = np.flatnonzero(attempts == 0)
+    if len(never):
+        e = _pose_error(T_target[never], forward(best_q[never], model))
+        best_err[never] = np.stack([np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)], 1)
+    return IKResult(q=best_q, position_error=best_err[:, 0], rotation_error=best_err[:, 1], success=success,
+                    attempts=attempts)
+
+
+# ------------------------------------------------------------------------------------------------
+# Planner helpers
+# ------------------------------------------------------------------------------------------------
+
+
+def base_transform(position: np.ndarray, yaw: float = 0.0) -> np.ndarray:
+    """``T_base_robot`` (4, 4) of an arm whose base sits at ``position`` (3,) of the base frame, turned
+    ``yaw`` radians about z (0 for the default rig: both URDFs are loaded unrotated)."""
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = position
+    return T
+
+
+def pose_matrices(positions: np.ndarray, quats_xyzw: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) poses from positions (N, 3) and ``quat_xyzw`` (N, 4)."""
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    T = np.tile(np.eye(4), (len(positions), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(np.asarray(quats_xyzw, dtype=float).reshape(-1, 4)).as_matrix()
+    T[:, :3, 3] = positions
+    return T
+
+
+def _to_robot(T_base_tcp: np.ndarray, T_base_robot: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(np.asarray(T_base_robot, dtype=float)) @ np.asarray(T_base_tcp, dtype=float).reshape(-1, 4, 4)
+
+
+def reachable_poses(T_base_tcp: np.ndarray, T_base_robot: np.ndarray, *, rng: np.random.Generator,
+                    q_seed: np.ndarray | None = None, model: PandaArm = PANDA_ARM, **ik) -> np.ndarray:
+    """(N,) True where the arm at ``T_base_robot`` (4, 4) reaches the TCP pose ``T_base_tcp`` (N, 4, 4)
+    (base frame) within the tolerances of :func:`solve_ik` (``**ik``: its options)."""
+    return solve_ik(_to_robot(T_base_tcp, T_base_robot), rng=rng, q_seed=q_seed, model=model, **ik).success
+
+
+def reachable_grasps(positions: np.ndarray, quats_xyzw: np.ndarray, pre_positions: np.ndarray,
+                     T_base_robot: np.ndarray, rng: np.random.Generator, *, model: PandaArm = PANDA_ARM,
+                     **ik) -> tuple[np.ndarray, IKResult, IKResult]:
+    """Which grasps this arm can take: the TCP pose and the pre-grasp (same orientation) both solve.
+
+    The grasp is solved first; each pre-grasp is then seeded with its grasp's solution, so the two
+    lie on the same branch of the arm (the approach between them is short and straight), and falls
+    back to random seeds only when that fails. Pre-grasps of unreachable grasps are not solved.
+
+    Args:
+        positions: (N, 3) Panda TCP positions, base frame (``PandaHand.tcp_poses``).
+        quats_xyzw: (N, 4) their orientations.
+        pre_positions: (N, 3) pre-grasp TCP positions, base frame.
+        T_base_robot: (4, 4) the arm's base (:func:`base_transform`).
+        rng: Source of the restart seeds.
+        **ik: Options of :func:`solve_ik` (tolerances, restarts, iterations).
+
+    Returns:
+        ``(ok, grasp, pre)``: ``ok`` (N,) bool; the :class:`IKResult` of the grasps (N rows) and of
+        the pre-grasps (N rows; rows of unreachable grasps hold the grasp's result, ``success`` False).
+    """
+    T_grasp = _to_robot(pose_matrices(positions, quats_xyzw), T_base_robot)
+    T_pre = T_grasp.copy()
+    T_pre[:, :3, 3] = _to_robot(pose_matrices(pre_positions, quats_xyzw), T_base_robot)[:, :3, 3]
+    grasp = solve_ik(T_grasp, rng=rng, model=model, **ik)
+    sel = np.flatnonzero(grasp.success)
+    pre_q, pre_p, pre_r = grasp.q.copy(), grasp.position_error.copy(), grasp.rotation_error.copy()
+    pre_ok = np.zeros(len(T_grasp), dtype=bool)
+    pre_att = np.zeros(len(T_grasp), dtype=int)
+    if len(sel):
+        sub = solve_ik(T_pre[sel], rng=rng, q_seed=grasp.q[sel], model=model, **ik)
+        pre_q[sel], pre_p[sel], pre_r[sel] = sub.q, sub.position_error, sub.rotation_error
+        pre_ok[sel], pre_att[sel] = sub.success, sub.attempts
+    pre = IKResult(q=pre_q, position_error=pre_p, rotation_error=pre_r, success=pre_ok, attempts=pre_att)
+    return grasp.success & pre_ok, grasp, pre

@@ -1,0 +1,163 @@
+"""The report's own inputs, written beside a plan: ``overview/`` and ``scene3d.npz``.
+
+``plan.json``, ``crops/``, ``transcript.jsonl`` and ``candidates.npy`` hold what the planner
+decided; the report also wants what it looked at (the camera views with the proposals, the
+fused cloud) and which candidates each hand's filters kept. :func:`write_report_data` writes
+those from the in-memory :class:`~dualgrasp.planning.plan.Plan`, so the report itself can be
+rebuilt later from the directory alone.
+
+Format:
+
+- ``overview/<NN>_<camera>.png``: each camera's colour image with the object proposals
+  outlined and named (RGB);
+- ``scene3d.npz``: ``points`` (N, 3) float32 base frame, at most ``max_points``; ``colors``
+  (N, 3) uint8; ``region_left`` / ``region_right`` (M, 3) float32, the 3-D points of the cells
+  chosen for each hand (possibly (0, 3)); ``survivors_left`` / ``survivors_right`` (K,) int64,
+  indices into ``candidates.npy`` of the grasps that passed that hand's filters.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from dualgrasp.io.atomic import safe_stem
+from dualgrasp.io.images import write_color_png
+
+__all__ = ["MAX_POINTS", "OVERVIEW", "SCENE3D", "hand_survivors", "subsample_indices", "write_report_data"]
+
+SCENE3D = "scene3d.npz"
+OVERVIEW = "overview"
+#: Cloud points kept for the 3-D view: enough to see shapes, small enough for a 15 MB report.
+MAX_POINTS = 60000
+#: Region points kept per hand (they are drawn on top of the cloud).
+MAX_REGION_POINTS = 20000
+HANDS = ("left", "right")
+
+
+def subsample_indices(n: int, k: int) -> np.ndarray:
+    """At most ``k`` indices spread evenly over ``range(n)``.
+
+    Deterministic (no rng): the report of a plan is a pure function of the plan, and an even
+    stride over the fused cloud (ordered by voxel) keeps every region of the scene.
+    """
+    if n <= k:
+        return np.arange(n, dtype=np.int64)
+    return np.unique(np.linspace(0, n - 1, k).round().astype(np.int64))
+
+
+def _neighbours(rows: int, cols: int, labels: list[str]) -> list[str]:
+    """The cells and their 8-neighbours (the planner widens to these when nothing fits)."""
+    out = set()
+    for lab in labels:
+        r, c = divmod(int(lab) - 1, cols)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                if 0 <= r + dr < rows and 0 <= c + dc < cols:
+                    out.add(str((r + dr) * cols + c + dc + 1))
+    return sorted(out, key=int)
+
+
+def hand_survivors(plan, hand: str, choice=None) -> np.ndarray:
+    """Indices into ``plan.candidates`` of the grasps that pass ``hand``'s filters.
+
+    The planner does not keep its filter masks, so this re-applies them with the public
+    filters of :mod:`dualgrasp.planning.choose`: on an object allocated to this hand,
+    reachable by its arm and, for the region methods, with the contact centre within the
+    chosen cells (widened to the neighbouring cells when nothing fits, as the planner does).
+
+    Args:
+        plan: A :class:`~dualgrasp.planning.plan.Plan`.
+        hand: ``left`` or ``right``.
+        choice: The :class:`~dualgrasp.planning.choose.ChoiceConfig` the plan used (default: the default).
+    """
+    from dualgrasp.planning.choose import ARMS, ChoiceConfig, in_region, reachable
+
+    choice = choice or ChoiceConfig()
+    cands = plan.candidates
+    if len(cands) == 0:
+        return np.zeros(0, dtype=np.int64)
+    use_regions = plan.method in ("ours", "region-only", "part-seg")
+    reach = reachable(cands, ARMS[hand], choice)
+    keep = np.zeros(len(cands), dtype=bool)
+    for obj in plan.objects:
+        if plan.allocation.get(obj.name) not in (hand, "bimanual"):
+            continue
+        mask = (np.asarray(cands.object_ids) == obj.proposal) & reach
+        cells = obj.cells.get(hand) or []
+        if use_regions and obj.grid is not None and cells:
+            inside = mask & in_region(cands, obj.grid.region(cells), choice.region_margin)
+            if not inside.any():
+                wider = _neighbours(obj.grid.rows, obj.grid.cols, cells)
+                inside = mask & in_region(cands, obj.grid.region(wider), choice.region_margin)
+            mask = inside
+        keep |= mask
+    return np.flatnonzero(keep).astype(np.int64)
+
+
+def _region_points(plan, hand: str) -> np.ndarray:
+    parts = []
+    for obj in plan.objects:
+        cells = obj.cells.get(hand) or []
+        if obj.grid is not None and cells:
+            parts.append(np.asarray(obj.grid.region(cells), dtype=np.float32).reshape(-1, 3))
+    pts = np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
+    return pts[subsample_indices(len(pts), MAX_REGION_POINTS)]
+
+
+def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+    """``np.savez_compressed`` through a temporary file and a rename (never half-written)."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(buf.getvalue())
+    os.replace(tmp, path)
+
+
+def write_report_data(plan, out_dir: str | Path, *, survivors: dict[str, np.ndarray] | None = None,
+                      choice=None, max_points: int = MAX_POINTS) -> Path:
+    """Write ``overview/<NN>_<camera>.png`` and ``scene3d.npz`` for ``plan`` into ``out_dir``.
+
+    Call it from inside the plan's atomic output directory (``write_plan``), after
+    ``candidates.npy``: survivor indices refer to ``plan.candidates``, the array written there.
+
+    Args:
+        plan: A :class:`~dualgrasp.planning.plan.Plan`.
+        out_dir: The plan directory (exists).
+        survivors: Per hand, indices into ``plan.candidates`` that passed that hand's filters,
+            when the caller has them; default: recomputed by :func:`hand_survivors`.
+        choice: The plan's ``ChoiceConfig`` (for recomputing the survivors).
+        max_points: Cloud points kept (evenly subsampled).
+
+    Returns:
+        ``out_dir``.
+    """
+    from dualgrasp.io.fusion_output import draw_proposals
+
+    out_dir = Path(out_dir)
+    perception = plan.perception
+    overview = out_dir / OVERVIEW
+    overview.mkdir(exist_ok=True)
+    # Name each proposal by the plan object grounded on it (ids alone mean nothing to a reader).
+    labels = {o.proposal: o.name for o in plan.objects}
+    proposals = tuple(perception.proposals.objects)
+    for i, view in enumerate(perception.observation.views):
+        img = draw_proposals(view, proposals, i, labels=labels)
+        write_color_png(overview / f"{i:02d}_{safe_stem(view.name)}.png", img)
+
+    cloud = perception.cloud
+    idx = subsample_indices(len(cloud.points), max_points)
+    arrays = {
+        "points": np.asarray(cloud.points, dtype=np.float32)[idx].reshape(-1, 3),
+        "colors": np.asarray(cloud.colors, dtype=np.uint8)[idx].reshape(-1, 3),
+    }
+    for hand in HANDS:
+        arrays[f"region_{hand}"] = _region_points(plan, hand)
+        s = survivors.get(hand) if survivors is not None else None
+        arrays[f"survivors_{hand}"] = (hand_survivors(plan, hand, choice) if s is None
+                                       else np.asarray(s, dtype=np.int64).reshape(-1))
+    _save_npz(out_dir / SCENE3D, **arrays)
+    return out_dir
