@@ -30,6 +30,7 @@ def _arm(a: ArmPlan | None) -> dict | None:
         "grasp": {"index": a.grasp, "center": _r(a.center), "position": _r(a.position),
                   "quat_xyzw": _r(a.quat_xyzw, 6), "width": round(a.width, 5), "score": round(a.score, 5)},
         "pregrasp": {"position": _r(a.pre_position), "quat_xyzw": _r(a.pre_quat_xyzw, 6)},
+        "joints": {"grasp": _r(a.joints, 6), "pregrasp": _r(a.pre_joints, 6)},
     }
 
 

@@ -15,19 +15,20 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.grasps.objects import nearest_held_point
 
-__all__ = ["ChoiceConfig", "ArmModel", "ARMS", "in_region", "reachable", "choose_single", "choose_pair",
-           "clear_of", "fold_wrist", "pregrasp"]
+__all__ = ["ChoiceConfig", "ArmModel", "ARMS", "ArmReach", "in_region", "reachable", "choose_single",
+           "choose_pair", "clear_of", "fold_wrist", "pregrasp"]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class ArmModel:
-    """A Panda's reach, for the workspace check (full inverse kinematics comes later).
+    """A Panda's base and its reach (a quick bound; :class:`ArmReach` then solves the inverse
+    kinematics of what passes it).
 
     Attributes:
         name: ``left`` or ``right``.
-        base: (3,) base position in the base frame.
+        base: (3,) base position in the base frame (the arm's base is not rotated).
         shoulder_height: Height of joint 2 above the base, metres (0.333 for the Panda).
         reach: Largest shoulder-to-TCP distance accepted, metres (the Panda's is 0.855;
             the margin keeps the wrist out of its singular stretched pose).
@@ -37,6 +38,13 @@ class ArmModel:
     base: np.ndarray
     shoulder_height: float = 0.333
     reach: float = 0.80
+
+    @property
+    def T_base_robot(self) -> np.ndarray:
+        """(4, 4) pose of the arm's base in the base frame."""
+        from dualgrasp.planning.kinematics import base_transform
+
+        return base_transform(self.base)
 
 
 #: The two arms of the default rig (docs/simulation.md): left at +y, right at -y.
@@ -160,3 +168,59 @@ def fold_wrist(rotation_hand: np.ndarray, arm: ArmModel, tcp: np.ndarray) -> np.
 def pregrasp(tcp: np.ndarray, approach: np.ndarray, distance: float) -> np.ndarray:
     """The pre-grasp TCP position: ``distance`` back along the approach."""
     return tcp - distance * approach
+
+
+class ArmReach:
+    """Which candidate grasps one arm can take, by inverse kinematics (Franka's joint limits).
+
+    A grasp is reachable when its TCP pose and its pre-grasp (same orientation, the pre-grasp
+    distance back along the approach) both solve (:func:`dualgrasp.planning.kinematics.reachable_grasps`).
+    Each grasp is tried with the wrist folded (:func:`fold_wrist`) and, when that fails, turned
+    180 deg about the approach (the same grasp with the fingers swapped). Results are memoised
+    by candidate index: the planner only ever appends candidates, so indices stay valid within
+    one plan; make one per arm and plan.
+    """
+
+    def __init__(self, arm: ArmModel, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA):
+        self.arm, self.config, self.hand, self._rng = arm, config, hand, rng
+        self._ok: dict[int, bool] = {}
+        self._solution: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def filter(self, grasps: GraspSet, mask: np.ndarray) -> np.ndarray:
+        """``mask`` (N,) with the grasps this arm cannot reach removed."""
+        idx = np.flatnonzero(mask)
+        new = np.array([i for i in idx if int(i) not in self._ok], dtype=np.int64)
+        if len(new):
+            self._solve(grasps, new)
+        out = np.zeros(len(grasps), dtype=bool)
+        out[[i for i in idx if self._ok[int(i)]]] = True
+        return out
+
+    def solution(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(R_hand (3, 3), q_grasp (7,), q_pregrasp (7,))`` of a reachable grasp."""
+        return self._solution[int(index)]
+
+    def _solve(self, grasps: GraspSet, idx: np.ndarray) -> None:
+        from scipy.spatial.transform import Rotation
+
+        from dualgrasp.planning.kinematics import reachable_grasps
+
+        g = grasps[idx]
+        tcp, _ = self.hand.tcp_poses(g)
+        pre = pregrasp(tcp, g.approaches, self.config.pregrasp_distance)
+        rotations = self.hand.hand_rotations(g)
+        folded = np.stack([fold_wrist(R, self.arm, p) for R, p in zip(rotations, tcp)])
+        pending = np.arange(len(idx))
+        # The folded wrist first (far from joint 7's limits), then the fingers swapped.
+        for R in (folded, folded @ np.diag([-1.0, -1.0, 1.0])):
+            if not len(pending):
+                break
+            ok, res_g, res_p = reachable_grasps(tcp[pending], Rotation.from_matrix(R[pending]).as_quat(),
+                                                pre[pending], self.arm.T_base_robot, self._rng)
+            for k, j in enumerate(pending):
+                if ok[k]:
+                    self._ok[int(idx[j])] = True
+                    self._solution[int(idx[j])] = (R[j], res_g.q[k], res_p.q[k])
+            pending = pending[~ok]
+        for j in pending:
+            self._ok[int(idx[j])] = False

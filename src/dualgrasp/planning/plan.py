@@ -22,7 +22,7 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
-from dualgrasp.planning.choose import ARMS, ChoiceConfig, choose_pair, choose_single, clear_of, fold_wrist, \
+from dualgrasp.planning.choose import ARMS, ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
     in_region, pregrasp, reachable
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
@@ -87,6 +87,8 @@ class ArmPlan:
         position, quat_xyzw: Panda TCP pose, base frame.
         width: Opening, metres. score: Candidate score.
         pre_position, pre_quat_xyzw: Pre-grasp TCP pose.
+        joints, pre_joints: (7,) the arm's joint angles at the grasp and the pre-grasp (radians,
+            within Franka's limits; the pre-grasp on the same branch as the grasp).
     """
 
     object: str
@@ -99,6 +101,8 @@ class ArmPlan:
     score: float
     pre_position: np.ndarray
     pre_quat_xyzw: np.ndarray
+    joints: np.ndarray
+    pre_joints: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -115,7 +119,12 @@ class ObjectPlan:
 
 @dataclass(frozen=True)
 class Plan:
-    """The output of :func:`plan_task` (``plan.json`` content plus in-memory artifacts)."""
+    """The output of :func:`plan_task` (``plan.json`` content plus in-memory artifacts).
+
+    ``candidates``: every grasp considered (whole scene, plus what was sampled inside the cells);
+    ``survivors``: per planned hand, the indices into ``candidates`` that passed its filters
+    (object, reach by inverse kinematics, region).
+    """
 
     task: str
     method: str
@@ -129,6 +138,7 @@ class Plan:
     warnings: list[str]
     candidates: GraspSet
     perception: Perception
+    survivors: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _summary(name: str, prop) -> ObjectSummary:
@@ -201,7 +211,7 @@ def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
 
 
 def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str] | None, config: PlanConfig,
-               strict: bool = True) -> np.ndarray:
+               reach: dict[str, ArmReach], strict: bool = True) -> np.ndarray:
     """(N,) candidates on the object, reachable by the hand and, with ``cells``, holding their
     points. ``strict``: only those whose contact centre also shows in the cells (what the
     reasoner pointed at: a cap, not the neck just under it), when there are any."""
@@ -209,17 +219,20 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
     mask &= reachable(candidates, ARMS[hand], config.choice)
     if cells is not None and obj.grid is not None:
         mask &= in_region(candidates, obj.grid.region(cells), config.choice.region_margin)
-        if strict and mask.any():
-            shown = mask & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow)
-            if shown.any():
-                return shown
+    # Inverse kinematics last: the most expensive test, on the fewest grasps (memoised).
+    mask = reach[hand].filter(candidates, mask)
+    if cells is not None and obj.grid is not None and strict and mask.any():
+        shown = mask & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow)
+        if shown.any():
+            return shown
     return mask
 
 
-def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig) -> list[str]:
+def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig,
+                       reach: dict[str, ArmReach]) -> list[str]:
     """Labels of the cells where the hand's reachable candidates on the object show their contact
     centre, the most candidates first (what the planner tells the reasoner when re-asking)."""
-    mask = _hand_pool(candidates, obj, hand, None, config)
+    mask = _hand_pool(candidates, obj, hand, None, config, reach)
     if obj.grid is None or not mask.any():
         return []
     labels = obj.grid.cells_of(PANDA.contact_centers(candidates[np.flatnonzero(mask)]))
@@ -227,16 +240,19 @@ def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config:
     return [str(n) for n in names[np.argsort(-counts, kind="stable")]]
 
 
-def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: str, config: PlanConfig) -> ArmPlan:
+def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: str, config: PlanConfig,
+              reach: dict[str, ArmReach]) -> ArmPlan:
     from scipy.spatial.transform import Rotation
 
     g = candidates[i]
-    pos, quat = PANDA.tcp_poses(g)
-    R = fold_wrist(PANDA.hand_rotations(g)[0], ARMS[hand], pos[0])
+    pos, _ = PANDA.tcp_poses(g)
+    # The orientation the IK solved (wrist folded, or the fingers swapped) and its joints.
+    R, q_grasp, q_pre = reach[hand].solution(i)
     q = Rotation.from_matrix(R).as_quat()
     pre = pregrasp(pos[0], g.approaches[0], config.choice.pregrasp_distance)
     return ArmPlan(object=obj, cells=list(cells), grasp=int(i), center=PANDA.contact_centers(g)[0], position=pos[0],
-                   quat_xyzw=q, width=float(g.widths[0]), score=float(g.scores[0]), pre_position=pre, pre_quat_xyzw=q)
+                   quat_xyzw=q, width=float(g.widths[0]), score=float(g.scores[0]), pre_position=pre, pre_quat_xyzw=q,
+                   joints=q_grasp, pre_joints=q_pre)
 
 
 @dataclass(frozen=True)
@@ -349,6 +365,10 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     bimanual = [n for n in names if allocation[n] == "bimanual"]
     mode = "coordinated" if bimanual else ("parallel" if len({allocation[n] for n in names}) > 1 else "single")
     pools: dict[tuple[str, str], np.ndarray] = {}  # (object, hand) -> candidate mask
+    # Inverse kinematics per arm, memoised over the candidates (its own random stream, so the
+    # grasp sampling below draws the same numbers whatever the IK needed).
+    ik_seed = int(rng.integers(2**63))
+    reach = {h: ArmReach(ARMS[h], config.choice, np.random.default_rng([ik_seed, k])) for k, h in enumerate(HANDS)}
     planned: list[str] = []
     used: set[str] = set()
     for name in names:
@@ -362,7 +382,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         for hand in hands:
             candidates, pools[name, hand] = _hand_region(candidates, pools, obj, hand, use_regions, task,
                                                          ground[name], allocation[name], reasoner, perception,
-                                                         config, rng, warnings, builtin)
+                                                         config, rng, warnings, builtin, reach)
     # Both hands are chosen together (the best-scoring pair clear of each other) whether they
     # hold one object or two: two objects may be close, or share one cluster (a lid on its pot).
     by_hand = {h: n for n in planned for h in (HANDS if allocation[n] == "bimanual" else [allocation[n]])}
@@ -371,7 +391,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                            config.choice)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
-                arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config)
+                arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
+                                       reach)
         elif by_hand["left"] == by_hand["right"]:
             warnings.append(f"{by_hand['left']}: no collision-free left/right grasp pair in the chosen regions")
         else:
@@ -387,24 +408,26 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         if i is None:
             warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
             continue
-        arms[hand] = _arm_plan(candidates, i, name, plans[name].cells[hand], hand, config)
+        arms[hand] = _arm_plan(candidates, i, name, plans[name].cells[hand], hand, config, reach)
     timings["choice"] = time.perf_counter() - t
+    survivors = {h: np.flatnonzero(pools[n, h]) for h, n in by_hand.items() if (n, h) in pools}
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
-                warnings=warnings, candidates=candidates, perception=perception)
+                warnings=warnings, candidates=candidates, perception=perception, survivors=survivors)
 
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
                  prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
-                 rng: np.random.Generator, warnings: list[str], builtin: bool) -> tuple[GraspSet, np.ndarray]:
+                 rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach]
+                 ) -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
     cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
     cells failed and in which cells the generator found grasps this hand can reach."""
     candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                    warnings, builtin=builtin)
+                                    warnings, reach, builtin=builtin)
     if not (use_regions and obj.grid is not None and config.method == "ours"):
         return candidates, pool
-    if not pool.any() and builtin and not _hand_pool(candidates, obj, hand, None, config).any():
+    if not pool.any() and builtin and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # The whole-scene generator left this object without a grasp the hand can reach (thin
         # handles and knobs on a large cluster get few samples): sample the object alone, so the
         # feedback below can say where grasps are.
@@ -417,7 +440,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
             break
         tried += [c for c in obj.cells[hand] if c not in tried]
         feedback = f"no reachable grasp for the {hand} hand fits cell(s) {tried} or the cells around them; choose other cells"
-        usable = [c for c in _cells_with_grasps(candidates, obj, hand, config) if c not in tried]
+        usable = [c for c in _cells_with_grasps(candidates, obj, hand, config, reach) if c not in tried]
         if usable:
             feedback += f"; reachable grasps exist in cell(s) {usable} for the {hand} hand"
         req = CellRequest(task=task, obj=_summary(obj.name, prop), arm=arm, image=obj.grid.image,
@@ -434,7 +457,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
         obj.cells[hand] = new
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                        warnings, builtin=builtin)
+                                        warnings, reach, builtin=builtin)
     return candidates, pool
 
 
@@ -449,12 +472,12 @@ def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
                  perception: Perception, config: PlanConfig, rng: np.random.Generator, warnings: list[str],
-                 builtin: bool = True) -> tuple[GraspSet, np.ndarray]:
+                 reach: dict[str, ArmReach], builtin: bool = True) -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask in its cells: sampled densely there when few fit, widened
     to the neighbouring cells (with a warning) when none does. ``pools`` of other hands are
     extended in place when candidates are added."""
     cells = obj.cells[hand] if use_regions else None
-    pool = _hand_pool(candidates, obj, hand, cells, config)
+    pool = _hand_pool(candidates, obj, hand, cells, config, reach)
     shown = pool & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow) \
         if use_regions and obj.grid is not None and cells else pool
     if builtin and use_regions and obj.grid is not None and cells and shown.sum() < config.min_region_grasps:
@@ -464,10 +487,10 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
                                    objects=[obj.proposal], views=perception.observation, focus=obj.grid.region(cells))
         if len(extra):
             candidates = _append(candidates, extra, pools)
-            pool = _hand_pool(candidates, obj, hand, cells, config)
+            pool = _hand_pool(candidates, obj, hand, cells, config, reach)
     if use_regions and not pool.any() and obj.grid is not None and cells:
         wider = _neighbours(obj.grid, cells)
-        pool = _hand_pool(candidates, obj, hand, wider, config)
+        pool = _hand_pool(candidates, obj, hand, wider, config, reach)
         if pool.any():
             warnings.append(f"{obj.name}: no grasp in cells {cells} for the {hand} hand; widened to {wider}")
     return candidates, pool
@@ -540,9 +563,12 @@ def _generic_part_cells(req: CellRequest) -> CellAnswer:
     thin = [c for c in cells if c.thickness < 0.04 and c.radial > 0.6 * max(x.radial for x in cells)]
     pick = sorted(thin or cells, key=lambda c: (-(c in thin), -c.num_points))
     first = pick[0].label
-    second = next((c.label for c in pick[1:]), first)
     if req.arm == "bimanual":
+        # Two hands on the generic part: its cell farthest from the first (the other handle of
+        # a pot, the other end of a body), else any other cell; still no task reasoning.
+        pool = [c for c in (thin if len(thin) > 1 else cells) if c.label != first]
+        second = max(pool, key=lambda c: float(np.linalg.norm(c.center - pick[0].center))).label if pool else first
         return CellAnswer(objects=[req.obj.name], num_hands_robot=2, cell_robot_left=[first],
-                          cell_robot_right=[second if second != first else first])
+                          cell_robot_right=[second])
     key = "cell_robot_left" if req.arm == "left" else "cell_robot_right"
     return CellAnswer(objects=[req.obj.name], num_hands_robot=1, **{key: [first]})

@@ -27,7 +27,7 @@ import numpy as np
 from dualgrasp.io.atomic import safe_stem
 from dualgrasp.io.images import write_color_png
 
-__all__ = ["MAX_POINTS", "OVERVIEW", "SCENE3D", "hand_survivors", "subsample_indices", "write_report_data"]
+__all__ = ["MAX_POINTS", "OVERVIEW", "SCENE3D", "subsample_indices", "write_report_data"]
 
 SCENE3D = "scene3d.npz"
 OVERVIEW = "overview"
@@ -49,55 +49,6 @@ def subsample_indices(n: int, k: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, k).round().astype(np.int64))
 
 
-def _neighbours(rows: int, cols: int, labels: list[str]) -> list[str]:
-    """The cells and their 8-neighbours (the planner widens to these when nothing fits)."""
-    out = set()
-    for lab in labels:
-        r, c = divmod(int(lab) - 1, cols)
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                if 0 <= r + dr < rows and 0 <= c + dc < cols:
-                    out.add(str((r + dr) * cols + c + dc + 1))
-    return sorted(out, key=int)
-
-
-def hand_survivors(plan, hand: str, choice=None) -> np.ndarray:
-    """Indices into ``plan.candidates`` of the grasps that pass ``hand``'s filters.
-
-    The planner does not keep its filter masks, so this re-applies them with the public
-    filters of :mod:`dualgrasp.planning.choose`: on an object allocated to this hand,
-    reachable by its arm and, for the region methods, with the contact centre within the
-    chosen cells (widened to the neighbouring cells when nothing fits, as the planner does).
-
-    Args:
-        plan: A :class:`~dualgrasp.planning.plan.Plan`.
-        hand: ``left`` or ``right``.
-        choice: The :class:`~dualgrasp.planning.choose.ChoiceConfig` the plan used (default: the default).
-    """
-    from dualgrasp.planning.choose import ARMS, ChoiceConfig, in_region, reachable
-
-    choice = choice or ChoiceConfig()
-    cands = plan.candidates
-    if len(cands) == 0:
-        return np.zeros(0, dtype=np.int64)
-    use_regions = plan.method in ("ours", "region-only", "part-seg")
-    reach = reachable(cands, ARMS[hand], choice)
-    keep = np.zeros(len(cands), dtype=bool)
-    for obj in plan.objects:
-        if plan.allocation.get(obj.name) not in (hand, "bimanual"):
-            continue
-        mask = (np.asarray(cands.object_ids) == obj.proposal) & reach
-        cells = obj.cells.get(hand) or []
-        if use_regions and obj.grid is not None and cells:
-            inside = mask & in_region(cands, obj.grid.region(cells), choice.region_margin)
-            if not inside.any():
-                wider = _neighbours(obj.grid.rows, obj.grid.cols, cells)
-                inside = mask & in_region(cands, obj.grid.region(wider), choice.region_margin)
-            mask = inside
-        keep |= mask
-    return np.flatnonzero(keep).astype(np.int64)
-
-
 def _region_points(plan, hand: str) -> np.ndarray:
     parts = []
     for obj in plan.objects:
@@ -117,19 +68,16 @@ def _save_npz(path: Path, **arrays: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def write_report_data(plan, out_dir: str | Path, *, survivors: dict[str, np.ndarray] | None = None,
-                      choice=None, max_points: int = MAX_POINTS) -> Path:
+def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS) -> Path:
     """Write ``overview/<NN>_<camera>.png`` and ``scene3d.npz`` for ``plan`` into ``out_dir``.
 
     Call it from inside the plan's atomic output directory (``write_plan``), after
-    ``candidates.npy``: survivor indices refer to ``plan.candidates``, the array written there.
+    ``candidates.npy``: the survivor indices (``plan.survivors``) refer to ``plan.candidates``,
+    the array written there.
 
     Args:
         plan: A :class:`~dualgrasp.planning.plan.Plan`.
         out_dir: The plan directory (exists).
-        survivors: Per hand, indices into ``plan.candidates`` that passed that hand's filters,
-            when the caller has them; default: recomputed by :func:`hand_survivors`.
-        choice: The plan's ``ChoiceConfig`` (for recomputing the survivors).
         max_points: Cloud points kept (evenly subsampled).
 
     Returns:
@@ -156,8 +104,6 @@ def write_report_data(plan, out_dir: str | Path, *, survivors: dict[str, np.ndar
     }
     for hand in HANDS:
         arrays[f"region_{hand}"] = _region_points(plan, hand)
-        s = survivors.get(hand) if survivors is not None else None
-        arrays[f"survivors_{hand}"] = (hand_survivors(plan, hand, choice) if s is None
-                                       else np.asarray(s, dtype=np.int64).reshape(-1))
+        arrays[f"survivors_{hand}"] = np.asarray(plan.survivors.get(hand, []), dtype=np.int64).reshape(-1)
     _save_npz(out_dir / SCENE3D, **arrays)
     return out_dir
