@@ -426,7 +426,8 @@ def bench(
     successes = 0
     with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
                   TextColumn("{task.fields[ok]}"), TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                  console=err_console, transient=False) as bar:
+                  console=err_console, transient=False,
+                  disable=logging.getLogger("dualgrasp").getEffectiveLevel() > logging.INFO) as bar:  # --quiet
         task_id = bar.add_task("bench", total=None, ok="")
 
         def progress(record: dict, done: int, total: int) -> None:

@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 
 BENCH_SCHEMA = "dualgrasp.bench/1"
 RESULTS = "results.jsonl"
+#: Cloud points in a failed trial's plan directory (and so in its report's 3-D view).
+TRIAL_CLOUD_POINTS = 6000
 SETTINGS = "bench.json"
 
 
@@ -324,8 +326,9 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
                 # Failed trials keep what the report needs: the whole plan directory and the scene.
                 from dualgrasp.report.plan_report import PLOTLY_FILE, write_plan_report
 
+                # Fewer cloud points than a standalone plan: a full run keeps hundreds of these.
                 write_plan(plan, trial_dir / "plan", transcript=reasoner.transcript.entries, force=True,
-                           report=False)
+                           report=False, cloud_points=TRIAL_CLOUD_POINTS)
                 # The page loads one shared plotly.js (bench dir), not 4.5 MB of it per trial.
                 write_plan_report(trial_dir / "plan", embed_plotly=False, plotly_js=out / PLOTLY_FILE)
                 if not (scene_dir / "scene").exists():

@@ -58,11 +58,12 @@ def plan_document(plan: Plan) -> dict:
 
 
 def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = None, force: bool = False,
-               report: bool = True) -> Path:
+               report: bool = True, cloud_points: int | None = None) -> Path:
     """Write ``plan.json``, ``crops/<object>.png`` (the grid as sent, chosen cells marked:
     left hand blue, right red), ``transcript.jsonl``, ``candidates.npy``, what the report shows
-    (``overview/``, ``scene3d.npz``) and, with ``report``, ``report.html``, atomically."""
-    from dualgrasp.report.data import write_report_data
+    (``overview/``, ``scene3d.npz`` with at most ``cloud_points`` cloud points, default
+    :data:`dualgrasp.report.data.MAX_POINTS`) and, with ``report``, ``report.html``, atomically."""
+    from dualgrasp.report.data import MAX_POINTS, write_report_data
 
     out = Path(out)
     with atomic_output_dir(out, force=force, kind="plan") as tmp:
@@ -77,7 +78,7 @@ def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = N
             for entry in transcript or []:
                 f.write(json.dumps(entry, default=_json_default) + "\n")
         plan.candidates.save_npy(tmp / "candidates.npy")
-        write_report_data(plan, tmp)
+        write_report_data(plan, tmp, max_points=MAX_POINTS if cloud_points is None else cloud_points)
         if report:
             from dualgrasp.report.plan_report import write_plan_report
 

@@ -49,14 +49,14 @@ def subsample_indices(n: int, k: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, k).round().astype(np.int64))
 
 
-def _region_points(plan, hand: str) -> np.ndarray:
+def _region_points(plan, hand: str, k: int) -> np.ndarray:
     parts = []
     for obj in plan.objects:
         cells = obj.cells.get(hand) or []
         if obj.grid is not None and cells:
             parts.append(np.asarray(obj.grid.region(cells), dtype=np.float32).reshape(-1, 3))
     pts = np.concatenate(parts) if parts else np.zeros((0, 3), dtype=np.float32)
-    return pts[subsample_indices(len(pts), MAX_REGION_POINTS)]
+    return pts[subsample_indices(len(pts), k)]
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:
@@ -103,7 +103,8 @@ def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS
         "colors": np.asarray(cloud.colors, dtype=np.uint8)[idx].reshape(-1, 3),
     }
     for hand in HANDS:
-        arrays[f"region_{hand}"] = _region_points(plan, hand)
+        # Regions are drawn over the cloud: no denser than a third of its budget.
+        arrays[f"region_{hand}"] = _region_points(plan, hand, min(MAX_REGION_POINTS, max(max_points // 3, 1)))
         arrays[f"survivors_{hand}"] = np.asarray(plan.survivors.get(hand, []), dtype=np.int64).reshape(-1)
     _save_npz(out_dir / SCENE3D, **arrays)
     return out_dir
