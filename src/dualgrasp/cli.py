@@ -344,24 +344,15 @@ def execute(
 
     Example: dualgrasp execute runs/demo/scene runs/demo/plan
     """
-    import json
     from dataclasses import asdict
 
     from dualgrasp.io.atomic import write_json
+    from dualgrasp.io.jsonfile import read_json
     from dualgrasp.sim.execute import execute_plan
 
-    truth_path = scene / "truth.json"
-    plan_path = plan_dir / "plan.json" if plan_dir.is_dir() else plan_dir
-    docs = {}
-    for label, path in (("scene", truth_path), ("plan", plan_path)):
-        try:
-            docs[label] = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError as exc:
-            raise InputError("file not found (execute needs a simulated scene's truth.json and a plan.json)",
-                             path=path) from exc
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(f"cannot read ({exc})", path=path) from exc
-    truth, plan_doc = docs["scene"], docs["plan"]
+    missing = "execute needs a simulated scene's truth.json and a plan.json"
+    truth, truth_path = read_json(scene, default_name="truth.json", missing=missing)
+    plan_doc, plan_path = read_json(plan_dir, default_name="plan.json", missing=missing)
     if not isinstance(truth, dict) or "task" not in truth or "seed" not in truth:
         raise InputError("expected a dualgrasp.truth/1 document with task and seed", path=truth_path, field="task")
     if not isinstance(plan_doc, dict) or plan_doc.get("schema") != "dualgrasp.plan/1":

@@ -16,7 +16,6 @@ the contact centres of its grasps), never by name: a plan may call the bottle
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
@@ -106,15 +105,9 @@ def parse_plan_document(doc: object, *, path: str | Path | None = None) -> dict:
 
 def load_plan_document(path: str | Path) -> dict:
     """Read ``plan.json`` (or a plan directory holding one) for scoring."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "plan.json"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise InputError("file not found (a plan directory has plan.json)", path=path) from exc
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read it as JSON ({exc})", path=path) from exc
+    from dualgrasp.io.jsonfile import read_json
+
+    doc, path = read_json(path, default_name="plan.json", missing="a plan directory has plan.json")
     return parse_plan_document(doc, path=path)
 
 

@@ -19,7 +19,6 @@ Shapes are exact primitives in the base frame (box ``size`` = full x, y, z; cyli
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
@@ -236,13 +235,8 @@ def parse_truth(doc: object, *, path: str | Path | None = None) -> Truth:
 
 def load_truth(path: str | Path) -> Truth:
     """Read ``truth.json`` (or a simulated scene directory holding one)."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "truth.json"
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise InputError("file not found (a simulated scene has truth.json beside scene.json)", path=path) from exc
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read it as JSON ({exc})", path=path) from exc
+    from dualgrasp.io.jsonfile import read_json
+
+    doc, path = read_json(path, default_name="truth.json",
+                          missing="a simulated scene has truth.json beside scene.json")
     return parse_truth(doc, path=path)
