@@ -284,3 +284,97 @@ def test_vlm_grounding_on_a_set_of_marks_image(chat_server, monkeypatch):
     assert grounding.image_urls()[0].startswith("data:image/png;base64,")  # the set-of-marks image
     assert plan.objects[0].proposal == 0 and plan.allocation == {"drill": "right"}
     assert [e["step"] for e in reasoner.transcript.entries][:2] == ["ground", "allocate"]
+
+
+# The part-seg baseline's generic-part detector, on hand-made grids (top views; x forward, y left).
+
+def _cell_request(points: dict, arm: str, rows: int, cols: int, pitch: float, height: float = 0.05):
+    """A CellRequest whose populated cells are ``points``: ``{(row, col): num_points}``, each
+    cell's centre on a ``pitch`` grid (row 0 the farthest in x, column 0 the most +y)."""
+    from dualgrasp.reasoning.base import CellGeometry, CellRequest, ObjectSummary
+
+    cells = []
+    for r in range(rows):
+        for c in range(cols):
+            label, n = str(r * cols + c + 1), points.get((r, c), 0)
+            if n:
+                centre = np.array([0.5 + ((rows - 1) / 2 - r) * pitch, ((cols - 1) / 2 - c) * pitch, height])
+                cells.append(CellGeometry(label, r, c, n, centre, height + 0.01, height - 0.01,
+                                          float(np.linalg.norm(centre[:2] - [0.5, 0.0])), 0.8 * pitch))
+            else:
+                cells.append(CellGeometry(label, r, c, 0, np.full(3, np.nan), *[float("nan")] * 4))
+    obj = ObjectSummary("object", 0, np.array([0.5, 0.0, height]), np.array([cols * pitch, rows * pitch, 0.1]))
+    return CellRequest(task="", obj=obj, arm=arm, image=np.zeros((8, 8, 3), np.uint8), rows=rows, cols=cols,
+                       cells=tuple(cells), image_right_in_base=np.array([0.0, -1.0, 0.0]))
+
+
+def _label(rows_cols: tuple[int, int], cols: int) -> str:
+    return str(rows_cols[0] * cols + rows_cols[1] + 1)
+
+
+def test_part_seg_finds_both_handles_of_a_pot():
+    from dualgrasp.planning.plan import _generic_part_cells
+
+    # A round body (5 x 5 cells of 0.045 m, corners off, its rim cells half full) and one handle
+    # cell sticking out on each side in y, at the middle row; the handles hold fewer points.
+    body = {(r, c): 1000 for r in range(5) for c in range(1, 6)}
+    for corner in ((0, 1), (0, 5), (4, 1), (4, 5)):
+        del body[corner]
+    for rim in ((0, 2), (0, 4), (4, 2), (4, 4), (1, 1), (3, 1), (1, 5), (3, 5)):
+        body[rim] = 500
+    req = _cell_request({**body, (2, 0): 250, (2, 6): 250}, "bimanual", rows=5, cols=7, pitch=0.045)
+    ans = _generic_part_cells(req)
+    assert ans.num_hands_robot == 2
+    assert {*ans.cell_robot_left, *ans.cell_robot_right} == {_label((2, 0), 7), _label((2, 6), 7)}
+
+
+def test_part_seg_finds_the_end_handles_of_a_tray():
+    from dualgrasp.planning.plan import _generic_part_cells
+
+    # A 4 x 6 cell plate (0.07 m cells, long along y) with a two-cell handle bar beyond each end,
+    # centred across the plate. The handles are as thick as the plate's edge cells: only where
+    # they are tells them apart.
+    plate = {(r, c): 2500 for r in range(4) for c in range(1, 7)}
+    handles = {(1, 0): 800, (2, 0): 800, (1, 7): 800, (2, 7): 800}
+    req = _cell_request({**plate, **handles}, "bimanual", rows=4, cols=8, pitch=0.07)
+    ans = _generic_part_cells(req)
+    left, right = ans.cell_robot_left[0], ans.cell_robot_right[0]
+    assert {left, right} <= {_label(rc, 8) for rc in handles}
+    # One on each handle (columns 0 and 7), not two cells of one handle.
+    assert {int(left) % 8, int(right) % 8} == {1, 0}
+
+
+def test_part_seg_takes_the_body_of_an_upright_bottle():
+    from dataclasses import replace
+
+    from dualgrasp.planning.plan import _generic_part_cells
+    from dualgrasp.reasoning.base import CellGeometry
+
+    # Side view of a bottle: 5 rows (cap on top) x 2 columns, the centres within 2 cm of the axis.
+    req = _cell_request({}, "right", rows=5, cols=2, pitch=0.03)
+    rng = np.random.default_rng(0)
+    counts = [(150, 200), (500, 550), (700, 650), (680, 720), (260, 240)]  # cap, shoulder, body x2, base
+    cells = []
+    for r in range(5):
+        for c in range(2):
+            xy = np.array([0.5, 0.0]) + rng.uniform(-0.015, 0.015, 2)
+            z = 0.2 - 0.045 * r
+            cells.append(CellGeometry(str(r * 2 + c + 1), r, c, counts[r][c], np.array([*xy, z]), z + 0.02,
+                                      z - 0.02, float(np.linalg.norm(xy - [0.5, 0.0])), 0.03))
+    ans = _generic_part_cells(replace(req, cells=tuple(cells)))
+    assert ans.num_hands_robot == 1 and ans.cell_robot_left == []
+    assert ans.cell_robot_right == ["8"]  # the most populated cell: the body, not the cap
+
+
+def test_part_seg_takes_a_cups_handle_and_a_stools_seat_by_side():
+    from dualgrasp.planning.plan import _generic_part_cells
+
+    # Cup from above: a 3 x 3 body and a one-cell handle off its +x side (row 0 is farthest in x).
+    cup = {(r, c): 900 for r in range(1, 4) for c in range(3)}
+    ans = _generic_part_cells(_cell_request({**cup, (0, 1): 200}, "left", rows=4, cols=3, pitch=0.03))
+    assert ans.cell_robot_left == [_label((0, 1), 3)] and ans.cell_robot_right == []
+    # A stool's seat has no handle: two well-populated seat cells, the most +y and the most -y.
+    seat = {(r, c): 2400 for r in range(4) for c in range(5)}
+    ans = _generic_part_cells(_cell_request(seat, "bimanual", rows=4, cols=5, pitch=0.065, height=0.22))
+    cols = {int(ans.cell_robot_left[0]) % 5, int(ans.cell_robot_right[0]) % 5}
+    assert cols == {1, 0}  # columns 0 (+y) and 4 (-y)

@@ -189,7 +189,8 @@ def _match_objects(truth: Truth, plan: dict, checks: dict[str, GraspCheck], conf
             cost[i, j] = outside + 0.1 * surface - 0.05 * held.count(to.name)
             allowed[i, j] = outside <= config.match_margin or to.name in held
     big = 1e6
-    rows, cols = linear_sum_assignment(np.where(allowed, cost, big))
+    # A centre at 1e308 gives an infinite cost, which linear_sum_assignment refuses ("infeasible").
+    rows, cols = linear_sum_assignment(np.where(allowed & np.isfinite(cost), cost, big))
     out: dict[str, str | None] = {o["name"]: None for o in plan_objs}
     for i, j in zip(rows, cols):
         if allowed[i, j]:
@@ -199,6 +200,11 @@ def _match_objects(truth: Truth, plan: dict, checks: dict[str, GraspCheck], conf
 
 def score_plan(truth: Truth, plan: dict, config: ScoreConfig = ScoreConfig()) -> Score:
     """Score ``plan`` (``plan.json`` content, see :func:`parse_plan_document`) against ``truth``."""
+    with np.errstate(over="ignore", invalid="ignore"):  # a point at 1e308 is just far from everything
+        return _score(truth, plan, config)
+
+
+def _score(truth: Truth, plan: dict, config: ScoreConfig) -> Score:
     reasons: list[str] = []
     causes: list[str] = []
 

@@ -27,8 +27,11 @@ def rigidity_error(T: np.ndarray) -> float:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return float("inf")
     R = T[:3, :3]
-    orth = np.abs(R.T @ R - np.eye(3)).max()
-    det = abs(np.linalg.det(R) - 1.0)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: an infinite error, no warning
+        orth = np.abs(R.T @ R - np.eye(3)).max()
+        det = abs(np.linalg.det(R) - 1.0)
+    if not (np.isfinite(orth) and np.isfinite(det)):
+        return float("inf")
     row = np.abs(T[3] - np.array([0.0, 0.0, 0.0, 1.0])).max()
     return float(max(orth, det, row))
 

@@ -209,19 +209,27 @@ def load_graspnet_npy(path: str | Path, *, T_base_frame: np.ndarray | None = Non
         InputError: wrong shape or dtype, non-finite values, rotations that are not
             rotations (the message gives the first bad row).
     """
+    from dualgrasp.io.images import check_file
+
     path = Path(path)
-    if not path.is_file():
-        raise InputError("file not found", path=path, field="grasps")
+    check_file(path, "grasps", InputError)
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, EOFError) as exc:
+        # Memory-mapped: a header that declares more rows than the file holds is an error here,
+        # not an attempt to allocate them (MemoryError).
+        arr = np.load(path, allow_pickle=False, mmap_mode="r")
+    # Any failure to parse the file: a damaged header makes numpy's parser raise tokenize.TokenError,
+    # SyntaxError, ... besides OSError / ValueError / EOFError.
+    except Exception as exc:  # noqa: BLE001
         raise InputError(f"cannot read .npy ({exc})", path=path, field="grasps") from exc
+    if not isinstance(arr, np.ndarray):  # np.load opens an .npz archive whatever the file is called
+        arr.close()
+        raise InputError("expected an (N, 17) graspnet .npy array, got an .npz archive", path=path, field="grasps")
     if arr.ndim == 1 and arr.size == 0:
         arr = arr.reshape(0, GRASPNET_COLUMNS)
     if arr.ndim != 2 or arr.shape[1] != GRASPNET_COLUMNS or arr.dtype.kind not in "fiu":
         raise InputError(f"expected an (N, 17) numeric graspnet array, got shape {arr.shape} {arr.dtype}",
                          path=path, field="grasps")
-    arr = arr.astype(np.float64)
+    arr = np.array(arr, dtype=np.float64)  # a copy: the file is not kept open
     bad = ~np.all(np.isfinite(arr), axis=1)
     if np.any(bad):
         raise InputError(f"row {int(np.flatnonzero(bad)[0])} has NaN or infinity", path=path, field="grasps")
@@ -230,8 +238,9 @@ def load_graspnet_npy(path: str | Path, *, T_base_frame: np.ndarray | None = Non
         log.warning("%s holds no grasps", path)
         return grasps
     err = _orthonormal_error(grasps.rotations)
-    if np.any(err > ORTHONORMAL_TOL):
-        row = int(np.flatnonzero(err > ORTHONORMAL_TOL)[0])
+    bad = ~(err <= ORTHONORMAL_TOL)  # NaN (overflow in det of huge entries) is bad too
+    if np.any(bad):
+        row = int(np.flatnonzero(bad)[0])
         raise InputError(f"row {row}: columns 4-12 are not a rotation matrix (orthonormality error "
                          f"{err[row]:.3g}; expected row-major R with columns approach, closing, height)",
                          path=path, field="grasps")

@@ -11,16 +11,28 @@ from PIL import Image
 
 from dualgrasp.errors import SceneError
 
-__all__ = ["read_color", "read_depth", "read_mask", "write_color_png", "write_depth_png", "write_mask_png",
+__all__ = ["check_file", "read_color", "read_depth", "read_mask", "write_color_png", "write_depth_png", "write_mask_png",
            "MAX_PIXELS"]
 
 #: Largest image accepted (pixels), checked from the header before decoding.
 MAX_PIXELS = 64_000_000
 
 
+def check_file(path: Path, field: str | None, error: type = SceneError) -> None:
+    """Raise ``error`` naming ``path`` and ``field`` unless ``path`` is an existing file.
+
+    ``Path.is_file`` itself raises for names the OS refuses (a component over 255 bytes:
+    ``ENAMETOOLONG``, no permission on a parent); those become the same clear error."""
+    try:
+        ok = path.is_file()
+    except OSError as exc:
+        raise error(f"cannot access the file ({exc.strerror or exc})", path=path, field=field) from exc
+    if not ok:
+        raise error("file not found", path=path, field=field)
+
+
 def _open_png(path: Path, field: str) -> Image.Image:
-    if not path.is_file():
-        raise SceneError("file not found", path=path, field=field)
+    check_file(path, field)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
@@ -66,18 +78,29 @@ def read_depth(path: str | Path, depth_scale: float, *, field: str = "depth") ->
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        if not path.is_file():
-            raise SceneError("file not found", path=path, field=field)
+        check_file(path, field)
         try:
             arr = np.load(path, allow_pickle=False, mmap_mode="r")
-        except (OSError, ValueError, EOFError) as exc:
+        # Any failure to parse the file: a damaged header makes numpy's parser raise tokenize.TokenError,
+        # SyntaxError, ... besides OSError / ValueError / EOFError.
+        except Exception as exc:  # noqa: BLE001
             raise SceneError(f"cannot read .npy ({exc})", path=path, field=field) from exc
+        if not isinstance(arr, np.ndarray):  # an .npz archive under a .npy name
+            getattr(arr, "close", lambda: None)()
+            raise SceneError("expected a .npy array, got an .npz archive", path=path, field=field)
         if arr.ndim != 2 or arr.dtype.kind != "f":
             raise SceneError(f"expected a 2-D float array of metres, got shape {arr.shape} {arr.dtype}",
                              path=path, field=field)
         if arr.size > MAX_PIXELS or arr.size == 0:
             raise SceneError(f"image has {arr.size} pixels; expected 1..{MAX_PIXELS}", path=path, field=field)
-        return np.asarray(arr, dtype=np.float32) * np.float32(depth_scale)
+        a = np.asarray(arr)
+        # Checked before the float32 cast, which turns a huge negative float64 into -inf ("no depth").
+        neg = np.isfinite(a) & (a < 0)
+        if np.any(neg):
+            raise SceneError(f"depth has negative values (min {a[neg].min():g}); expected depth >= 0, 0 for no depth",
+                             path=path, field=field)
+        with np.errstate(over="ignore"):  # beyond float32: infinite, i.e. no depth
+            return a.astype(np.float32) * np.float32(depth_scale)
     if suffix != ".png":
         raise SceneError(f"expected a .png (16-bit) or .npy (float metres) depth file, got {suffix or 'no suffix'}",
                          path=path, field=field)

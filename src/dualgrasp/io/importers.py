@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from dualgrasp.errors import InputError
 from dualgrasp.io.images import read_color, read_depth
-from dualgrasp.scene import Observation, Workspace, make_view
+from dualgrasp.scene import Observation, Workspace, make_view, validate_intrinsics
 
 __all__ = ["ImportedScene", "import_arc2017", "import_apc2016", "import_tum", "IMPORTERS", "TUM_DEFAULT_K"]
 
@@ -66,7 +67,9 @@ def _load_matrix(path: Path, shape: tuple[int, int], field: str) -> np.ndarray:
     if not path.is_file():
         raise InputError("file not found", path=path, field=field)
     try:
-        m = np.loadtxt(path, comments="#", ndmin=2)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an empty file: numpy warns, then the shape check says so
+            m = np.loadtxt(path, comments="#", ndmin=2)
     except (ValueError, OSError) as exc:
         raise InputError(f"cannot parse a {shape[0]}x{shape[1]} matrix ({exc})", path=path, field=field) from exc
     if m.shape != shape:
@@ -97,24 +100,32 @@ def import_arc2017(src: str | Path, *, workspace: Workspace | None = None,
         use_background: Attach the empty-tote depth images as background depth.
     """
     src = _check_dir(src)
-    intr = sorted(src.glob("camera-*.intrinsics.txt"), key=lambda p: int(re.findall(r"\d+", p.name)[0]))
+    # camera-N.intrinsics.txt with N a number (camera-x.intrinsics.txt, camera-.intrinsics.txt are not cameras).
+    numbered = [(m, p) for p in src.glob("camera-*.intrinsics.txt")
+                if (m := re.fullmatch(r"camera-(\d{1,6})\.intrinsics\.txt", p.name))]
+    intr = [p for _, p in sorted(numbered, key=lambda mp: (int(mp[0].group(1)), mp[1].name))]
     views = []
     if intr:
         for ip in intr:
-            i = int(re.findall(r"\d+", ip.name)[0])
+            i = re.fullmatch(r"camera-(\d+)\.intrinsics\.txt", ip.name).group(1)
             K = _load_matrix(ip, (3, 3), "K")
             pose_path = src / f"camera-{i}.pose.txt"
             T = _load_matrix(pose_path, (4, 4), "T_base_cam")
             color_path, depth_path = src / f"input-{i}.color.png", src / f"input-{i}.depth.png"
             bg_path = src / f"background-{i}.depth.png"
+            color = read_color(color_path)
+            # K is checked here so that its error names the intrinsics file (make_view names the pose file).
+            validate_intrinsics(K, color.shape[1], color.shape[0], field="K", path=ip)
             views.append(make_view(
-                f"camera-{i}", color=read_color(color_path), depth=read_depth(depth_path, ARC_DEPTH_SCALE), K=K,
+                f"camera-{i}", color=color, depth=read_depth(depth_path, ARC_DEPTH_SCALE), K=K,
                 T_base_cam=T,
                 background_depth=read_depth(bg_path, ARC_DEPTH_SCALE) if use_background and bg_path.exists() else None,
                 color_path=color_path, depth_path=depth_path, background_path=bg_path, scene_path=pose_path))
         bin_path = src / "bin-position.txt"
         if workspace is None and bin_path.exists():
             b = _load_matrix(bin_path, (1, 3), "bin position").ravel()
+            if not np.all(np.isfinite(b)):
+                raise InputError("expected three finite numbers", path=bin_path, field="bin position")
             hx, hy = ARC_TOTE_HALF_XY
             workspace = Workspace(b + np.array([-hx, -hy, ARC_TOTE_Z[0]]), b + np.array([hx, hy, ARC_TOTE_Z[1]]))
         layout = "arc2017-parallel-jaw"
@@ -122,12 +133,16 @@ def import_arc2017(src: str | Path, *, workspace: Workspace | None = None,
         ip = src / "test-camera-intrinsics.txt"
         color_path, depth_path = src / "test-image.color.png", src / "test-image.depth.png"
         bg_path = src / "test-background.depth.png"
-        log.warning("%s has no camera pose: the base frame is the camera frame (z forward, not up)", src)
+        K = _load_matrix(ip, (3, 3), "K")
+        color = read_color(color_path)
+        validate_intrinsics(K, color.shape[1], color.shape[0], field="K", path=ip)
         views.append(make_view(
-            "camera", color=read_color(color_path), depth=read_depth(depth_path, ARC_DEPTH_SCALE),
-            K=_load_matrix(ip, (3, 3), "K"), T_base_cam=np.eye(4),
+            "camera", color=color, depth=read_depth(depth_path, ARC_DEPTH_SCALE),
+            K=K, T_base_cam=np.eye(4),
             background_depth=read_depth(bg_path, ARC_DEPTH_SCALE) if use_background and bg_path.exists() else None,
             color_path=color_path, depth_path=depth_path, background_path=bg_path, scene_path=ip))
+        # Warned once the files are read, so that an unreadable folder gives one error line only.
+        log.warning("%s has no camera pose: the base frame is the camera frame (z forward, not up)", src)
         layout = "arc2017-suction"
     else:
         raise InputError("no ARC 2017 layout found (expected camera-N.intrinsics.txt or test-camera-intrinsics.txt)",
@@ -225,11 +240,11 @@ def import_tum(src: str | Path, *, color: str | None = None, depth: str | None =
     src = _check_dir(src)
     color_path = src / color if color else _find_one(src, "*color*.png", "color image")
     depth_path = src / depth if depth else _find_one(src, "*depth*.png", "depth image")
-    if T_base_cam is None:
-        log.warning("no camera pose given: the base frame is the camera frame (z forward, not up)")
     view = make_view("camera", color=read_color(color_path), depth=read_depth(depth_path, depth_scale),
                      K=TUM_DEFAULT_K if K is None else K, T_base_cam=np.eye(4) if T_base_cam is None else T_base_cam,
                      color_path=color_path, depth_path=depth_path)
+    if T_base_cam is None:  # after reading: an unreadable frame gives one error line only
+        log.warning("no camera pose given: the base frame is the camera frame (z forward, not up)")
     meta = {"importer": "tum", "source": src.name, "depth_source": f"uint16 PNG, {depth_scale:g} m per unit",
             "license": "see the licence files in this folder"}
     return ImportedScene(Observation((view,), workspace, meta), depth_scale, meta, _licenses(src))

@@ -22,11 +22,12 @@ def read_json(path: str | Path, *, default_name: str, missing: str) -> tuple[obj
         InputError: missing, unreadable, or not JSON (names the file).
     """
     path = Path(path)
-    if path.is_dir():
-        path = path / default_name
     try:
+        if path.is_dir():
+            path = path / default_name
         return json.loads(path.read_text(encoding="utf-8")), path
     except FileNotFoundError as exc:
         raise InputError(f"file not found ({missing})", path=path) from exc
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    # ValueError: JSONDecodeError, and integers over 4300 digits; RecursionError: arrays nested too deep.
+    except (OSError, ValueError, RecursionError) as exc:
         raise InputError(f"cannot read it as JSON ({exc})", path=path) from exc

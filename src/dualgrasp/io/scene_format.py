@@ -111,6 +111,8 @@ def _parse(path: Path) -> SceneFile:
         raise SceneError(f"cannot read ({exc})", path=path) from exc
     except json.JSONDecodeError as exc:
         raise SceneError(f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", path=path) from exc
+    except (ValueError, RecursionError) as exc:  # an integer over 4300 digits; arrays nested too deep
+        raise SceneError(f"invalid JSON ({exc})", path=path) from exc
     if not isinstance(raw, dict):
         raise SceneError("expected a JSON object at the top level", path=path)
     schema = raw.get("schema")
@@ -123,7 +125,9 @@ def _parse(path: Path) -> SceneFile:
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown field (check the spelling; see docs/scene-format.md)"
-        raise SceneError(msg, path=path, field=_field_path(err["loc"])) from exc
+        # A key that renders as nothing ("") is shown quoted, so the message still names it.
+        field = _field_path(err["loc"]) or (repr(err["loc"][-1]) if err["loc"] else "")
+        raise SceneError(msg, path=path, field=field) from exc
 
 
 def _resolve(root: Path, rel: str) -> Path:
@@ -138,7 +142,11 @@ def load_scene(path: str | Path) -> Observation:
         SceneError: with the offending file and field in the message.
     """
     path = Path(path)
-    scene_json = path / SCENE_FILE if path.is_dir() or not path.suffix else path
+    try:
+        is_dir = path.is_dir()
+    except OSError as exc:  # a name the OS refuses (too long, ...)
+        raise SceneError(f"cannot access ({exc.strerror or exc})", path=path) from exc
+    scene_json = path / SCENE_FILE if is_dir or not path.suffix else path
     root = scene_json.parent
     spec = _parse(scene_json)
     views: list[CameraView] = []

@@ -6,6 +6,7 @@ All functions are plain: candidate grasps and regions in, indices or poses out.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,14 +31,14 @@ class ArmModel:
         name: ``left`` or ``right``.
         base: (3,) base position in the base frame (the arm's base is not rotated).
         shoulder_height: Height of joint 2 above the base, metres (0.333 for the Panda).
-        reach: Largest shoulder-to-TCP distance accepted, metres (the Panda's is 0.855;
-            the margin keeps the wrist out of its singular stretched pose).
+        reach: Largest shoulder-to-TCP distance accepted, metres: the Panda's reach (0.855),
+            a quick bound; inverse kinematics (:class:`ArmReach`) then decides.
     """
 
     name: str
     base: np.ndarray
     shoulder_height: float = 0.333
-    reach: float = 0.80
+    reach: float = 0.855
 
     @property
     def T_base_robot(self) -> np.ndarray:
@@ -65,6 +66,9 @@ class ChoiceConfig:
         pregrasp_distance: The pre-grasp TCP is this far back along the approach, metres.
         max_back_approach: Reject approaches pointing back towards the arm's base more than
             this (cosine of the horizontal direction): a Panda cannot reach around.
+        arm_clearance: The two arms, at their grasps and at their pre-grasps, keep their
+            links (collision meshes, fingers included) at least this far apart, metres
+            (:class:`dualgrasp.planning.collision.ArmPairChecker`).
     """
 
     region_margin: float = 0.01
@@ -73,6 +77,7 @@ class ChoiceConfig:
     max_approach_up: float = 0.2
     pregrasp_distance: float = 0.10
     max_back_approach: float = 0.5
+    arm_clearance: float = 0.01
 
 
 def in_region(grasps: GraspSet, region: np.ndarray, margin: float, hand: PandaHand = PANDA) -> np.ndarray:
@@ -121,9 +126,12 @@ def _key_points(grasps: GraspSet, hand: PandaHand) -> np.ndarray:
 
 
 def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray, config: ChoiceConfig,
-                hand: PandaHand = PANDA, max_candidates: int = 200) -> tuple[int, int] | None:
-    """Coordinated mode: the (left, right) pair maximising the summed score with the contact
-    centres at least ``min_hand_distance`` apart and the hands clear of each other."""
+                hand: PandaHand = PANDA, max_candidates: int = 200,
+                compatible: Callable[[int, int], bool] | None = None, max_checks: int = 400) -> tuple[int, int] | None:
+    """The (left, right) pair maximising the summed score with the contact centres at least
+    ``min_hand_distance`` apart and the hands clear of each other; with ``compatible``
+    (e.g. the arms clear of each other), the best pair it accepts, tried in
+    score order (at most ``max_checks`` pairs)."""
     li, ri = np.flatnonzero(left_mask), np.flatnonzero(right_mask)
     if len(li) == 0 or len(ri) == 0:
         return None
@@ -139,8 +147,15 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
         return None
     total = grasps.scores[li][:, None] + grasps.scores[ri][None]
     total = np.where(ok, total, -np.inf)
-    a, b = np.unravel_index(int(np.argmax(total)), total.shape)
-    return int(li[a]), int(ri[b])
+    if compatible is None:
+        a, b = np.unravel_index(int(np.argmax(total)), total.shape)
+        return int(li[a]), int(ri[b])
+    order = np.argsort(-total, axis=None, kind="stable")[:min(max_checks, int(ok.sum()))]
+    for flat in order:
+        a, b = np.unravel_index(int(flat), total.shape)
+        if compatible(int(li[a]), int(ri[b])):
+            return int(li[a]), int(ri[b])
+    return None
 
 
 def clear_of(grasps: GraspSet, index: int, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:
@@ -181,10 +196,16 @@ class ArmReach:
     one plan; make one per arm and plan.
     """
 
-    def __init__(self, arm: ArmModel, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA):
+    def __init__(self, arm: ArmModel, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA,
+                 valid: Callable[[np.ndarray, np.ndarray, float], bool] | None = None):
         self.arm, self.config, self.hand, self._rng = arm, config, hand, rng
+        # valid(q_grasp, q_pregrasp, width): e.g. the arm clear of the table in both.
+        self._valid = valid
         self._ok: dict[int, bool] = {}
         self._solution: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._tcp: dict[int, np.ndarray] = {}
+        self._pre: dict[int, np.ndarray] = {}
+        self._alternatives: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
 
     def filter(self, grasps: GraspSet, mask: np.ndarray) -> np.ndarray:
         """``mask`` (N,) with the grasps this arm cannot reach removed."""
@@ -199,6 +220,51 @@ class ArmReach:
     def solution(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(R_hand (3, 3), q_grasp (7,), q_pregrasp (7,))`` of a reachable grasp."""
         return self._solution[int(index)]
+
+    def configurations(self, index: int, extra: int = 16) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``[(q_grasp, q_pregrasp), ...]``: the solution of a reachable grasp, then up to
+        ``extra`` other arm configurations for the same poses (IK from random seeds: the Panda
+        is redundant, and another elbow may clear the other arm). Memoised."""
+        index = int(index)
+        if index not in self._alternatives:
+            from scipy.spatial.transform import Rotation
+
+            from dualgrasp.planning.kinematics import PANDA_ARM, pose_matrices, solve_ik
+
+            R, q_grasp, q_pre = self._solution[index]
+            quat = np.repeat(Rotation.from_matrix(R).as_quat()[None], extra, 0)
+            inv = np.linalg.inv(self.arm.T_base_robot)
+            T_grasp = inv @ pose_matrices(np.repeat(self._tcp[index][None], extra, 0), quat)
+            T_pre = inv @ pose_matrices(np.repeat(self._pre[index][None], extra, 0), quat)
+            seeds = self._rng.uniform(PANDA_ARM.q_min, PANDA_ARM.q_max, size=(extra, 7))
+            g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0)
+            pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0)
+            found = [(q_grasp, q_pre)]
+            for k in np.flatnonzero(g.success & pr.success):
+                if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2:  # a different configuration
+                    found.append((g.q[k], pr.q[k]))
+            self._alternatives[index] = found
+        return self._alternatives[index]
+
+    def _usable(self, index: int, width: float) -> bool:
+        """Whether the grasp's solution passes ``valid``; if not, the first other configuration
+        that does becomes its solution."""
+        if self._valid is None:
+            return True
+        _, q_grasp, q_pre = self._solution[index]
+        if self._valid(q_grasp, q_pre, width):
+            return True
+        for q_grasp, q_pre in self.configurations(index)[1:]:
+            if self._valid(q_grasp, q_pre, width):
+                self.select(index, q_grasp, q_pre)
+                return True
+        self._alternatives.pop(index, None)
+        return False
+
+    def select(self, index: int, q_grasp: np.ndarray, q_pre: np.ndarray) -> None:
+        """Make ``(q_grasp, q_pre)`` (one of :meth:`configurations`) the grasp's solution."""
+        R, _, _ = self._solution[int(index)]
+        self._solution[int(index)] = (R, q_grasp, q_pre)
 
     def _solve(self, grasps: GraspSet, idx: np.ndarray) -> None:
         from scipy.spatial.transform import Rotation
@@ -219,8 +285,13 @@ class ArmReach:
                                                 pre[pending], self.arm.T_base_robot, self._rng)
             for k, j in enumerate(pending):
                 if ok[k]:
-                    self._ok[int(idx[j])] = True
-                    self._solution[int(idx[j])] = (R[j], res_g.q[k], res_p.q[k])
+                    i = int(idx[j])
+                    self._solution[i] = (R[j], res_g.q[k], res_p.q[k])
+                    self._tcp[i], self._pre[i] = tcp[j], pre[j]
+                    self._ok[i] = self._usable(i, float(g.widths[j]))
+                    if not self._ok[i]:
+                        ok[k] = False  # try the other orientation
             pending = pending[~ok]
         for j in pending:
             self._ok[int(idx[j])] = False
+

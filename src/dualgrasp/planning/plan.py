@@ -24,6 +24,7 @@ from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
 from dualgrasp.planning.choose import ARMS, ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
     in_region, pregrasp, reachable
+from dualgrasp.planning.collision import ArmPairChecker
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
 from dualgrasp.reasoning.grid import ObjectGrid, make_grid
@@ -368,7 +369,14 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # Inverse kinematics per arm, memoised over the candidates (its own random stream, so the
     # grasp sampling below draws the same numbers whatever the IK needed).
     ik_seed = int(rng.integers(2**63))
-    reach = {h: ArmReach(ARMS[h], config.choice, np.random.default_rng([ik_seed, k])) for k, h in enumerate(HANDS)}
+    # The arms' own collision geometry: against each other (pairs) and the table (the support plane).
+    plane = perception.proposals.plane
+    table = None if plane is None or plane.tilt_deg > 5 else float(-plane.offset / plane.normal[2])
+    checker = ArmPairChecker(margin=config.choice.arm_clearance, table_height=table)
+    reach = {h: ArmReach(ARMS[h], config.choice, np.random.default_rng([ik_seed, k]),
+                         valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
+                         checker.clear_of_table(h, qp, 0.08))
+             for k, h in enumerate(HANDS)}
     planned: list[str] = []
     used: set[str] = set()
     for name in names:
@@ -386,9 +394,28 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # Both hands are chosen together (the best-scoring pair clear of each other) whether they
     # hold one object or two: two objects may be close, or share one cluster (a lid on its pot).
     by_hand = {h: n for n in planned for h in (HANDS if allocation[n] == "bimanual" else [allocation[n]])}
+    def compatible(i_left: int, i_right: int) -> bool:
+        """The two arms clear of each other at their grasps and at their pre-grasps (they
+        approach together): in their IK solutions or, failing that, in other configurations of
+        the arms for the same poses (which then become the plan's joints)."""
+        wl, wr = float(candidates.widths[i_left]), float(candidates.widths[i_right])
+
+        def clear(left, right) -> bool:
+            return checker.clear(left[0], right[0], wl, wr) and checker.clear(left[1], right[1], 0.08, 0.08)
+
+        if clear(reach["left"].solution(i_left)[1:], reach["right"].solution(i_right)[1:]):
+            return True
+        for left in reach["left"].configurations(i_left):
+            for right in reach["right"].configurations(i_right):
+                if clear(left, right):
+                    reach["left"].select(i_left, *left)
+                    reach["right"].select(i_right, *right)
+                    return True
+        return False
+
     if len(by_hand) == 2:
         pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
-                           config.choice)
+                           config.choice, compatible=compatible)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
@@ -401,14 +428,19 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         if arms[hand] is not None or (len(by_hand) == 2 and by_hand["left"] == by_hand["right"]):
             continue
         pool = pools[name, hand]
-        for other in arms.values():
-            if other is not None:
-                pool = pool & clear_of(candidates, other.grasp, config.choice)
+        others = [a for a in arms.values() if a is not None]
+        for other in others:
+            pool = pool & clear_of(candidates, other.grasp, config.choice)
         i = choose_single(candidates, pool)
+        while i is not None and others and not all(
+                compatible(*((i, o.grasp) if hand == "left" else (o.grasp, i))) for o in others):
+            pool[i] = False  # its arm would hit the other arm: the next best
+            i = choose_single(candidates, pool)
         if i is None:
             warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
             continue
         arms[hand] = _arm_plan(candidates, i, name, plans[name].cells[hand], hand, config, reach)
+    checker.close()
     timings["choice"] = time.perf_counter() - t
     survivors = {h: np.flatnonzero(pools[n, h]) for h, n in by_hand.items() if (n, h) in pools}
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
@@ -556,19 +588,80 @@ def _cells_by_proximity(obj: ObjectPlan, arm: str) -> dict[str, list[str]]:
     return {"left": chosen if arm == "left" else [], "right": chosen if arm == "right" else []}
 
 
+#: The least protrusion that counts as a handle, metres: a finger pad (the grid's smallest cell).
+_FINGER_PAD = 0.025
+
+
+def _part_frame(cells: list) -> tuple[np.ndarray, np.ndarray, float]:
+    """``(u, v, pitch)`` of populated cells: their centres along the object's main horizontal
+    axis and across it (principal axes of the centres weighted by point count, from their
+    weighted mean), and the grid's pitch (median 3-D distance from a centre to the nearest other)."""
+    n = np.array([c.num_points for c in cells], dtype=float)
+    centres = np.array([c.center for c in cells], dtype=float)
+    xy = centres[:, :2] - (n[:, None] * centres[:, :2]).sum(axis=0) / n.sum()
+    _, vecs = np.linalg.eigh(np.cov(xy.T, aweights=n))
+    dist = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    return xy @ vecs[:, 1], xy @ vecs[:, 0], float(np.median(dist.min(axis=1)))
+
+
 def _generic_part_cells(req: CellRequest) -> CellAnswer:
-    """Part-seg baseline: the object's generic part found geometrically, no task reasoning:
-    its thinnest protruding cells (a handle) where it has one, else its most populated (the body)."""
-    cells = [c for c in req.cells if c.num_points > 0]
-    thin = [c for c in cells if c.thickness < 0.04 and c.radial > 0.6 * max(x.radial for x in cells)]
-    pick = sorted(thin or cells, key=lambda c: (-(c in thin), -c.num_points))
-    first = pick[0].label
+    """Part-seg baseline (the seed's VLPart, found geometrically from the cells' geometry): the
+    object's generic part, its handle where it has one, else its body; no task reasoning.
+
+    A handle is a narrow protrusion off the main body: pot and tray handles, a cup's handle, a
+    broom's stick stick out along the object's main horizontal axis, beyond its broad body and
+    near its centre line. So, in the principal frame of the cell centres (``u`` along the main
+    axis, ``v`` across): the *tip* of each end is its cell farthest out along ``u`` and nearest
+    the centre line (max ``±u - |v|``); the *broad body* is the cells at least half as far off
+    the centre line as the widest one; an end's protrusion is how far its tip lies beyond the
+    broad body along ``u``. The object has handles when the two protrusions add up to more than
+    half a grid pitch and more than a finger pad (:data:`_FINGER_PAD`): a bowl, a stool's seat or
+    an upright bottle protrude no more than their rounded or square outline and the scatter of
+    the cell centres give. Absolute thickness is not used: a cell holds a handle and some body,
+    and a tray's handle runs across the axis, so its cells are no thinner than the plate's edge.
+
+    One hand: the handle end with the larger protrusion (its tip and the cells there that lie at
+    least half as far beyond the broad body), else the most populated cell (the body). Two hands:
+    one tip per end (the two handles of a pot or a tray), else the body's cells nearest each arm
+    (the most +y and the most -y of the well-populated ones); :func:`_cells_by_proximity` then
+    gives them to the arms. Slivers (under 5 % of the fullest cell's points) are ignored.
+
+    Not found: a handle that is not a horizontal protrusion (a drill's grip, upright under its
+    body: the chuck sticks out instead), or one hidden behind the body in the crop's view.
+    """
+    populated = [c for c in req.cells if c.num_points > 0]
+    fullest = max(c.num_points for c in populated)
+    cells = [c for c in populated if c.num_points >= 0.05 * fullest]
+    key = "cell_robot_left" if req.arm == "left" else "cell_robot_right"
+    body = max(cells, key=lambda c: c.num_points)
+    if len(cells) < 3:
+        if req.arm == "bimanual":
+            other = min(cells, key=lambda c: c.center[1]) if len(cells) > 1 else body
+            far = max(cells, key=lambda c: c.center[1])
+            return CellAnswer(objects=[req.obj.name], num_hands_robot=2, cell_robot_left=[far.label],
+                              cell_robot_right=[other.label])
+        return CellAnswer(objects=[req.obj.name], num_hands_robot=1, **{key: [body.label]})
+    u, v, pitch = _part_frame(cells)
+    broad = np.abs(v) >= 0.5 * np.abs(v).max()
+    ends = []  # (protrusion, tip index, sign) per end of the main axis
+    for s in (1.0, -1.0):
+        tip = int(np.argmax(s * u - np.abs(v)))
+        ends.append((float(s * u[tip] - (s * u[broad]).max()), tip, s))
+    has_handle = ends[0][0] + ends[1][0] > max(0.5 * pitch, _FINGER_PAD)
     if req.arm == "bimanual":
-        # Two hands on the generic part: its cell farthest from the first (the other handle of
-        # a pot, the other end of a body), else any other cell; still no task reasoning.
-        pool = [c for c in (thin if len(thin) > 1 else cells) if c.label != first]
-        second = max(pool, key=lambda c: float(np.linalg.norm(c.center - pick[0].center))).label if pool else first
+        if has_handle:
+            first, second = cells[ends[0][1]].label, cells[ends[1][1]].label
+        else:
+            well = [c for c in cells if c.num_points >= 0.5 * fullest]
+            first = max(well, key=lambda c: c.center[1]).label
+            second = min(well, key=lambda c: c.center[1]).label
         return CellAnswer(objects=[req.obj.name], num_hands_robot=2, cell_robot_left=[first],
                           cell_robot_right=[second])
-    key = "cell_robot_left" if req.arm == "left" else "cell_robot_right"
-    return CellAnswer(objects=[req.obj.name], num_hands_robot=1, **{key: [first]})
+    if has_handle:
+        protrusion, tip, s = max(ends)
+        beyond = s * u - (s * u[broad]).max() >= 0.5 * protrusion
+        chosen = [cells[tip].label] + [c.label for c, b in zip(cells, beyond) if b and c.label != cells[tip].label]
+    else:
+        chosen = [body.label]
+    return CellAnswer(objects=[req.obj.name], num_hands_robot=1, **{key: chosen})

@@ -39,6 +39,8 @@ class ArmOutcome:
         object: The object the plan had it grasp.
         reached: IK put the TCP within ``ik_tolerance`` of the pre-grasp and the grasp.
         ik_error_m: Largest TCP position error at the pre-grasp and the grasp, metres.
+        approach_error_m: TCP distance from the grasp at the end of the approach, before closing
+            (large when the hand was stopped on the way: by the object, the table or the other arm).
         lifted: The object rose at least half the lift with the hand and the fingers touch it.
         lift_m: How far the object rose, metres.
         touched_parts: Parts of any object the fingers touch after lifting.
@@ -47,6 +49,7 @@ class ArmOutcome:
     object: str
     reached: bool = False
     ik_error_m: float = float("nan")
+    approach_error_m: float = float("nan")
     lifted: bool = False
     lift_m: float = 0.0
     touched_parts: list[str] = field(default_factory=list)
@@ -56,11 +59,16 @@ def _link_pos(p, cid, robot) -> np.ndarray:
     return np.array(p.getLinkState(robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4])
 
 
+#: Franka Hand: 70 N continuous grasp force (140 N peak); its fingertips are rubber-like.
+GRIP_FORCE = 70.0
+FINGER_FRICTION = 1.0
+
+
 def _drive(p, cid, robot, q: np.ndarray, fingers: float, steps: int) -> None:
     p.setJointMotorControlArray(robot, list(ARM_JOINTS), p.POSITION_CONTROL, targetPositions=list(q),
                                 forces=[87.0] * 4 + [12.0] * 3, physicsClientId=cid)
     p.setJointMotorControlArray(robot, list(FINGER_JOINTS), p.POSITION_CONTROL, targetPositions=[fingers] * 2,
-                                forces=[40.0, 40.0], physicsClientId=cid)
+                                forces=[GRIP_FORCE, GRIP_FORCE], physicsClientId=cid)
 
 
 def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = WorldConfig(), lift: float = 0.10,
@@ -77,6 +85,9 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
     out: dict[str, ArmOutcome] = {}
     with pybullet_client() as (p, cid):
         bodies, robots = build_world(p, cid, config, placed)
+        for robot in robots.values():
+            for j in FINGER_JOINTS:
+                p.changeDynamics(robot, j, lateralFriction=FINGER_FRICTION, physicsClientId=cid)
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
         start_z = {o.body: get_object_pose(cid, o.body)[2, 3] for o in bodies}
@@ -114,12 +125,26 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
                 _drive(p, cid, robot, q_pre + (q_grasp - q_pre) * k / 10, 0.04, 0)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
+        for hand, (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, _) in targets.items():
+            z = Rotation.from_quat(quat).as_matrix()[:, 2]
+            out[hand].approach_error_m = float(np.linalg.norm(_link_pos(p, cid, robot) - GRASP_LINK_OFFSET * z
+                                                              - grasp_tcp))
+            contacts = sorted({f"{part_names.get((c[2], c[4])) or p.getBodyInfo(c[2], physicsClientId=cid)[1].decode()}"
+                               f"(link {c[4]}, by link {c[3]})"
+                               for c in p.getContactPoints(bodyA=robot, physicsClientId=cid) if c[2] != robot})
+            log.debug("%s hand after the approach: TCP %.1f mm from the grasp; touching %s", hand,
+                      1000 * out[hand].approach_error_m, ", ".join(contacts) or "nothing")
         # Close, then lift together (the lift's waypoints solved from the grasp's configuration).
         for hand, (robot, *_rest) in targets.items():
             q = [p.getJointState(robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
             _drive(p, cid, robot, np.array(q), 0.0, 0)
         for _ in range(180):
             p.stepSimulation(physicsClientId=cid)
+        for hand, (robot, *_rest) in targets.items():
+            opening = sum(p.getJointState(robot, j, physicsClientId=cid)[0] for j in FINGER_JOINTS)
+            log.debug("%s hand closed: fingers %.1f mm apart, TCP %.1f mm from the grasp", hand, 1000 * opening,
+                      1000 * np.linalg.norm(_link_pos(p, cid, robot) - GRASP_LINK_OFFSET *
+                                            Rotation.from_quat(_rest[3]).as_matrix()[:, 2] - _rest[4]))
         lifts = {}
         for hand, (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, _) in targets.items():
             ups = grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])

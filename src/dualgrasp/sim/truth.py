@@ -28,6 +28,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from dualgrasp.errors import InputError
 from dualgrasp.geometry.primitives import Box, Cylinder, Shape, Sphere
+from dualgrasp.geometry.transforms import is_rigid
 from dualgrasp.sim.tasks import Strategy
 
 __all__ = ["TRUTH_SCHEMA", "Truth", "TruthObject", "TruthPart", "PartHit", "truth_document", "parse_truth",
@@ -67,7 +68,7 @@ class _TruthDoc(_Doc):
     sentence: str
     seed: int
     group: str
-    objects: list[_ObjectDoc]
+    objects: list[_ObjectDoc] = Field(min_length=1)
     strategy: Strategy
 
 
@@ -184,9 +185,12 @@ def truth_document(task, seed: int, objects, legend: dict) -> dict:
 
 
 def _matrix(rows: list[list[float]], where: str, path: Path | None) -> np.ndarray:
-    T = np.asarray(rows, dtype=float)
-    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]) or \
-            not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4):
+    try:
+        T = np.asarray(rows, dtype=float)
+    except ValueError as exc:  # ragged rows
+        raise InputError("expected a 4x4 rigid transform (rows of different lengths)", path=path,
+                         field=where) from exc
+    if not is_rigid(T):
         raise InputError("expected a 4x4 rigid transform", path=path, field=where)
     return T
 

@@ -1,0 +1,114 @@
+"""Arm-arm collision checks with the Panda's own collision geometry.
+
+Two arms that reach across each other (the right hand to a fork on the left side, both
+hands on one bottle) can collide although each grasp is reachable on its own. A capsule
+model of the links misses the Panda's wide hand and its forearm housing (measured against
+pybullet: 2-7 % of the configurations it accepted were in contact), so the check uses the
+collision meshes of pybullet_data's ``panda.urdf``, the same files the simulator and the hand
+model (:mod:`dualgrasp.grasps.gripper`) read, in a private pybullet client with no physics.
+"""
+
+from __future__ import annotations
+
+import logging
+import weakref
+
+import numpy as np
+
+from dualgrasp.planning.choose import ARMS, ArmModel
+
+__all__ = ["ArmPairChecker"]
+
+#: Arm links checked against the table: not the base and link 1 (they stand on it), nor the
+#: hand and fingers (8-10: the grasp generator keeps them above the support plane).
+_TABLE_LINKS = frozenset(range(2, 8))
+
+log = logging.getLogger(__name__)
+
+_ARM_JOINTS = tuple(range(7))
+_FINGER_JOINTS = (9, 10)
+
+
+class ArmPairChecker:
+    """Whether the left and right arms, at given joints and finger openings, keep clear of each
+    other (:meth:`clear`) and of the table plane (:meth:`clear_of_table`).
+
+    Opens a pybullet DIRECT client with the two arms at their bases on first use; close it
+    with :meth:`close` (or use the checker as a context manager).
+
+    Args:
+        margin: Required distance between any two links of the two arms, metres.
+        arms: The arms' bases (default: the rig's, :data:`dualgrasp.planning.choose.ARMS`).
+    """
+
+    def __init__(self, *, margin: float = 0.01, arms: dict[str, ArmModel] | None = None,
+                 table_height: float | None = None):
+        self.margin = margin
+        self.arms = arms or ARMS
+        self.table_height = table_height
+        self._stack = None
+        self._p = None
+        self.checks = 0
+
+    def _open(self) -> None:
+        from contextlib import ExitStack
+
+        from dualgrasp.sim.world import pybullet_client
+
+        self._stack = ExitStack()
+        self._p, self._cid = self._stack.enter_context(pybullet_client())
+        # Disconnected by close(), or when the checker is collected (a plan that raised).
+        self._finalizer = weakref.finalize(self, self._stack.close)
+        # Collision shapes only: the visual meshes would take 10x longer to load.
+        self._robots = {h: self._p.loadURDF("franka_panda/panda.urdf", list(map(float, a.base)), useFixedBase=True,
+                                            flags=self._p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=self._cid)
+                        for h, a in self.arms.items()}
+        self._table = None
+        if self.table_height is not None:
+            shape = self._p.createCollisionShape(self._p.GEOM_PLANE, physicsClientId=self._cid)
+            self._table = self._p.createMultiBody(0, shape, basePosition=[0, 0, float(self.table_height)],
+                                                  physicsClientId=self._cid)
+
+    def _set(self, hand: str, q: np.ndarray, width: float) -> None:
+        robot = self._robots[hand]
+        for j, qj in zip(_ARM_JOINTS, q):
+            self._p.resetJointState(robot, j, float(qj), physicsClientId=self._cid)
+        for j in _FINGER_JOINTS:
+            self._p.resetJointState(robot, j, float(width) / 2, physicsClientId=self._cid)
+
+    def clear(self, q_left: np.ndarray, q_right: np.ndarray, width_left: float = 0.08,
+              width_right: float = 0.08) -> bool:
+        """The arms at joints ``q_left``, ``q_right`` (7,) with the fingers open at the widths
+        (metres) are at least ``margin`` apart."""
+        if self._p is None:
+            self._open()
+        self.checks += 1
+        self._set("left", q_left, width_left)
+        self._set("right", q_right, width_right)
+        near = self._p.getClosestPoints(self._robots["left"], self._robots["right"], self.margin,
+                                        physicsClientId=self._cid)
+        return not near
+
+    def clear_of_table(self, hand: str, q: np.ndarray, width: float = 0.08) -> bool:
+        """The arm's links (not its base, not the hand) are at least ``margin`` above the table
+        plane: an IK solution may put the elbow under the table. True without a table."""
+        if self.table_height is None:
+            return True
+        if self._p is None:
+            self._open()
+        self.checks += 1
+        self._set(hand, q, width)
+        near = self._p.getClosestPoints(self._robots[hand], self._table, self.margin, physicsClientId=self._cid)
+        return not any(c[3] in _TABLE_LINKS for c in near)
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (a later check opens a new one)."""
+        if self._stack is not None:
+            self._finalizer()
+            self._stack = self._p = None
+
+    def __enter__(self) -> ArmPairChecker:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
