@@ -14,7 +14,8 @@
 3. **Secrets**: ``dualgrasp plan`` (success, 401, 500 then success) and ``dualgrasp bench``
    with ``--verbose`` against the loopback chat-completions server with a unique key; every
    file written and every log is searched for the key and its pieces. Target: 0 files.
-4. **Bench trials lost after kill -9**: a placeholder here; tests/test_bench.py kills a run.
+4. **Bench trials lost after kill -9**: a small bench killed with SIGKILL mid-run, resumed, and
+   compared with an uninterrupted run (as tests/test_bench.py does).
 
 Run from the repository root (about a minute on 2 cores)::
 
@@ -347,9 +348,50 @@ def print_report(rep: dict[str, Any]) -> None:
         print(f"  files with the secret: {rep['secrets']['files_with_secret']} of {rep['secrets']['files_searched']}")
     print()
     print("4. nothing lost")
-    print("  bench trials lost after kill -9: (placeholder: filled from tests/test_bench.py's kill -9 run)")
+    k = rep["kill9"]
+    print(f"  bench killed with SIGKILL after {k['finished_when_killed']} of {k['trials']} trials, then resumed: "
+          f"{k['after_resume']} trials, {k['lost']} lost, results identical: {k['identical_results']}, "
+          f"table identical: {k['identical_table']}")
     print()
     print("targets   : " + "; ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in rep["targets"].items()))
+
+
+def run_kill9() -> dict:
+    """A small bench (2 tasks x 3 seeds x 2 methods, 2 workers) killed with SIGKILL (the CLI
+    and its workers) after 3 finished trials, then resumed; compared with an uninterrupted run."""
+    import json
+    import signal
+    import subprocess
+    import tempfile
+
+    from dualgrasp.evaluation.bench import read_results
+
+    args = [sys.executable, "-m", "dualgrasp.cli", "-q", "bench", "--tasks", "pour,sweep", "--trials", "3",
+            "--methods", "ours,arm-only", "--workers", "2"]
+    keys = ("task", "seed", "method", "success", "criteria", "cause", "reasons")
+    with tempfile.TemporaryDirectory() as tmp:
+        ref, killed = Path(tmp) / "reference", Path(tmp) / "killed"
+        subprocess.run(args + ["--out", str(ref)], check=True, capture_output=True)
+        proc = subprocess.Popen(args + ["--out", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None and \
+                len(read_results(killed / "results.jsonl")) < 3:
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        at_kill = len(read_results(killed / "results.jsonl"))
+        subprocess.run(args + ["--out", str(killed)], check=True, capture_output=True)
+
+        def verdicts(d):
+            return sorted(json.dumps({k: r.get(k) for k in keys}, sort_keys=True)
+                          for r in read_results(d / "results.jsonl"))
+
+        a, b = verdicts(ref), verdicts(killed)
+        tables_equal = ((ref / "table.md").read_text().split("## Run")[0] ==
+                        (killed / "table.md").read_text().split("## Run")[0])
+    return {"trials": len(a), "finished_when_killed": at_kill, "after_resume": len(b),
+            "lost": len(set(a) - set(b)), "identical_results": a == b, "identical_table": tables_equal}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -378,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     rep["fuzz"] = run_fuzz(args.cases, args.seed)
     rep["degenerate"] = run_degenerate()
     rep["secrets"] = None if args.skip_secrets else run_secrets()
-    rep["bench_trials_lost_after_kill9"] = None  # placeholder: tests/test_bench.py
+    rep["kill9"] = run_kill9()
     rep["seconds"] = round(time.perf_counter() - t0, 1)
     rep["load_average_at_end"] = list(os.getloadavg())
     rep["targets"] = {
@@ -386,6 +428,7 @@ def main(argv: list[str] | None = None) -> int:
         "0 errors without the file": all(r["unnamed_errors"] == 0 for r in rep["fuzz"].values()),
         "0 degenerate-scene crashes": all(r["outcome"] != "crash" for r in rep["degenerate"].values()),
         "0 files with secrets": rep["secrets"] is None or rep["secrets"]["files_with_secret"] == 0,
+        "0 trials lost": rep["kill9"]["lost"] == 0 and rep["kill9"]["identical_table"],
     }
     print_report(rep)
     print(f"\nran in {rep['seconds']:.0f} s")
