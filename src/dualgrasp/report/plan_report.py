@@ -344,7 +344,7 @@ def write_plan_report(run_dir: Path, *, out: Path | None = None, embed_plotly: b
     text = plan_report_html(run_dir, plotly_src=plotly_src)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text(out, text)
-    log.info("report -> %s (%.1f MB)", out, len(text.encode("utf-8")) / 1e6)
+    log.debug("report -> %s (%.1f MB)", out, len(text.encode("utf-8")) / 1e6)  # may be a temporary dir
     return out
 
 
