@@ -347,13 +347,35 @@ def print_report(rep: dict[str, Any]) -> None:
                   f"{r['files_searched']} files searched, {r['files_with_secret']} with the key {r['leaks'] or ''}")
         print(f"  files with the secret: {rep['secrets']['files_with_secret']} of {rep['secrets']['files_searched']}")
     print()
-    print("4. nothing lost")
+    print("4. reasoner faults (OpenAI-compatible client, 1 s timeout, 2 retries, 2 repair turns; loopback server)")
+    print(f"  {'case':32s} {'outcome':12s} {'requests':>8s} {'seconds':>8s}  detail")
+    for name, r in rep["reasoner_faults"].items():
+        flag = "" if r["outcome"] == r["expected"] else f" (expected {r['expected']})"
+        print(f"  {name:32s} {r['outcome'] + flag:12s} {r['requests']:8d} {r['seconds']:8.2f}  {r['detail'][:90]}")
+    kinds = [r["outcome"] for r in rep["reasoner_faults"].values()]
+    print(f"  {len(kinds)} cases: {kinds.count('recovered')} recovered, {kinds.count('clear error')} clear errors, "
+          f"{kinds.count('crash')} crashes; key in an error or transcript: "
+          f"{sum(r['key_leaked'] for r in rep['reasoner_faults'].values())}")
+    print()
+    print("5. nothing lost")
     k = rep["kill9"]
     print(f"  bench killed with SIGKILL after {k['finished_when_killed']} of {k['trials']} trials, then resumed: "
           f"{k['after_resume']} trials, {k['lost']} lost, results identical: {k['identical_results']}, "
           f"table identical: {k['identical_table']}")
     print()
     print("targets   : " + "; ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in rep["targets"].items()))
+
+
+def run_reasoner_faults() -> dict[str, Any]:
+    """The reasoner fault matrix (tests/reasoner_faults.py), one run per case."""
+    from reasoner_faults import CASES, run_case
+
+    out = {}
+    for name in CASES:
+        r = run_case(name)
+        out[name] = {"outcome": r.kind, "expected": CASES[name][3], "requests": r.requests,
+                     "seconds": round(r.seconds, 2), "key_leaked": r.key_leaked, "detail": r.detail[:160]}
+    return out
 
 
 def run_kill9() -> dict:
@@ -420,6 +442,7 @@ def main(argv: list[str] | None = None) -> int:
     rep["fuzz"] = run_fuzz(args.cases, args.seed)
     rep["degenerate"] = run_degenerate()
     rep["secrets"] = None if args.skip_secrets else run_secrets()
+    rep["reasoner_faults"] = run_reasoner_faults()
     rep["kill9"] = run_kill9()
     rep["seconds"] = round(time.perf_counter() - t0, 1)
     rep["load_average_at_end"] = list(os.getloadavg())
@@ -429,6 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         "0 degenerate-scene crashes": all(r["outcome"] != "crash" for r in rep["degenerate"].values()),
         "0 files with secrets": rep["secrets"] is None or rep["secrets"]["files_with_secret"] == 0,
         "0 trials lost": rep["kill9"]["lost"] == 0 and rep["kill9"]["identical_table"],
+        "0 reasoner-fault crashes": all(r["outcome"] != "crash" for r in rep["reasoner_faults"].values()),
     }
     print_report(rep)
     print(f"\nran in {rep['seconds']:.0f} s")

@@ -1,0 +1,26 @@
+"""The reasoner fault matrix (tests/reasoner_faults.py): every case recovers or fails clearly.
+
+benchmarks/robustness.py prints the same cases as a table (benchmarks/results/robustness.txt).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from reasoner_faults import CASES, run_case
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_fault_case(name):
+    expected = CASES[name][3]
+    out = run_case(name)
+    assert out.kind == expected, (name, out)
+    assert not out.key_leaked
+    if out.kind == "clear error":
+        assert out.detail and "Traceback" not in out.detail
+    if name == "401 (key rejected)":
+        assert out.requests == 1  # a rejected key is not retried
+    if name in ("timeout, every attempt", "500 every attempt"):
+        assert out.requests == 1 + 2  # the first try and the configured 2 retries
+    if name == "never valid JSON":
+        assert out.requests == 1 + 2 and "3 exchange" in out.detail  # the configured 2 repair turns
