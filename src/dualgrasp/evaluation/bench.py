@@ -129,9 +129,14 @@ class TrialKey:
     seed: int
     method: str
 
-    @property
-    def scene_dir(self) -> str:
-        return f"{self.task}-{self.seed}"
+    def directory(self, out: str | Path) -> Path:
+        """The trial's directory in the benchmark directory ``out``: ``trials/<task>-<seed>/<method>``."""
+        return scene_directory(out, self.task, self.seed) / self.method
+
+
+def scene_directory(out: str | Path, task: str, seed: int) -> Path:
+    """Where the trials of (task, seed) keep their truth and scene: ``out/trials/<task>-<seed>``."""
+    return Path(out) / "trials" / f"{task}-{seed}"
 
 
 def trial_keys(config: BenchConfig) -> list[TrialKey]:
@@ -257,7 +262,7 @@ def _make_reasoner(config: BenchConfig, out: Path, key: TrialKey):
 
     transcript = None
     if config.reasoner == "replay":
-        transcript = Path(config.replay_from) / "trials" / key.scene_dir / key.method / "transcript.jsonl"
+        transcript = key.directory(config.replay_from) / "transcript.jsonl"
         if not transcript.exists():
             raise InputError("no transcript for this trial in the replayed benchmark", path=transcript)
     return make_reasoner(config.reasoner, model=config.model, base_url=config.base_url,
@@ -273,7 +278,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     from dualgrasp.sim.truth import parse_truth
     from dualgrasp.sim.world import save_simulated, simulate
 
-    scene_dir = out / "trials" / f"{task_id}-{seed}"
+    scene_dir = scene_directory(out, task_id, seed)
     scene_dir.mkdir(parents=True, exist_ok=True)
     t = time.perf_counter()
     scene = simulate(task_id, seed)
@@ -287,7 +292,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     records = []
     for method in methods:
         key = TrialKey(task_id, seed, method)
-        trial_dir = scene_dir / method
+        trial_dir = key.directory(out)
         record = {"task": task_id, "seed": seed, "method": method, "group": scene.task.group,
                   "reasoner": config.reasoner, "success": False,
                   "criteria": {"arms": False, "hands": False, "regions": False}, "cause": None, "reasons": [],

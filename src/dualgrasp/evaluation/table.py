@@ -7,11 +7,12 @@ trials).
 
 from __future__ import annotations
 
+import io
 import platform
 from collections import Counter
 from pathlib import Path
 
-from dualgrasp.io.atomic import write_text
+from dualgrasp.io.atomic import write_bytes, write_text
 
 __all__ = ["PAPER_TABLE", "PAPER_ROW", "TASK_TITLES", "GROUPS", "rates", "table_markdown", "write_tables",
            "write_chart"]
@@ -193,10 +194,10 @@ def write_chart(run, path: Path) -> None:
     ax.legend(fontsize=8, ncols=min(len(cfg.methods), 5), loc="upper center", bbox_to_anchor=(0.5, -0.28))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
-    tmp.replace(path)
+    write_bytes(path, buf.getvalue())
 
 
 def write_tables(run) -> None:

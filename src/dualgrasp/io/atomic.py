@@ -18,7 +18,8 @@ from typing import Any
 
 from dualgrasp.errors import OutputError
 
-__all__ = ["MARKER", "atomic_output_dir", "check_output_dir", "write_json", "write_text", "safe_stem"]
+__all__ = ["MARKER", "atomic_output_dir", "check_output_dir", "write_bytes", "write_json", "write_text",
+           "safe_stem"]
 
 #: Marker file that identifies a directory written by dualgrasp (safe to replace with --force).
 MARKER = ".dualgrasp"
@@ -76,17 +77,22 @@ def atomic_output_dir(out: str | Path, *, force: bool = False, kind: str = "outp
         raise
 
 
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` as UTF-8 (whatever the locale) through a temporary file and a
-    rename: the file is complete or absent."""
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename: the file is complete
+    or absent."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        tmp.write_bytes(text.encode("utf-8"))
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` as UTF-8 (whatever the locale), atomically (:func:`write_bytes`)."""
+    write_bytes(path, text.encode("utf-8"))
 
 
 def write_json(path: Path, data: Any) -> None:

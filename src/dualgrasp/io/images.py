@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import io
 import warnings
 from pathlib import Path
 
@@ -10,6 +10,7 @@ import numpy as np
 from PIL import Image
 
 from dualgrasp.errors import SceneError
+from dualgrasp.io.atomic import write_bytes
 
 __all__ = ["check_file", "read_color", "read_depth", "read_mask", "write_color_png", "write_depth_png", "write_mask_png",
            "MAX_PIXELS"]
@@ -115,12 +116,16 @@ def read_depth(path: str | Path, depth_scale: float, *, field: str = "depth") ->
     return arr.astype(np.float32) * np.float32(depth_scale)
 
 
+def _write_png(path: Path, image: Image.Image) -> None:
+    buf = io.BytesIO()
+    image.save(buf, format="PNG")
+    write_bytes(path, buf.getvalue())
+
+
 def write_color_png(path: str | Path, color: np.ndarray) -> None:
     """Write an (H, W, 3) uint8 RGB image as PNG, atomically."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    Image.fromarray(np.ascontiguousarray(color), mode="RGB").save(tmp, format="PNG")
-    os.replace(tmp, path)
+    _write_png(path, Image.fromarray(np.ascontiguousarray(color), mode="RGB"))
 
 
 def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -> None:
@@ -134,9 +139,7 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -
     units = np.rint(d / depth_scale)
     if units.max(initial=0) > 65535 or units.min(initial=0) < 0:
         raise ValueError(f"depth up to {d.max():.3f} m does not fit 16 bits at {depth_scale:g} m per unit")
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    Image.fromarray(units.astype(np.uint16)).save(tmp, format="PNG")
-    os.replace(tmp, path)
+    _write_png(path, Image.fromarray(units.astype(np.uint16)))
 
 
 def read_mask(path: str | Path, *, field: str = "mask") -> np.ndarray:
@@ -152,6 +155,4 @@ def read_mask(path: str | Path, *, field: str = "mask") -> np.ndarray:
 def write_mask_png(path: str | Path, mask: np.ndarray) -> None:
     """Write a bool mask as an 8-bit PNG (255 inside), atomically."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    Image.fromarray((np.asarray(mask) != 0).astype(np.uint8) * 255).save(tmp, format="PNG")
-    os.replace(tmp, path)
+    _write_png(path, Image.fromarray((np.asarray(mask) != 0).astype(np.uint8) * 255))

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
+
+from dualgrasp.io.atomic import write_bytes
 
 __all__ = ["write_ply", "read_ply"]
 
@@ -50,11 +51,7 @@ def write_ply(path: str | Path, points: np.ndarray, **fields: np.ndarray) -> Non
         header.append(f"property {_PLY_TYPES[col.dtype.str.lstrip('|<>=')]} {name}")
     header.append("end_header")
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(("\n".join(header) + "\n").encode("ascii"))
-        f.write(rec.tobytes())
-    os.replace(tmp, path)
+    write_bytes(path, ("\n".join(header) + "\n").encode("ascii") + rec.tobytes())
 
 
 def read_ply(path: str | Path) -> dict[str, np.ndarray]:

@@ -48,7 +48,6 @@ class ArmPairChecker:
         self.table_height = table_height
         self._stack = None
         self._p = None
-        self.checks = 0
 
     def _open(self) -> None:
         from contextlib import ExitStack
@@ -82,7 +81,6 @@ class ArmPairChecker:
         (metres) are at least ``margin`` apart."""
         if self._p is None:
             self._open()
-        self.checks += 1
         self._set("left", q_left, width_left)
         self._set("right", q_right, width_right)
         near = self._p.getClosestPoints(self._robots["left"], self._robots["right"], self.margin,
@@ -96,7 +94,6 @@ class ArmPairChecker:
             return True
         if self._p is None:
             self._open()
-        self.checks += 1
         self._set(hand, q, width)
         near = self._p.getClosestPoints(self._robots[hand], self._table, self.margin, physicsClientId=self._cid)
         return not any(c[3] in _TABLE_LINKS for c in near)

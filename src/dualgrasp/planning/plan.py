@@ -405,9 +405,9 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
         if clear(reach["left"].solution(i_left)[1:], reach["right"].solution(i_right)[1:]):
             return True
-        for left in reach["left"].configurations(i_left):
-            for right in reach["right"].configurations(i_right):
-                if clear(left, right):
+        for a, left in enumerate(reach["left"].configurations(i_left)):
+            for b, right in enumerate(reach["right"].configurations(i_right)):
+                if (a or b) and clear(left, right):  # (0, 0): the solutions, checked above
                     reach["left"].select(i_left, *left)
                     reach["right"].select(i_right, *right)
                     return True

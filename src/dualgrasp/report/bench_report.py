@@ -70,7 +70,9 @@ def _settings(bench_dir: Path) -> str:
 
 
 def _trial_plan_dir(bench_dir: Path, rec: dict) -> Path:
-    return bench_dir / "trials" / f"{rec['task']}-{rec['seed']}" / str(rec["method"]) / "plan"
+    from dualgrasp.evaluation.bench import TrialKey
+
+    return TrialKey(rec["task"], rec["seed"], str(rec["method"])).directory(bench_dir) / "plan"
 
 
 def _href(target: Path, start: Path) -> str:

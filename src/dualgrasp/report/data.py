@@ -19,12 +19,11 @@ Format:
 from __future__ import annotations
 
 import io
-import os
 from pathlib import Path
 
 import numpy as np
 
-from dualgrasp.io.atomic import safe_stem
+from dualgrasp.io.atomic import safe_stem, write_bytes
 from dualgrasp.io.images import write_color_png
 
 __all__ = ["MAX_POINTS", "OVERVIEW", "SCENE3D", "subsample_indices", "write_report_data"]
@@ -63,9 +62,7 @@ def _save_npz(path: Path, **arrays: np.ndarray) -> None:
     """``np.savez_compressed`` through a temporary file and a rename (never half-written)."""
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, path)
+    write_bytes(path, buf.getvalue())
 
 
 def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS) -> Path:

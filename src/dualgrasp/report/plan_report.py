@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from dualgrasp.errors import InputError
-from dualgrasp.io.atomic import safe_stem
+from dualgrasp.io.atomic import safe_stem, write_text
+from dualgrasp.io.jsonfile import read_json
 from dualgrasp.report.data import OVERVIEW, SCENE3D
-from dualgrasp.io.atomic import write_text
 from dualgrasp.report.html import (
     esc,
     fmt_vec,
@@ -45,13 +45,7 @@ _LONG_BASE64 = re.compile(r"[A-Za-z0-9+/=]{400,}")
 # -- reading --------------------------------------------------------------------------------
 
 def _load_plan(run_dir: Path) -> dict:
-    path = run_dir / "plan.json"
-    if not path.is_file():
-        raise InputError("file not found (a plan directory has plan.json)", path=path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read JSON ({exc})", path=path) from exc
+    doc, path = read_json(run_dir / "plan.json", default_name="plan.json", missing="a plan directory has plan.json")
     if not isinstance(doc, dict):
         raise InputError("expected a JSON object", path=path)
     return doc

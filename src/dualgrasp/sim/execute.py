@@ -55,8 +55,29 @@ class ArmOutcome:
     touched_parts: list[str] = field(default_factory=list)
 
 
-def _link_pos(p, cid, robot) -> np.ndarray:
-    return np.array(p.getLinkState(robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4])
+@dataclass(frozen=True)
+class _Arm:
+    """One planned arm in the world: its body, joints at the pre-grasp and the grasp, base, and
+    the grasp's TCP orientation and position (base frame)."""
+
+    robot: int
+    q_pre: np.ndarray
+    q_grasp: np.ndarray
+    T_base_robot: np.ndarray
+    quat: np.ndarray
+    grasp_tcp: np.ndarray
+    object: str
+
+
+def _tcp_position(p, cid, arm: _Arm) -> np.ndarray:
+    """Where pybullet has the arm's TCP: its grasp link, moved back to the TCP along the hand's z."""
+    link = np.array(p.getLinkState(arm.robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=cid)[4])
+    return link - GRASP_LINK_OFFSET * Rotation.from_quat(arm.quat).as_matrix()[:, 2]
+
+
+def _set_joints(p, cid, robot, q: np.ndarray) -> None:
+    for j, qj in zip(ARM_JOINTS, q):
+        p.resetJointState(robot, j, float(qj), physicsClientId=cid)
 
 
 #: Franka Hand: 70 N continuous grasp force (140 N peak); its fingertips are rubber-like.
@@ -64,7 +85,7 @@ GRIP_FORCE = 70.0
 FINGER_FRICTION = 1.0
 
 
-def _drive(p, cid, robot, q: np.ndarray, fingers: float, steps: int) -> None:
+def _drive(p, cid, robot, q: np.ndarray, fingers: float) -> None:
     p.setJointMotorControlArray(robot, list(ARM_JOINTS), p.POSITION_CONTROL, targetPositions=list(q),
                                 forces=[87.0] * 4 + [12.0] * 3, physicsClientId=cid)
     p.setJointMotorControlArray(robot, list(FINGER_JOINTS), p.POSITION_CONTROL, targetPositions=[fingers] * 2,
@@ -92,7 +113,7 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             p.stepSimulation(physicsClientId=cid)
         start_z = {o.body: get_object_pose(cid, o.body)[2, 3] for o in bodies}
         part_names = {(o.body, i - 1): f"{o.name}.{part.name}" for o in bodies for i, part in enumerate(o.spec.parts)}
-        targets = {}
+        targets: dict[str, _Arm] = {}
         ik_rng = np.random.default_rng(seed)
         for hand, a in arms.items():
             robot = robots[hand]
@@ -101,63 +122,56 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             pre_tcp = np.array(a["pregrasp"]["position"], dtype=float)
             quat = np.array(a["grasp"]["quat_xyzw"], dtype=float)
             # Our own Panda IK (joint limits respected; pre-grasp on the grasp's branch), then
-            # checked in pybullet: the error is where pybullet puts the grasp link.
+            # checked in pybullet: the error is where pybullet puts the TCP.
             _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], T_base_robot, ik_rng)
-            q_grasp, q_pre = g.q[0], pre.q[0]
-            z = Rotation.from_quat(quat).as_matrix()[:, 2]
-            grasp_pos, pre_pos = grasp_tcp + GRASP_LINK_OFFSET * z, pre_tcp + GRASP_LINK_OFFSET * z
-            for j, qj in zip(ARM_JOINTS, q_grasp):
-                p.resetJointState(robot, j, qj, physicsClientId=cid)
-            err_grasp = float(np.linalg.norm(_link_pos(p, cid, robot) - grasp_pos))
-            for j, qj in zip(ARM_JOINTS, q_pre):
-                p.resetJointState(robot, j, qj, physicsClientId=cid)
-            err_pre = float(np.linalg.norm(_link_pos(p, cid, robot) - pre_pos))
+            arm = _Arm(robot, pre.q[0], g.q[0], T_base_robot, quat, grasp_tcp, a["object"])
+            _set_joints(p, cid, robot, arm.q_grasp)
+            err_grasp = float(np.linalg.norm(_tcp_position(p, cid, arm) - grasp_tcp))
+            _set_joints(p, cid, robot, arm.q_pre)
+            err_pre = float(np.linalg.norm(_tcp_position(p, cid, arm) - pre_tcp))
             for j in FINGER_JOINTS:
                 p.resetJointState(robot, j, 0.04, physicsClientId=cid)
-            _drive(p, cid, robot, q_pre, 0.04, 0)
-            targets[hand] = (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, a["object"])
+            _drive(p, cid, robot, arm.q_pre, 0.04)
+            targets[hand] = arm
             out[hand] = ArmOutcome(object=a["object"], ik_error_m=max(err_pre, err_grasp),
                                    reached=bool(max(err_pre, err_grasp) <= ik_tolerance))
         # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 0.1 m
         # apart, so interpolating the joints moves the hand along (nearly) the straight line.
         for k in range(1, 11):
-            for hand, (robot, q_pre, q_grasp, *_rest) in targets.items():
-                _drive(p, cid, robot, q_pre + (q_grasp - q_pre) * k / 10, 0.04, 0)
+            for arm in targets.values():
+                _drive(p, cid, arm.robot, arm.q_pre + (arm.q_grasp - arm.q_pre) * k / 10, 0.04)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
-        for hand, (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, _) in targets.items():
-            z = Rotation.from_quat(quat).as_matrix()[:, 2]
-            out[hand].approach_error_m = float(np.linalg.norm(_link_pos(p, cid, robot) - GRASP_LINK_OFFSET * z
-                                                              - grasp_tcp))
+        for hand, arm in targets.items():
+            out[hand].approach_error_m = float(np.linalg.norm(_tcp_position(p, cid, arm) - arm.grasp_tcp))
             contacts = sorted({f"{part_names.get((c[2], c[4])) or p.getBodyInfo(c[2], physicsClientId=cid)[1].decode()}"
                                f"(link {c[4]}, by link {c[3]})"
-                               for c in p.getContactPoints(bodyA=robot, physicsClientId=cid) if c[2] != robot})
+                               for c in p.getContactPoints(bodyA=arm.robot, physicsClientId=cid) if c[2] != arm.robot})
             log.debug("%s hand after the approach: TCP %.1f mm from the grasp; touching %s", hand,
                       1000 * out[hand].approach_error_m, ", ".join(contacts) or "nothing")
         # Close, then lift together (the lift's waypoints solved from the grasp's configuration).
-        for hand, (robot, *_rest) in targets.items():
-            q = [p.getJointState(robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
-            _drive(p, cid, robot, np.array(q), 0.0, 0)
+        for arm in targets.values():
+            q = [p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
+            _drive(p, cid, arm.robot, np.array(q), 0.0)
         for _ in range(180):
             p.stepSimulation(physicsClientId=cid)
-        for hand, (robot, *_rest) in targets.items():
-            opening = sum(p.getJointState(robot, j, physicsClientId=cid)[0] for j in FINGER_JOINTS)
+        for hand, arm in targets.items():
+            opening = sum(p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in FINGER_JOINTS)
             log.debug("%s hand closed: fingers %.1f mm apart, TCP %.1f mm from the grasp", hand, 1000 * opening,
-                      1000 * np.linalg.norm(_link_pos(p, cid, robot) - GRASP_LINK_OFFSET *
-                                            Rotation.from_quat(_rest[3]).as_matrix()[:, 2] - _rest[4]))
+                      1000 * np.linalg.norm(_tcp_position(p, cid, arm) - arm.grasp_tcp))
         lifts = {}
-        for hand, (robot, q_pre, q_grasp, T_base_robot, quat, grasp_tcp, _) in targets.items():
-            ups = grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
-            T_up = pose_matrices(ups, np.repeat(quat[None], 10, axis=0))
-            T_up = np.linalg.inv(T_base_robot) @ T_up
-            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(q_grasp[None], 10, axis=0)).q
+        for hand, arm in targets.items():
+            ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
+            T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
+            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0)).q
         for k in range(10):
-            for hand, (robot, *_rest) in targets.items():
-                _drive(p, cid, robot, lifts[hand][k], 0.0, 0)
+            for hand, arm in targets.items():
+                _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
         by_name = {o.name: o.body for o in bodies}
-        for hand, (robot, *_rest, obj_name) in targets.items():
+        for hand, arm in targets.items():
+            robot, obj_name = arm.robot, arm.object
             body = by_name.get(obj_name)
             touched = set()
             for link in FINGER_JOINTS:
