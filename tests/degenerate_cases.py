@@ -59,7 +59,7 @@ def no_objects() -> Observation:
 
 
 def out_of_reach() -> Observation:
-    """A bottle at x = 1.0 m: beyond both arms (shoulders at the base, 0.8 m bound)."""
+    """A bottle at x = 1.0 m: beyond both arms (about 1.0 m from either shoulder; a Panda reaches 0.855 m)."""
     return _render([Plane(), _bottle(1.0, 0.0)])
 
 
@@ -161,7 +161,8 @@ def run_case(name: str, seed: int = 0):
 
 
 #: Exit codes of ``dualgrasp plan`` on the saved scenes of some cases.
-EXPECTED_CLI = {"no_objects": 2, "out_of_reach": 0, "miscalibrated": 0, "all_zero_depth_file": 2}
+#: Exit status of ``dualgrasp plan``: 0 a plan, 3 a plan where no arm has a grasp, 2 an input error.
+EXPECTED_CLI = {"no_objects": 2, "out_of_reach": 3, "miscalibrated": 3, "all_zero_depth_file": 2}
 
 
 def save_case(name: str, out: Path) -> Path:

@@ -7,6 +7,7 @@ table in docs/robustness.md); the tests assert it, so a change of behaviour show
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -56,9 +57,15 @@ def test_cli_plan_on_degenerate_scenes(tmp_path, capsys, name):
     out = tmp_path / "plan"
     code, stdout, err = run(capsys, ["plan", scene, "--task", dc.TASKS.get(name, "Open the bottle"), "--out", out])
     assert "Traceback" not in stdout + err and "internal error" not in err, err
-    if dc.EXPECTED_CLI[name] == 0:
-        assert code == 0, err
-        assert (out / "plan.json").is_file()
+    if dc.EXPECTED_CLI[name] in (0, 3):
+        assert code == dc.EXPECTED_CLI[name], err
+        doc = json.loads((out / "plan.json").read_text())
+        assert (doc["outcome"] == "no_grasp") == (code == 3)
+        if name == "out_of_reach":
+            assert any("out of the" in w and "a Panda reaches 0.855 m" in w for w in doc["warnings"]), doc["warnings"]
+        if name == "miscalibrated":
+            # 10 deg of yaw slides the table onto itself; the objects' own points show the error.
+            assert any("camera front_right disagrees" in w and "--refine" in w for w in doc["warnings"]), doc["warnings"]
     else:
         # The progress log (INFO) may come first; the error is one line, the last.
         lines = err.strip().splitlines()

@@ -1,4 +1,4 @@
-"""Panda kinematics (dualgrasp.planning.kinematics) against pybullet's panda.urdf, and its IK."""
+"""Panda kinematics (dualgrasp.robot.kinematics) against pybullet's panda.urdf, and its IK."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from dualgrasp.grasps.gripper import PANDA
-from dualgrasp.planning.choose import ARMS
-from dualgrasp.planning.kinematics import (
+from dualgrasp.robot.description import DEFAULT_ROBOT
+from dualgrasp.robot.kinematics import (
     FRAME_NAMES,
     PANDA_ARM,
     base_transform,
@@ -40,11 +40,12 @@ def panda():
     ``(p, cid, robot, T_base_robot, link_pose)``; ``link_pose(q, link)`` sets the arm's joints and
     returns that link's frame (4, 4) in the world (= dualgrasp's base) frame."""
     pytest.importorskip("pybullet")
-    from dualgrasp.sim.world import WorldConfig, pybullet_client
+    from dualgrasp.robot.bullet import pybullet_client
+    from dualgrasp.robot.collision import load_panda
 
-    base = WorldConfig().robot_bases["left"]
+    T_base_robot = DEFAULT_ROBOT.arms["left"].T_base_robot
     with pybullet_client() as (p, cid):
-        robot = p.loadURDF("franka_panda/panda.urdf", list(base), useFixedBase=True, physicsClientId=cid)
+        robot = load_panda(p, cid, T_base_robot)
         names = [p.getJointInfo(robot, j, physicsClientId=cid)[12].decode() for j in range(11)]
         assert names[LINK4] == "panda_link4" and names[HAND] == "panda_hand"
         assert names[LEFT_FINGER] == "panda_leftfinger" and names[RIGHT_FINGER] == "panda_rightfinger"
@@ -55,17 +56,18 @@ def panda():
             s = p.getLinkState(robot, link, computeForwardKinematics=True, physicsClientId=cid)
             return pose_matrices(s[4], s[5])[0]  # the URDF link frame (not the inertial frame)
 
-        yield p, cid, robot, base_transform(base), link_pose
+        yield p, cid, robot, T_base_robot, link_pose
 
 
 # -- forward kinematics -------------------------------------------------------------------------
 
 
-def test_default_rig_bases_match_the_planner_and_the_simulator():
+def test_default_rig_is_the_one_robot_of_the_planner_and_the_simulator():
     from dualgrasp.sim.world import WorldConfig
 
-    for arm, model in ARMS.items():
-        np.testing.assert_allclose(base_transform(model.base)[:3, 3], WorldConfig().robot_bases[arm])
+    assert WorldConfig().robot is DEFAULT_ROBOT
+    for arm, y in (("left", 0.28), ("right", -0.28)):
+        np.testing.assert_allclose(DEFAULT_ROBOT.arms[arm].T_base_robot, base_transform(np.array([0.0, y, 0.0])))
 
 
 def test_forward_kinematics_matches_pybullet(panda):
@@ -213,7 +215,7 @@ def test_ik_solutions_agree_with_the_simulator(panda):
 def test_reachable_poses_and_grasps_in_the_base_frame():
     """Grasps of the right arm, given as Panda TCP poses in the base frame: those FK generated are reachable
     (with their pre-grasps 0.10 m back, solved on the same branch), the same poses moved 1 m away are not."""
-    T_base_robot = base_transform(ARMS["right"].base)
+    T_base_robot = DEFAULT_ROBOT.arms["right"].T_base_robot
     rng = np.random.default_rng(13)
     q = random_q(rng, 80)
     q[:, 3] = np.clip(q[:, 3], -2.6, -0.6)  # elbow bent: the pre-grasp 0.10 m back stays in reach

@@ -53,7 +53,7 @@ def cell_request(o: ObjectSummary, arm: str, *, seed: int = 1) -> CellRequest:
                                center=np.array([0.5, 0.0, 0.1]), top_height=0.2, bottom_height=0.0,
                                radial=0.02, thickness=0.03) for i in range(4))
     return CellRequest(task=TASK, obj=o, arm=arm, image=image(40, 40, seed), rows=2, cols=2, cells=cells,
-                       image_right_in_base=np.array([0.0, -1.0, 0.0]))
+                       image_right_in_rig=np.array([0.0, -1.0, 0.0]))
 
 
 def allocation_request(with_image: bool = True) -> AllocationRequest:

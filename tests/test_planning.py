@@ -11,7 +11,7 @@ pytest.importorskip("pybullet")
 
 from chat_server import answer, chat_server  # noqa: E402,F401  (the fixture)
 from cli_helpers import _restore_root_logger, assert_input_error, assert_nothing_written, run  # noqa: E402,F401
-from dualgrasp.io.plan_output import PLAN_SCHEMA, plan_document  # noqa: E402
+from dualgrasp.planning.document import PLAN_SCHEMA, plan_document  # noqa: E402
 from dualgrasp.planning.choose import in_region  # noqa: E402
 from dualgrasp.planning.plan import PlanConfig, plan_task  # noqa: E402
 from dualgrasp.reasoning.rules import RulesReasoner  # noqa: E402
@@ -305,7 +305,7 @@ def _cell_request(points: dict, arm: str, rows: int, cols: int, pitch: float, he
                 cells.append(CellGeometry(label, r, c, 0, np.full(3, np.nan), *[float("nan")] * 4))
     obj = ObjectSummary("object", 0, np.array([0.5, 0.0, height]), np.array([cols * pitch, rows * pitch, 0.1]))
     return CellRequest(task="", obj=obj, arm=arm, image=np.zeros((8, 8, 3), np.uint8), rows=rows, cols=cols,
-                       cells=tuple(cells), image_right_in_base=np.array([0.0, -1.0, 0.0]))
+                       cells=tuple(cells), image_right_in_rig=np.array([0.0, -1.0, 0.0]))
 
 
 def _label(rows_cols: tuple[int, int], cols: int) -> str:

@@ -29,7 +29,7 @@ RESOURCE_ATTR = re.compile(r"<(script|link|img|iframe|source|video|audio)\b[^>]*
 def _plan_dir(root: Path):
     """Simulate open_bottle (seed 0) and plan it as ``dualgrasp demo`` does: a real plan
     directory (write_plan writes the report data and report.html)."""
-    from dualgrasp.io.plan_output import write_plan
+    from dualgrasp.plan_directory import write_plan
     from dualgrasp.planning.plan import plan_task
     from dualgrasp.reasoning.rules import RulesReasoner
     from dualgrasp.sim.world import simulate

@@ -146,7 +146,7 @@ def cell_request(task: str, arm: str, objects, target=(0,), camera: str = "front
                                       float(np.linalg.norm(ctr[:2] - center[:2])), float(s.max() - s.min())))
     obj = ObjectSummary(name or objects[target[0]][0].kind, 0, center, extent)
     req = CellRequest(task=task, obj=obj, arm=arm, image=np.zeros((4, 4, 3), np.uint8), rows=rows, cols=cols,
-                      cells=tuple(cells), image_right_in_base=R[:, 0], variant=variant, feedback=feedback)
+                      cells=tuple(cells), image_right_in_rig=R[:, 0], variant=variant, feedback=feedback)
     return req, cell_parts
 
 
@@ -182,7 +182,7 @@ def grid(rows: int, cols: int, spec: dict[tuple[int, int], dict], obj: ObjectSum
 
 def hand_request(task, arm, obj, rows, cols, spec, variant="roles", feedback=None) -> CellRequest:
     return CellRequest(task=task, obj=obj, arm=arm, image=np.zeros((4, 4, 3), np.uint8), rows=rows, cols=cols,
-                       cells=grid(rows, cols, spec, obj), image_right_in_base=np.array([0.0, -1.0, 0.0]),
+                       cells=grid(rows, cols, spec, obj), image_right_in_rig=np.array([0.0, -1.0, 0.0]),
                        variant=variant, feedback=feedback)
 
 
@@ -621,7 +621,7 @@ def _planner_grid_outcomes(trials: int, seed: int) -> dict[str, list[bool]]:
             a = select(q)
             left, right = a.cell_robot_left[0], a.cell_robot_right[0]
             rec(f"{kind}: each hand on its side", cell_y(q, left) > float(q.obj.center[1]) > cell_y(q, right))
-            near, name = (left, "right_handle" if flip else "left_handle") if q.image_right_in_base[0] < 0 else \
+            near, name = (left, "right_handle" if flip else "left_handle") if q.image_right_in_rig[0] < 0 else \
                 (right, "left_handle" if flip else "right_handle")
             rec(f"{kind}: near hand on its handle", parts[near][name] > 0)
         q, parts = req("Hand the stool over to the person", "bimanual",

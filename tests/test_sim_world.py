@@ -107,8 +107,8 @@ def test_objects_are_inside_the_workspace_and_reach_of_both_arms(scenes):
         for o in sc.truth["objects"]:
             c = np.array(o["T_base_object"])[:3, 3]
             assert ws.contains(c[None])[0], o["name"]
-            for base in cfg.robot_bases.values():
-                assert np.linalg.norm(c[:2] - np.array(base[:2])) < 0.8
+            for arm in cfg.robot.arms.values():
+                assert np.linalg.norm(c[:2] - arm.position[:2]) < 0.8
 
 
 def test_recorded_calibration_matches_the_renderer():
@@ -179,7 +179,8 @@ def test_simulate_cli_bad_input(tmp_path, capsys):
 def test_execute_a_plan_lifts_the_object(tmp_path, capsys):
     import numpy as np
 
-    from dualgrasp.io.plan_output import plan_document, write_plan
+    from dualgrasp.planning.document import plan_document
+    from dualgrasp.plan_directory import write_plan
     from dualgrasp.planning.plan import plan_task
     from dualgrasp.reasoning.rules import RulesReasoner
     from dualgrasp.sim.execute import execute_plan

@@ -36,6 +36,7 @@ class ImportFormat(str, Enum):
     arc2017 = "arc2017"
     apc2016 = "apc2016"
     tum = "tum"
+    rosbag = "rosbag"
 
 
 def _setup_logging(verbose: bool, quiet: bool) -> None:
@@ -54,6 +55,28 @@ def _main(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Only warnings and errors.")] = False,
 ) -> None:
     _setup_logging(verbose, quiet)
+
+
+#: ``--robot FILE``, wherever the robot matters (simulate, plan, demo, bench, execute).
+RobotOption = Annotated[Optional[Path], typer.Option(
+    "--robot", help="robot.json: each arm's mount in the scene's base frame (default: the built-in rig; "
+                    "docs/robot.md).")]
+
+#: ``dualgrasp plan`` exits with this when no arm gets a grasp (plan.json still written, outcome no_grasp).
+EXIT_NO_GRASP = 3
+
+
+def _load_robot(path: Path | None):
+    from dualgrasp.robot.description import DEFAULT_ROBOT, load_robot
+
+    return DEFAULT_ROBOT if path is None else load_robot(path)
+
+
+def _reference(obs, name: str | None) -> int | str:
+    """``--reference``: a camera of the scene (default: the first)."""
+    if name is not None and name not in [v.name for v in obs.views]:
+        raise InputError(f"no camera named {name!r}; cameras: {[v.name for v in obs.views]}", field="--reference")
+    return 0 if name is None else name
 
 
 def _floats(text: str | None, n: int, option: str) -> np.ndarray | None:
@@ -77,18 +100,29 @@ def _ints(text: str, option: str) -> list[int]:
 
 @app.command("import")
 def import_cmd(
-    fmt: Annotated[ImportFormat, typer.Argument(metavar="FORMAT", help="Source layout: arc2017, apc2016 or tum.")],
-    src: Annotated[Path, typer.Argument(help="Folder in that layout.")],
+    fmt: Annotated[ImportFormat, typer.Argument(metavar="FORMAT", help="Source layout: arc2017, apc2016, tum or rosbag.")],
+    src: Annotated[Path, typer.Argument(help="Folder in that layout (rosbag: a ROS 1 .bag file or a ROS 2 bag directory).")],
     out: Annotated[Path, typer.Argument(help="Scene directory to write.")],
     frames: Annotated[Optional[str], typer.Option(help="apc2016: comma-separated frame numbers (default all).")] = None,
     intrinsics: Annotated[Optional[str], typer.Option(help="tum: fx,fy,cx,cy (default 525,525,319.5,239.5).")] = None,
     depth_scale: Annotated[Optional[float], typer.Option(help="tum: metres per depth unit (default 1/5000).")] = None,
+    color_topic: Annotated[Optional[list[str]], typer.Option(help="rosbag: a camera's colour topic (repeat per camera).")] = None,
+    depth_topic: Annotated[Optional[list[str]], typer.Option(help="rosbag: its registered depth topic (same order).")] = None,
+    info_topic: Annotated[Optional[list[str]], typer.Option(help="rosbag: its CameraInfo topic (default: the colour topic's camera_info).")] = None,
+    base_frame: Annotated[Optional[str], typer.Option(help="rosbag: TF frame that becomes the base frame (default: the TF tree's root).")] = None,
+    at: Annotated[Optional[float], typer.Option(help="rosbag: seconds from the bag's start (default: the first synchronised frame).", min=0.0)] = None,
+    sync_tolerance: Annotated[float, typer.Option(help="rosbag: largest colour/depth stamp difference, seconds.", min=0.0, max=1.0)] = 0.02,
     workspace: Annotated[Optional[str], typer.Option(help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in metres.")] = None,
+    place: Annotated[bool, typer.Option("--place", help="Level the table and put the objects in front of the robot (as `dualgrasp place`).")] = False,
+    robot: RobotOption = None,
     force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
 ) -> None:
-    """Convert a published RGB-D sample into a dualgrasp scene directory.
+    """Convert a published RGB-D sample, or a ROS bag, into a dualgrasp scene directory.
 
     Example: dualgrasp import arc2017 data/real/arc2017_tote_2cam runs/arc_scene
+
+    Example: dualgrasp import rosbag run.bag runs/scene --color-topic /cam/color/image_raw
+    --depth-topic /cam/aligned_depth_to_color/image_raw --base-frame base_link
     """
     from dualgrasp.io.atomic import check_output_dir
     from dualgrasp.io.importers import import_apc2016, import_arc2017, import_tum
@@ -98,11 +132,17 @@ def import_cmd(
     check_output_dir(out, force=force)
     box = _floats(workspace, 6, "--workspace")
     ws = None if box is None else Workspace(box[:3], box[3:])
+    rig = _load_robot(robot)
+    if fmt is not ImportFormat.rosbag and (color_topic or depth_topic or info_topic or base_frame or at is not None):
+        raise InputError("the topic, --base-frame and --at options are for rosbag imports", field="--color-topic")
     if fmt is ImportFormat.arc2017:
         imported = import_arc2017(src, workspace=ws)
     elif fmt is ImportFormat.apc2016:
         fr = None if frames is None else _ints(frames, "--frames")
         imported = import_apc2016(src, frames=fr, workspace=ws)
+    elif fmt is ImportFormat.rosbag:
+        imported = _import_rosbag(src, color_topic or [], depth_topic or [], info_topic or [], base_frame=base_frame,
+                                  at=at, sync_tolerance=sync_tolerance, workspace=ws)
     else:
         K = None
         vals = _floats(intrinsics, 4, "--intrinsics")
@@ -110,10 +150,80 @@ def import_cmd(
             K = np.array([[vals[0], 0, vals[2]], [0, vals[1], vals[3]], [0, 0, 1.0]])
         kwargs = {} if depth_scale is None else {"depth_scale": depth_scale}
         imported = import_tum(src, K=K, workspace=ws, **kwargs)
-    save_scene(imported.observation, out, depth_scale=imported.depth_scale, force=force,
-               extra_files=imported.license_files)
-    console.print(f"wrote scene [bold]{out}[/] ({len(imported.observation.views)} cameras, "
-                  f"importer {fmt.value})")
+    obs = imported.observation
+    note = ""
+    if place:
+        placed = _place(obs, rig, None)
+        obs, note = placed.observation, f"; {placed.summary}"
+    save_scene(obs, out, depth_scale=imported.depth_scale, force=force, extra_files=imported.license_files)
+    console.print(f"wrote scene [bold]{out}[/] ({len(obs.views)} cameras, importer {fmt.value}){escape(note)}")
+
+
+def _import_rosbag(src: Path, colors: list[str], depths: list[str], infos: list[str], **kwargs):
+    from dualgrasp.io.rosbag import CameraTopics, import_rosbag
+
+    if not colors:
+        raise InputError("a rosbag import needs --color-topic and --depth-topic (once per camera)",
+                         field="--color-topic")
+    if len(depths) != len(colors):
+        raise InputError(f"{len(colors)} --color-topic but {len(depths)} --depth-topic: give one depth topic per "
+                         "colour topic, in the same order", field="--depth-topic")
+    if infos and len(infos) != len(colors):
+        raise InputError(f"{len(colors)} --color-topic but {len(infos)} --info-topic: give none or one per camera",
+                         field="--info-topic")
+    cams = [CameraTopics(color=c, depth=d, info=infos[i] if infos else None)
+            for i, (c, d) in enumerate(zip(colors, depths))]
+    return import_rosbag(src, cams, **kwargs)
+
+
+def _place(obs, rig, spot):
+    from dualgrasp.placement import place_observation
+
+    with err_console.status("placing the scene in front of the robot"):
+        return place_observation(obs, robot=rig, spot=spot, rng=np.random.default_rng(0))
+
+
+@app.command()
+def place(
+    scene: Annotated[Path, typer.Argument(help="Scene directory (with scene.json).")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The placed scene directory to write.")],
+    robot: RobotOption = None,
+    spot: Annotated[Optional[str], typer.Option(help="x,y in the base frame where the objects should land "
+                                                     "(default: 0.55 m in front of the midpoint between the arms).")] = None,
+    force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
+) -> None:
+    """Put a capture with no robot calibration in front of the robot.
+
+    Finds the table, rewrites every camera's T_base_cam so that the table is z = 0 with z up,
+    x points from the robot (the cameras' side) towards the objects, and the objects sit at
+    the robot's work spot, inside both arms' reach; sets a workspace box around them
+    (docs/robot.md). The images are copied unchanged.
+
+    Example: dualgrasp place runs/tum_scene --out runs/tum_placed
+    """
+    from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.scene_format import load_scene, save_scene
+
+    check_output_dir(out, force=force)
+    rig = _load_robot(robot)
+    xy = _floats(spot, 2, "--spot")
+    with err_console.status("loading scene"):
+        obs = load_scene(scene)
+    placed = _place(obs, rig, None if xy is None else np.array([xy[0], xy[1], 0.0]))
+    save_scene(placed.observation, out, depth_scale=_fitting_depth_scale(placed.observation), force=force,
+               extra_files=_licence_files(scene))
+    console.print(f"wrote {out}: {escape(placed.summary)}", soft_wrap=True)
+
+
+def _fitting_depth_scale(obs) -> float:
+    """The finest of 0.1, 0.2, 0.5 and 1 mm per unit at which every depth fits a 16-bit PNG."""
+    deepest = max(float(np.max(v.depth)) for v in obs.views)
+    return next((s for s in (1e-4, 2e-4, 5e-4) if deepest / s <= 65535), 1e-3)
+
+
+def _licence_files(scene: Path) -> dict[str, Path]:
+    """A scene's licence files, kept beside the scene written from it."""
+    return {p.name: p for p in sorted(Path(scene).glob("LICENSE*")) if p.is_file()}
 
 
 @app.command()
@@ -141,10 +251,7 @@ def fuse(
     check_output_dir(out, force=force)
     with err_console.status("loading scene"):
         obs = load_scene(scene)
-    if reference is not None and reference not in [v.name for v in obs.views]:
-        raise InputError(f"no camera named {reference!r}; cameras: {[v.name for v in obs.views]}",
-                         field="--reference")
-    config = PerceptionConfig(refine=refine, reference=0 if reference is None else reference,
+    config = PerceptionConfig(refine=refine, reference=_reference(obs, reference),
                               fusion=FusionConfig(voxel_size=voxel))
     with err_console.status(f"fusing {len(obs.views)} views"):
         result = perceive(obs, config, rng=np.random.default_rng(seed))
@@ -223,6 +330,7 @@ def simulate(
     seed: Annotated[int, typer.Option(help="Placement and dimension seed (the benchmark uses 0-9).")] = 0,
     depth_noise: Annotated[float, typer.Option(help="Relative Gaussian depth noise (0: exact).", min=0.0, max=0.2)] = 0.0,
     dropout: Annotated[float, typer.Option(help="Fraction of pixels without depth.", min=0.0, max=0.95)] = 0.0,
+    robot: RobotOption = None,
     force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
 ) -> None:
     """Simulate one of the nine tasks in the dual-arm world and write it as a scene.
@@ -242,7 +350,7 @@ def simulate(
 
     spec = load_task(task)
     check_output_dir(out, force=force)
-    config = WorldConfig()
+    config = WorldConfig(robot=_load_robot(robot))
     config = replace(config, rig=replace(config.rig, depth_noise=depth_noise, dropout=dropout))
     with err_console.status(f"simulating {task} (seed {seed})"):
         scene = run_simulation(spec, seed, config)
@@ -268,20 +376,24 @@ def plan(
     cell_size: Annotated[float, typer.Option(help="Grid cell on the object, metres (default: the Panda's opening).", min=0.01, max=0.5)] = 0.08,
     pregrasp: Annotated[float, typer.Option(help="Pre-grasp distance back along the approach, metres.", min=0.0, max=0.5)] = 0.10,
     external: Annotated[Optional[Path], typer.Option("--grasps", help="Candidate grasps (graspnet .npy, base frame).")] = None,
+    robot: RobotOption = None,
+    refine: Annotated[bool, typer.Option(help="Refine the cameras' extrinsics by ICP before fusing.")] = False,
+    reference: Annotated[Optional[str], typer.Option(help="Reference camera for --refine (default: the first).")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the plane fit and the grasp sampling.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
     """Plan which arm grasps which object, where and how, for a task.
 
-    Writes plan.json (allocation, mode, per arm the Panda TCP grasp and pre-grasp),
-    crops/ (the grids the reasoner saw, chosen cells marked), transcript.jsonl and
-    candidates.npy.
+    Writes plan.json (allocation, mode, per arm the Panda TCP grasp and pre-grasp, the
+    outcome, the robot), crops/ (the grids the reasoner saw, chosen cells marked),
+    transcript.jsonl, candidates.npy and report.html. Exits 0 when at least one arm has a
+    grasp, 3 when none does (plan.json is still written, outcome "no_grasp"), 2 on bad input.
 
-    Example: dualgrasp plan runs/scene --task "Open the bottle" --out runs/plan
+    Example: dualgrasp plan runs/scene --task "Open the bottle" --out runs/plan --robot robot.json
     """
     from dualgrasp.grasps.graspset import load_graspnet_npy
     from dualgrasp.io.atomic import check_output_dir
-    from dualgrasp.io.plan_output import write_plan
+    from dualgrasp.plan_directory import write_plan
     from dualgrasp.io.scene_format import load_scene
     from dualgrasp.planning.plan import PlanConfig, plan_task
     from dualgrasp.reasoning.factory import make_reasoner
@@ -291,18 +403,23 @@ def plan(
         raise InputError("the task sentence is empty", field="--task")
     rsn = make_reasoner(reasoner, model=model, base_url=base_url, api_key_env=api_key_env, transcript=transcript)
     loaded = None if external is None else load_graspnet_npy(external)
+    rig = _load_robot(robot)
     with err_console.status("loading scene"):
         obs = load_scene(scene)
     names = None if objects is None else [o.strip() for o in objects.split(",") if o.strip()]
+    from dualgrasp.perception import PerceptionConfig
     from dualgrasp.planning.choose import ChoiceConfig
 
     config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding, cell_size=cell_size,
-                        choice=ChoiceConfig(pregrasp_distance=pregrasp))
+                        choice=ChoiceConfig(pregrasp_distance=pregrasp),
+                        perception=PerceptionConfig(refine=refine, reference=_reference(obs, reference)))
     with err_console.status("planning"):
-        result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, config=config,
+        result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, robot=rig, config=config,
                                                  rng=np.random.default_rng(seed), grasps=loaded))
         write_plan(result, out, transcript=rsn.transcript.entries, force=force)
     _print_plan_summary(result, out)
+    if result.outcome == "no_grasp":
+        raise typer.Exit(EXIT_NO_GRASP)
 
 
 @app.command()
@@ -310,26 +427,32 @@ def demo(
     task: Annotated[str, typer.Option(help="One of the nine tasks.")] = "open_bottle",
     seed: Annotated[int, typer.Option(help="Placement seed.")] = 0,
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (scene/ and plan/ inside).")] = Path("runs/demo"),
+    robot: RobotOption = None,
     force: Annotated[bool, typer.Option(help="Replace an existing demo directory.")] = True,
 ) -> None:
     """Simulate one of the nine tasks and plan it with the offline rules reasoner.
 
-    Example: dualgrasp demo --task pour --seed 3
+    Example: dualgrasp demo --task pour --seed 3 --robot my_rig.json
     """
-    from dualgrasp.io.plan_output import write_plan
+    from dualgrasp.plan_directory import write_plan
     from dualgrasp.planning.plan import plan_task
     from dualgrasp.reasoning.factory import make_reasoner
     from dualgrasp.sim.tasks import load_task
-    from dualgrasp.sim.world import save_simulated, simulate as run_simulation
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.planning.plan import PlanConfig
+    from dualgrasp.sim.world import WorldConfig, save_simulated, simulate as run_simulation
 
     spec = load_task(task)
+    rig = _load_robot(robot)
     with err_console.status(f"simulating {task} (seed {seed})"):
-        scene = run_simulation(spec, seed)
+        scene = run_simulation(spec, seed, WorldConfig(robot=rig))
         save_simulated(scene, out / "scene", force=force)
     rsn = make_reasoner("rules")
+    # The simulated calibration is exact: no cross-view measure.
+    config = PlanConfig(perception=PerceptionConfig(measure=False))
     with err_console.status("planning"):
-        result = _run_reasoner(lambda: plan_task(scene.observation, spec.sentence, reasoner=rsn,
-                                                 rng=np.random.default_rng(seed)))
+        result = _run_reasoner(lambda: plan_task(scene.observation, spec.sentence, reasoner=rsn, robot=rig,
+                                                 config=config, rng=np.random.default_rng(seed)))
         write_plan(result, out / "plan", transcript=rsn.transcript.entries, force=force)
     _print_plan_summary(result, out / "plan")
 
@@ -339,8 +462,12 @@ def execute(
     scene: Annotated[Path, typer.Argument(help="A simulated scene directory (with truth.json).")],
     plan_dir: Annotated[Path, typer.Argument(metavar="PLAN", help="A plan directory (with plan.json), or the file.")],
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Also write the outcome as JSON here.")] = None,
+    robot: RobotOption = None,
 ) -> None:
     """Run a plan in the simulated world: reach, approach, close, lift 10 cm; report per arm.
+
+    The world is rebuilt from the scene's task and seed, with the robot it was simulated with
+    (truth.json records it), or --robot.
 
     Example: dualgrasp execute runs/demo/scene runs/demo/plan
     """
@@ -357,8 +484,18 @@ def execute(
         raise InputError("expected a dualgrasp.truth/1 document with task and seed", path=truth_path, field="task")
     if not isinstance(plan_doc, dict) or plan_doc.get("schema") != "dualgrasp.plan/1":
         raise InputError("expected a dualgrasp.plan/1 document", path=plan_path, field="schema")
+    from dualgrasp.robot.description import robot_document, robot_from_dict
+    from dualgrasp.sim.world import WorldConfig
+
+    if robot is not None:
+        rig = _load_robot(robot)
+    else:
+        rig = _load_robot(None) if truth.get("robot") is None else robot_from_dict(truth["robot"], path=truth_path)
+    if plan_doc.get("robot") is not None and plan_doc["robot"]["arms"] != robot_document(rig)["arms"]:
+        logging.getLogger("dualgrasp").warning("the plan was made for another robot than the world's (%s): "
+                                               "its joints may not reach", rig.name)
     with err_console.status("executing in the simulator"):
-        outcome = execute_plan(truth["task"], int(truth["seed"]), plan_doc)
+        outcome = execute_plan(truth["task"], int(truth["seed"]), plan_doc, config=WorldConfig(robot=rig))
     for hand, o in outcome.items():
         console.print(f"  {hand} arm ({o.object}): {'reached' if o.reached else 'did not reach'} "
                       f"(IK error {1000 * o.ik_error_m:.1f} mm), {'LIFTED' if o.lifted else 'not lifted'} "
@@ -395,6 +532,7 @@ def bench(
     grounding: Annotated[str, typer.Option(help="geometric or vlm.")] = "geometric",
     execute: Annotated[bool, typer.Option("--execute", help="Also run every plan in physics: grasp success.")] = False,
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1, max=64)] = 2,
+    robot: RobotOption = None,
     force: Annotated[bool, typer.Option(help="Start again in an OUT that holds another run.")] = False,
 ) -> None:
     """Strategy alignment of the methods on the nine simulated tasks (the seed's Table I).
@@ -408,11 +546,13 @@ def bench(
         TimeRemainingColumn
 
     from dualgrasp.evaluation.bench import BenchConfig, check_bench_dir, run_bench
+    from dualgrasp.robot.description import robot_document
 
     config = BenchConfig(tasks=_names(tasks, "--tasks"), trials=trials, methods=_names(methods, "--methods"),
                          reasoner=reasoner, model=model, base_url=base_url, api_key_env=api_key_env,
                          replay_from=None if transcripts is None else str(transcripts), variant=prompt_variant,
-                         grounding=grounding, execute=execute).resolved()
+                         grounding=grounding, execute=execute,
+                         robot=None if robot is None else robot_document(_load_robot(robot))).resolved()
     check_bench_dir(out, config, force=force)  # before the progress bar: a refusal is one line
     successes = 0
     with Progress(TextColumn("[bold]bench"), BarColumn(), MofNCompleteColumn(), TextColumn("trials"),
@@ -524,6 +664,9 @@ def _print_plan_summary(result, out: Path) -> None:
                           f"score {a.score:.2f}")
     for w in result.warnings:
         console.print(f"  [yellow]warning:[/] {escape(w)}")
+    if result.outcome == "no_grasp":
+        console.print(f"[bold red]no plan:[/] no arm has a grasp (outcome no_grasp, exit {EXIT_NO_GRASP}); "
+                      "the warnings above say why")
     console.print(f"plan -> {out}  (open {out / 'report.html'} to see what the reasoner saw and chose)")
 
 
@@ -588,7 +731,10 @@ def _error_line(prefix: str, exc: BaseException) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Console entry point: input errors exit 2 with one line, never a traceback."""
     try:
-        app(args=argv, standalone_mode=False)
+        # Not standalone, click returns a command's typer.Exit code instead of exiting.
+        code = app(args=argv, standalone_mode=False)
+        if isinstance(code, int) and code:
+            sys.exit(code)
     except DualgraspError as exc:
         _error_line("error", exc)
         sys.exit(2)

@@ -35,6 +35,7 @@ import numpy as np
 from dualgrasp.errors import DualgraspError, InputError, OutputError
 from dualgrasp.evaluation.score import ScoreConfig, score_plan
 from dualgrasp.io.atomic import MARKER, write_json
+from dualgrasp.io.trials import TrialKey, scene_directory
 
 __all__ = ["BENCH_SCHEMA", "BenchConfig", "TrialKey", "BenchRun", "run_bench", "check_bench_dir", "read_results",
            "trial_keys"]
@@ -64,6 +65,8 @@ class BenchConfig:
         variant: Step-2 prompt variant (``roles`` or ``paper``).
         grounding: ``geometric`` or ``vlm``.
         execute: Also run each plan in the physics simulation and report grasp success.
+        robot: The robot (``robot.json`` content, :func:`dualgrasp.robot.robot_document`) the world is
+            simulated with and the plans are planned for; None: the built-in rig.
         score: Tolerances of the metric.
     """
 
@@ -78,7 +81,14 @@ class BenchConfig:
     variant: str = "roles"
     grounding: str = "geometric"
     execute: bool = False
+    robot: dict | None = None
     score: ScoreConfig = field(default_factory=ScoreConfig)
+
+    def robot_model(self):
+        """The :class:`~dualgrasp.robot.Robot` of ``robot`` (validated)."""
+        from dualgrasp.robot.description import DEFAULT_ROBOT, robot_from_dict
+
+        return DEFAULT_ROBOT if self.robot is None else robot_from_dict(self.robot, path="bench robot")
 
     def resolved(self) -> BenchConfig:
         """With defaults filled in and every option checked (raises InputError)."""
@@ -111,6 +121,7 @@ class BenchConfig:
         if self.grounding not in ("geometric", "vlm"):
             raise InputError(f"unknown grounding {self.grounding!r}; choose geometric or vlm", field="--grounding")
         replay = None if self.replay_from is None else str(Path(self.replay_from).resolve())
+        self.robot_model()  # raises on a bad description
         return replace(self, tasks=tuple(tasks), methods=tuple(methods), replay_from=replay)
 
     def settings(self) -> dict:
@@ -121,22 +132,6 @@ class BenchConfig:
         d["tasks"], d["methods"] = list(self.tasks), list(self.methods)
         d["version"] = __version__
         return d
-
-
-@dataclass(frozen=True)
-class TrialKey:
-    task: str
-    seed: int
-    method: str
-
-    def directory(self, out: str | Path) -> Path:
-        """The trial's directory in the benchmark directory ``out``: ``trials/<task>-<seed>/<method>``."""
-        return scene_directory(out, self.task, self.seed) / self.method
-
-
-def scene_directory(out: str | Path, task: str, seed: int) -> Path:
-    """Where the trials of (task, seed) keep their truth and scene: ``out/trials/<task>-<seed>``."""
-    return Path(out) / "trials" / f"{task}-{seed}"
 
 
 def trial_keys(config: BenchConfig) -> list[TrialKey]:
@@ -271,21 +266,25 @@ def _make_reasoner(config: BenchConfig, out: Path, key: TrialKey):
 
 def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig, out: Path) -> list[dict]:
     """Simulate (task, seed), prepare once, and run and record the given methods."""
-    from dualgrasp.io.plan_output import plan_document, write_plan
+    from dualgrasp.planning.document import plan_document
+    from dualgrasp.plan_directory import write_plan
     from dualgrasp.planning.plan import PlanConfig, plan_task, prepare
     from dualgrasp.reasoning.base import ReasonerError
     from dualgrasp.reasoning.replay import write_transcript
     from dualgrasp.sim.truth import parse_truth
-    from dualgrasp.sim.world import save_simulated, simulate
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.sim.world import WorldConfig, save_simulated, simulate
 
     scene_dir = scene_directory(out, task_id, seed)
     scene_dir.mkdir(parents=True, exist_ok=True)
+    robot = config.robot_model()
     t = time.perf_counter()
-    scene = simulate(task_id, seed)
+    scene = simulate(task_id, seed, WorldConfig(robot=robot))
     t_sim = time.perf_counter() - t
     write_json(scene_dir / "truth.json", scene.truth)
     truth = parse_truth(scene.truth)
-    base = PlanConfig(variant=config.variant, grounding=config.grounding)
+    # The simulated cameras' calibration is exact: the cross-view measure would only cost time.
+    base = PlanConfig(variant=config.variant, grounding=config.grounding, perception=PerceptionConfig(measure=False))
     t = time.perf_counter()
     prepared = prepare(scene.observation, config=base, rng=np.random.default_rng(seed))
     t_prepare = time.perf_counter() - t
@@ -296,13 +295,13 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
         record = {"task": task_id, "seed": seed, "method": method, "group": scene.task.group,
                   "reasoner": config.reasoner, "success": False,
                   "criteria": {"arms": False, "hands": False, "regions": False}, "cause": None, "reasons": [],
-                  "allocation": {}, "mode": None, "warnings": [], "execution": None, "error": None}
+                  "allocation": {}, "mode": None, "outcome": None, "warnings": [], "execution": None, "error": None}
         t = time.perf_counter()
         reasoner = None
         try:
             reasoner = _make_reasoner(config, out, key)
-            plan = plan_task(None, scene.task.sentence, reasoner=reasoner, config=replace(base, method=method),
-                             rng=np.random.default_rng(seed), prepared=prepared)
+            plan = plan_task(None, scene.task.sentence, reasoner=reasoner, robot=robot,
+                             config=replace(base, method=method), rng=np.random.default_rng(seed), prepared=prepared)
         except (DualgraspError, ReasonerError) as exc:
             plan = None
             record["error"] = str(exc)
@@ -324,7 +323,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
             score = score_plan(truth, doc, config.score)
             record.update(success=score.success, criteria=score.criteria, cause=score.cause, reasons=score.reasons,
                           causes=score.causes, allocation=doc["allocation"], mode=doc["mode"],
-                          warnings=doc["warnings"], matches=score.matches,
+                          outcome=doc["outcome"], warnings=doc["warnings"], matches=score.matches,
                           grasps=score.to_json()["grasps"])
             write_json(trial_dir / "plan.json", doc)
             if not score.success:
@@ -342,7 +341,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
                 from dualgrasp.sim.execute import execute_plan
 
                 t = time.perf_counter()
-                outcome = execute_plan(task_id, seed, doc)
+                outcome = execute_plan(task_id, seed, doc, config=WorldConfig(robot=robot))
                 execution_s = time.perf_counter() - t
                 record["execution"] = {
                     "success": bool(outcome) and all(o.lifted for o in outcome.values()),

@@ -142,7 +142,8 @@ def import_arc2017(src: str | Path, *, workspace: Workspace | None = None,
             background_depth=read_depth(bg_path, ARC_DEPTH_SCALE) if use_background and bg_path.exists() else None,
             color_path=color_path, depth_path=depth_path, background_path=bg_path, scene_path=ip))
         # Warned once the files are read, so that an unreadable folder gives one error line only.
-        log.warning("%s has no camera pose: the base frame is the camera frame (z forward, not up)", src)
+        log.warning("%s has no camera pose: the base frame is the camera frame (z forward, not up); "
+                    "dualgrasp place (or import --place) levels it in front of the robot", src)
         layout = "arc2017-suction"
     else:
         raise InputError("no ARC 2017 layout found (expected camera-N.intrinsics.txt or test-camera-intrinsics.txt)",
@@ -244,7 +245,8 @@ def import_tum(src: str | Path, *, color: str | None = None, depth: str | None =
                      K=TUM_DEFAULT_K if K is None else K, T_base_cam=np.eye(4) if T_base_cam is None else T_base_cam,
                      color_path=color_path, depth_path=depth_path)
     if T_base_cam is None:  # after reading: an unreadable frame gives one error line only
-        log.warning("no camera pose given: the base frame is the camera frame (z forward, not up)")
+        log.warning("no camera pose given: the base frame is the camera frame (z forward, not up); "
+                    "dualgrasp place (or import --place) levels it in front of the robot")
     meta = {"importer": "tum", "source": src.name, "depth_source": f"uint16 PNG, {depth_scale:g} m per unit",
             "license": "see the licence files in this folder"}
     return ImportedScene(Observation((view,), workspace, meta), depth_scale, meta, _licenses(src))

@@ -15,41 +15,12 @@ from scipy.spatial import cKDTree
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.grasps.objects import nearest_held_point
+from dualgrasp.robot.description import Arm
 
-__all__ = ["ChoiceConfig", "ArmModel", "ARMS", "ArmReach", "in_region", "reachable", "choose_single",
+__all__ = ["ChoiceConfig", "ArmReach", "in_region", "reachable", "choose_single",
            "choose_pair", "clear_of", "fold_wrist", "pregrasp"]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class ArmModel:
-    """A Panda's base and its reach (a quick bound; :class:`ArmReach` then solves the inverse
-    kinematics of what passes it).
-
-    Attributes:
-        name: ``left`` or ``right``.
-        base: (3,) base position in the base frame (the arm's base is not rotated).
-        shoulder_height: Height of joint 2 above the base, metres (0.333 for the Panda).
-        reach: Largest shoulder-to-TCP distance accepted, metres: the Panda's reach (0.855),
-            a quick bound; inverse kinematics (:class:`ArmReach`) then decides.
-    """
-
-    name: str
-    base: np.ndarray
-    shoulder_height: float = 0.333
-    reach: float = 0.855
-
-    @property
-    def T_base_robot(self) -> np.ndarray:
-        """(4, 4) pose of the arm's base in the base frame."""
-        from dualgrasp.planning.kinematics import base_transform
-
-        return base_transform(self.base)
-
-
-#: The two arms of the default rig (docs/simulation.md): left at +y, right at -y.
-ARMS = {"left": ArmModel("left", np.array([0.0, 0.28, 0.0])), "right": ArmModel("right", np.array([0.0, -0.28, 0.0]))}
 
 
 @dataclass(frozen=True)
@@ -68,7 +39,7 @@ class ChoiceConfig:
             this (cosine of the horizontal direction): a Panda cannot reach around.
         arm_clearance: The two arms, at their grasps and at their pre-grasps, keep their
             links (collision meshes, fingers included) at least this far apart, metres
-            (:class:`dualgrasp.planning.collision.ArmPairChecker`).
+            (:class:`dualgrasp.robot.collision.ArmPairChecker`).
     """
 
     region_margin: float = 0.01
@@ -89,18 +60,18 @@ def in_region(grasps: GraspSet, region: np.ndarray, margin: float, hand: PandaHa
     return d <= margin + grasps.widths / 2
 
 
-def reachable(grasps: GraspSet, arm: ArmModel, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:
+def reachable(grasps: GraspSet, arm: Arm, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:
     """(N,) True for grasps this arm can take: within reach of its shoulder, not from below,
-    not approached back towards its own base."""
+    not approached back towards its own base (a quick test; :class:`ArmReach` then solves the IK)."""
     if len(grasps) == 0:
         return np.zeros(0, dtype=bool)
     tcp, _ = hand.tcp_poses(grasps)
-    shoulder = arm.base + np.array([0.0, 0.0, arm.shoulder_height])
+    shoulder = arm.shoulder
     pre = tcp - config.pregrasp_distance * grasps.approaches
     ok = (np.linalg.norm(tcp - shoulder, axis=1) <= arm.reach) & (np.linalg.norm(pre - shoulder, axis=1) <= arm.reach)
     a = grasps.approaches
     ok &= a[:, 2] <= config.max_approach_up
-    out = tcp[:, :2] - arm.base[:2]
+    out = tcp[:, :2] - arm.position[:2]
     out /= np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
     ah = a[:, :2] / np.maximum(np.linalg.norm(a[:, :2], axis=1, keepdims=True), 1e-9)
     horizontal = np.linalg.norm(a[:, :2], axis=1) > 0.3
@@ -170,11 +141,11 @@ def clear_of(grasps: GraspSet, index: int, config: ChoiceConfig, hand: PandaHand
     return apart & (gap > config.hand_clearance)
 
 
-def fold_wrist(rotation_hand: np.ndarray, arm: ArmModel, tcp: np.ndarray) -> np.ndarray:
+def fold_wrist(rotation_hand: np.ndarray, arm: Arm, tcp: np.ndarray) -> np.ndarray:
     """The hand rotation, or the same grasp turned 180 deg about the approach (fingers swapped),
     whichever keeps the hand's x axis pointing away from the arm's base: within about 90 deg of
     the wrist's middle position, far from the Panda's joint-7 limits (+-2.9 rad)."""
-    out = tcp[:2] - arm.base[:2]
+    out = tcp[:2] - arm.position[:2]
     if rotation_hand[:2, 0] @ out < 0:
         return rotation_hand @ np.diag([-1.0, -1.0, 1.0])
     return rotation_hand
@@ -189,14 +160,15 @@ class ArmReach:
     """Which candidate grasps one arm can take, by inverse kinematics (Franka's joint limits).
 
     A grasp is reachable when its TCP pose and its pre-grasp (same orientation, the pre-grasp
-    distance back along the approach) both solve (:func:`dualgrasp.planning.kinematics.reachable_grasps`).
+    distance back along the approach) both solve (:func:`dualgrasp.robot.kinematics.reachable_grasps`,
+    with the arm's mount and joint limits).
     Each grasp is tried with the wrist folded (:func:`fold_wrist`) and, when that fails, turned
     180 deg about the approach (the same grasp with the fingers swapped). Results are memoised
     by candidate index: the planner only ever appends candidates, so indices stay valid within
     one plan; make one per arm and plan.
     """
 
-    def __init__(self, arm: ArmModel, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA,
+    def __init__(self, arm: Arm, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA,
                  valid: Callable[[np.ndarray, np.ndarray, float], bool] | None = None):
         self.arm, self.config, self.hand, self._rng = arm, config, hand, rng
         # valid(q_grasp, q_pregrasp, width): e.g. the arm clear of the table in both.
@@ -229,16 +201,17 @@ class ArmReach:
         if index not in self._alternatives:
             from scipy.spatial.transform import Rotation
 
-            from dualgrasp.planning.kinematics import PANDA_ARM, pose_matrices, solve_ik
+            from dualgrasp.robot.kinematics import pose_matrices, solve_ik
 
             R, q_grasp, q_pre = self._solution[index]
             quat = np.repeat(Rotation.from_matrix(R).as_quat()[None], extra, 0)
             inv = np.linalg.inv(self.arm.T_base_robot)
             T_grasp = inv @ pose_matrices(np.repeat(self._tcp[index][None], extra, 0), quat)
             T_pre = inv @ pose_matrices(np.repeat(self._pre[index][None], extra, 0), quat)
-            seeds = self._rng.uniform(PANDA_ARM.q_min, PANDA_ARM.q_max, size=(extra, 7))
-            g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0)
-            pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0)
+            model = self.arm.kinematics
+            seeds = self._rng.uniform(model.q_min, model.q_max, size=(extra, 7))
+            g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
+            pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
             found = [(q_grasp, q_pre)]
             for k in np.flatnonzero(g.success & pr.success):
                 if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2:  # a different configuration
@@ -269,7 +242,7 @@ class ArmReach:
     def _solve(self, grasps: GraspSet, idx: np.ndarray) -> None:
         from scipy.spatial.transform import Rotation
 
-        from dualgrasp.planning.kinematics import reachable_grasps
+        from dualgrasp.robot.kinematics import reachable_grasps
 
         g = grasps[idx]
         tcp, _ = self.hand.tcp_poses(g)
@@ -282,7 +255,8 @@ class ArmReach:
             if not len(pending):
                 break
             ok, res_g, res_p = reachable_grasps(tcp[pending], Rotation.from_matrix(R[pending]).as_quat(),
-                                                pre[pending], self.arm.T_base_robot, self._rng)
+                                                pre[pending], self.arm.T_base_robot, self._rng,
+                                                model=self.arm.kinematics)
             for k, j in enumerate(pending):
                 if ok[k]:
                     i = int(idx[j])

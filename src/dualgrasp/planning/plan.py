@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -22,20 +22,23 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
-from dualgrasp.planning.choose import ARMS, ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
+from dualgrasp.planning.choose import ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
     in_region, pregrasp, reachable
-from dualgrasp.planning.collision import ArmPairChecker
+from dualgrasp.planning.diagnostics import frame_warnings, out_of_reach, reach_warning
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
 from dualgrasp.reasoning.grid import ObjectGrid, make_grid
 from dualgrasp.reasoning.schemas import CellAnswer
+from dualgrasp.robot.collision import ArmPairChecker
+from dualgrasp.robot.description import DEFAULT_ROBOT, Robot
 from dualgrasp.scene import Observation
 
-__all__ = ["METHODS", "PlanConfig", "ArmPlan", "ObjectPlan", "Plan", "Prepared", "prepare", "plan_task"]
+__all__ = ["METHODS", "OUTCOMES", "PlanConfig", "ArmPlan", "ObjectPlan", "Plan", "Prepared", "prepare", "plan_task"]
 
 log = logging.getLogger(__name__)
 
 METHODS = ("ours", "geometry-only", "arm-only", "region-only", "part-seg")
+OUTCOMES = ("planned", "partial", "no_grasp")
 HANDS = ("left", "right")
 
 
@@ -57,7 +60,11 @@ class PlanConfig:
         cell_grow: A grasp's contact centre shows in a cell if it projects into the cell grown by
             this fraction of a cell on every side (a thin object's axis may run along a border).
         max_reasks: Times the reasoner is asked again, with feedback, when no grasp fits its cells.
-        perception, grasp, choice: Stage options.
+        max_disagreement: Warn when a camera's points lie farther than this (median, metres) from
+            the reference camera's (objects would be fused twice): refine, or fix the calibration.
+        perception, grasp, choice: Stage options. The cross-view measure (``perception.measure``)
+            costs a few hundred milliseconds a plan; the benchmark turns it off (exact simulated
+            calibration). ``perception.refine`` refines the extrinsics by ICP first.
     """
 
     method: str = "ours"
@@ -69,9 +76,8 @@ class PlanConfig:
     min_cells: int = 5
     cell_grow: float = 0.1
     max_reasks: int = 3
-    # Plans trust the calibration (``dualgrasp fuse`` measures it): skipping the cross-view
-    # measure saves a few hundred milliseconds per plan.
-    perception: PerceptionConfig = field(default_factory=lambda: PerceptionConfig(measure=False))
+    max_disagreement: float = 0.02
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
     choice: ChoiceConfig = field(default_factory=ChoiceConfig)
 
@@ -124,7 +130,9 @@ class Plan:
 
     ``candidates``: every grasp considered (whole scene, plus what was sampled inside the cells);
     ``survivors``: per planned hand, the indices into ``candidates`` that passed its filters
-    (object, reach by inverse kinematics, region).
+    (object, reach by inverse kinematics, region); ``robot``: what it was planned for;
+    ``outcome``: one of :data:`OUTCOMES` (``planned``: every allocated hand has its grasp;
+    ``partial``: some do; ``no_grasp``: none does; ``dualgrasp plan`` then exits with status 3).
     """
 
     task: str
@@ -140,10 +148,25 @@ class Plan:
     candidates: GraspSet
     perception: Perception
     survivors: dict[str, np.ndarray] = field(default_factory=dict)
+    robot: Robot = DEFAULT_ROBOT
+    outcome: str = "planned"
 
 
-def _summary(name: str, prop) -> ObjectSummary:
-    return ObjectSummary(name=name, proposal=prop.id, center=np.asarray(prop.center), extent=np.asarray(prop.extent))
+def _summary(name: str, prop, T_rig_base: np.ndarray) -> ObjectSummary:
+    """What the reasoner is told of a proposal: its box, the centre in the rig frame (so that left
+    and right mean the arms' sides whatever the mount, :attr:`Robot.T_base_rig`)."""
+    center = T_rig_base[:3, :3] @ np.asarray(prop.center, dtype=float) + T_rig_base[:3, 3]
+    return ObjectSummary(name=name, proposal=prop.id, center=center, extent=np.asarray(prop.extent))
+
+
+def _cell_request(task: str, summary: ObjectSummary, arm: str, grid: ObjectGrid, T_rig_base: np.ndarray,
+                  variant: str, feedback: str | None = None) -> CellRequest:
+    """Step 2's request for one object: its gridded crop, with the cells' geometry in the rig frame."""
+    R, t = T_rig_base[:3, :3], T_rig_base[:3, 3]
+    cells = tuple(replace(c, center=R @ np.asarray(c.center, dtype=float) + t) for c in grid.cells)
+    return CellRequest(task=task, obj=summary, arm=arm, image=grid.image, rows=grid.rows, cols=grid.cols,
+                       cells=cells, image_right_in_rig=R @ grid.image_right_in_base, variant=variant,
+                       feedback=feedback)
 
 
 def _marks_image(perception: Perception) -> np.ndarray:
@@ -153,12 +176,12 @@ def _marks_image(perception: Perception) -> np.ndarray:
 
 
 def _ground(task: str, names: list[str], perception: Perception, reasoner: Reasoner, grounding: str,
-            marks_image: np.ndarray) -> dict:
+            marks_image: np.ndarray, T_rig_base: np.ndarray) -> dict:
     props = {p.id: p for p in perception.proposals.objects}
     if not props:
         raise InputError("no object on the table: the scene has no object proposal", field="scene")
     req = GroundingRequest(task=task, names=tuple(names), image=marks_image,
-                           marks={pid: _summary(f"#{pid}", p) for pid, p in props.items()})
+                           marks={pid: _summary(f"#{pid}", p, T_rig_base) for pid, p in props.items()})
     if grounding == "masks":
         return _ground_by_masks(names, perception)
     if grounding == "vlm":
@@ -217,7 +240,7 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
     points. ``strict``: only those whose contact centre also shows in the cells (what the
     reasoner pointed at: a cap, not the neck just under it), when there are any."""
     mask = candidates.object_ids == obj.proposal
-    mask &= reachable(candidates, ARMS[hand], config.choice)
+    mask &= reachable(candidates, reach[hand].arm, config.choice)
     if cells is not None and obj.grid is not None:
         mask &= in_region(candidates, obj.grid.region(cells), config.choice.region_margin)
     # Inverse kinematics last: the most expensive test, on the fewest grasps (memoised).
@@ -311,7 +334,7 @@ def _check_config(config: PlanConfig) -> None:
 
 
 def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects: list[str] | None = None,
-              config: PlanConfig = PlanConfig(), rng: np.random.Generator,
+              robot: Robot = DEFAULT_ROBOT, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
               grasps: GraspSet | None = None, prepared: Prepared | None = None) -> Plan:
     """Plan which arm grasps which object, where, with which grasp.
 
@@ -321,6 +344,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         task: The task sentence.
         reasoner: A :class:`~dualgrasp.reasoning.base.Reasoner` (rules, openai, replay).
         objects: Target object names; default: the reasoner extracts them from the task.
+        robot: The arms and their mounts in the scene's base frame (``dualgrasp.robot.load_robot``;
+            default: the built-in rig, docs/robot.md).
         config: Options.
         rng: Randomness (RANSAC, grasp sampling).
         grasps: Candidate grasps from another generator (base frame); default: the built-in one.
@@ -333,11 +358,12 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     """
     _check_config(config)
     warnings: list[str] = []
+    T_rig_base = np.linalg.inv(robot.T_base_rig)
     if prepared is not None:
         perception, candidates, builtin = prepared.perception, prepared.candidates, prepared.builtin
         timings = dict(prepared.timings_s)
         names, ground, summaries, allocation, grids, plans, step1_timings = _ask_reasoner(
-            task, objects, perception, reasoner, config)
+            task, objects, perception, reasoner, config, T_rig_base)
     else:
         if obs is None:
             raise InputError("plan_task needs an observation or a prepared scene", field="obs")
@@ -350,13 +376,15 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         # proposals: they run in a thread while the grasps are generated, so a VLM's two round
         # trips overlap with the heaviest local step.
         with ThreadPoolExecutor(max_workers=1) as pool:
-            step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config)
+            step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base)
             t = time.perf_counter()
             candidates = _candidates(perception, config, rng, grasps)
             timings["grasps"] = time.perf_counter() - t
             names, ground, summaries, allocation, grids, plans, step1_timings = step1.result()
     timings.update(step1_timings)
     use_regions = config.method in ("ours", "region-only", "part-seg")
+    warnings += frame_warnings(perception, config.max_disagreement, refined=config.perception.refine,
+                               reference=config.perception.reference)
     if len(candidates) == 0:
         warnings.append("no grasp candidate on any object")
 
@@ -372,13 +400,14 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # The arms' own collision geometry: against each other (pairs) and the table (the support plane).
     plane = perception.proposals.plane
     table = None if plane is None or plane.tilt_deg > 5 else float(-plane.offset / plane.normal[2])
-    checker = ArmPairChecker(margin=config.choice.arm_clearance, table_height=table)
-    reach = {h: ArmReach(ARMS[h], config.choice, np.random.default_rng([ik_seed, k]),
+    checker = ArmPairChecker(margin=config.choice.arm_clearance, robot=robot, table_height=table)
+    reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
                          valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
                          checker.clear_of_table(h, qp, 0.08))
              for k, h in enumerate(HANDS)}
     planned: list[str] = []
     used: set[str] = set()
+    unreachable: set[tuple[str, str]] = set()  # (object, hand): said once, in metres
     for name in names:
         obj = plans[name]
         hands = list(HANDS) if allocation[name] == "bimanual" else [allocation[name]]
@@ -387,10 +416,17 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             continue
         used |= set(hands)
         planned.append(name)
+        far = out_of_reach(ground[name].points, robot)
+        unreachable |= {(name, h) for h in far}
         for hand in hands:
+            if hand in far:
+                # No cell can help: say where the object is, in metres, and what to check.
+                warnings.append(reach_warning(name, hand, ground[name].points, robot))
+                pools[name, hand] = np.zeros(len(candidates), dtype=bool)
+                continue
             candidates, pools[name, hand] = _hand_region(candidates, pools, obj, hand, use_regions, task,
                                                          ground[name], allocation[name], reasoner, perception,
-                                                         config, rng, warnings, builtin, reach)
+                                                         config, rng, warnings, builtin, reach, T_rig_base)
     # Both hands are chosen together (the best-scoring pair clear of each other) whether they
     # hold one object or two: two objects may be close, or share one cluster (a lid on its pot).
     by_hand = {h: n for n in planned for h in (HANDS if allocation[n] == "bimanual" else [allocation[n]])}
@@ -420,6 +456,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
                                        reach)
+        elif any((n, h) in unreachable for h, n in by_hand.items()):
+            pass  # the reach warning says why
         elif by_hand["left"] == by_hand["right"]:
             warnings.append(f"{by_hand['left']}: no collision-free left/right grasp pair in the chosen regions")
         else:
@@ -437,21 +475,26 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             pool[i] = False  # its arm would hit the other arm: the next best
             i = choose_single(candidates, pool)
         if i is None:
-            warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
+            if (name, hand) not in unreachable:
+                warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
             continue
         arms[hand] = _arm_plan(candidates, i, name, plans[name].cells[hand], hand, config, reach)
     checker.close()
     timings["choice"] = time.perf_counter() - t
     survivors = {h: np.flatnonzero(pools[n, h]) for h, n in by_hand.items() if (n, h) in pools}
+    wanted = set(by_hand)
+    got = {h for h, a in arms.items() if a is not None}
+    outcome = "planned" if wanted and got == wanted else ("partial" if got else "no_grasp")
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
-                warnings=warnings, candidates=candidates, perception=perception, survivors=survivors)
+                warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
+                robot=robot, outcome=outcome)
 
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
                  prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
-                 rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach]
-                 ) -> tuple[GraspSet, np.ndarray]:
+                 rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach],
+                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
     cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
     cells failed and in which cells the generator found grasps this hand can reach."""
@@ -475,9 +518,8 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         usable = [c for c in _cells_with_grasps(candidates, obj, hand, config, reach) if c not in tried]
         if usable:
             feedback += f"; reachable grasps exist in cell(s) {usable} for the {hand} hand"
-        req = CellRequest(task=task, obj=_summary(obj.name, prop), arm=arm, image=obj.grid.image,
-                          rows=obj.grid.rows, cols=obj.grid.cols, cells=obj.grid.cells,
-                          image_right_in_base=obj.grid.image_right_in_base, variant=config.variant, feedback=feedback)
+        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config.variant,
+                            feedback)
         try:
             again = reasoner.select_cells([req])[0]
         except ReasonerError as exc:
@@ -529,7 +571,7 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
 
 
 def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, reasoner: Reasoner,
-                  config: PlanConfig):
+                  config: PlanConfig, T_rig_base: np.ndarray):
     """Target names, their proposals, step 1 (the reasoner's allocation, or the geometric
     baselines') and step 2 (cells on the gridded crops):
     ``(names, {name: proposal}, summaries, allocation, grids, object plans, timings)``."""
@@ -539,9 +581,9 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
     if not names:
         raise InputError(f"the task {task!r} names no object to grasp", field="--task")
     marks_image = _marks_image(perception)  # the set-of-marks overview, for grounding and allocation
-    ground = _ground(task, names, perception, reasoner, config.grounding, marks_image)
+    ground = _ground(task, names, perception, reasoner, config.grounding, marks_image, T_rig_base)
     timings["grounding"] = time.perf_counter() - t
-    summaries = tuple(_summary(n, ground[n]) for n in names)
+    summaries = tuple(_summary(n, ground[n], T_rig_base) for n in names)
     t = time.perf_counter()
     if config.method in ("geometry-only", "region-only", "part-seg"):
         # Nearest arm; both arms for a wide object (region-only and part-seg: arms by proximity).
@@ -558,9 +600,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
                            {"left": [], "right": []}) for n in names}
     use_regions = config.method in ("ours", "region-only", "part-seg")
     if use_regions:
-        requests = [CellRequest(task=task, obj=s, arm=allocation[s.name], image=grids[s.name].image,
-                                rows=grids[s.name].rows, cols=grids[s.name].cols, cells=grids[s.name].cells,
-                                image_right_in_base=grids[s.name].image_right_in_base, variant=config.variant)
+        requests = [_cell_request(task, s, allocation[s.name], grids[s.name], T_rig_base, config.variant)
                     for s in summaries if grids[s.name] is not None]
         if config.method == "part-seg":
             answers = [_generic_part_cells(r) for r in requests]
@@ -571,17 +611,18 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
             plans[req.obj.name].cells["right"] = [str(c) for c in ans.cell_robot_right]
         if config.method in ("region-only", "part-seg"):
             for name in names:
-                plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name]))
+                plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name], T_rig_base))
     timings["cells"] = time.perf_counter() - t
     return names, ground, summaries, allocation, grids, plans, timings
 
 
-def _cells_by_proximity(obj: ObjectPlan, arm: str) -> dict[str, list[str]]:
-    """Give the chosen cells to the arms by where they are: the +y-most cell to the left hand."""
+def _cells_by_proximity(obj: ObjectPlan, arm: str, T_rig_base: np.ndarray) -> dict[str, list[str]]:
+    """Give the chosen cells to the arms by where they are: the cell most to the left arm's side
+    (largest rig-frame y) to the left hand."""
     chosen = obj.cells["left"] + obj.cells["right"]
     if obj.grid is None or not chosen:
         return obj.cells
-    ys = {c: float(obj.grid.cells[int(c) - 1].center[1]) for c in chosen}
+    ys = {c: float(T_rig_base[1, :3] @ obj.grid.cells[int(c) - 1].center + T_rig_base[1, 3]) for c in chosen}
     if arm == "bimanual" and len(chosen) >= 2:
         order = sorted(chosen, key=lambda c: -ys[c])
         return {"left": [order[0]], "right": [order[-1]]}

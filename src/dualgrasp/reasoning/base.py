@@ -31,7 +31,8 @@ class ObjectSummary:
     Attributes:
         name: The object's name in the task ("bottle").
         proposal: Its proposal id in the scene.
-        center: (3,) box centre, base frame (x forward, y left, z up), metres.
+        center: (3,) box centre in the rig frame (x forward, y towards the left arm, z up; origin
+            midway between the arms' bases: the base frame for the default rig; docs/robot.md), metres.
         extent: (3,) box side lengths: longest horizontal, shorter horizontal, height, metres.
     """
 
@@ -49,7 +50,7 @@ class CellGeometry:
         label: The number drawn in the cell ("1" top-left, row-major).
         row, col: Grid position (row 0 at the top of the crop).
         num_points: Object points whose pixel falls in the cell (0: the cell is off the object).
-        center: (3,) mean of those points, base frame (NaN if none).
+        center: (3,) mean of those points, rig frame (as :class:`ObjectSummary`; NaN if none).
         top_height: Highest of those points above the support plane, metres.
         bottom_height: Lowest of them above the plane, metres.
         radial: Horizontal distance of ``center`` from the object's vertical axis, metres.
@@ -94,7 +95,7 @@ class CellRequest:
         image: (H, W, 3) crop with the numbered grid drawn.
         rows, cols: Grid size; cells are numbered "1".."rows*cols" row-major from the top left.
         cells: Geometry per cell (same order as the numbers).
-        image_right_in_base: (3,) the base-frame direction that points to the right in the crop
+        image_right_in_rig: (3,) the rig-frame direction that points to the right in the crop
             (lets a reasoner tell the robot's left side from the image's).
         variant: The prompt variant (``paper`` or ``roles``).
         feedback: Why an earlier answer could not be used (re-asking after no grasp fit).
@@ -107,7 +108,7 @@ class CellRequest:
     rows: int
     cols: int
     cells: tuple[CellGeometry, ...]
-    image_right_in_base: np.ndarray
+    image_right_in_rig: np.ndarray
     variant: str = "roles"
     feedback: str | None = None
 

@@ -17,6 +17,7 @@ from urllib.parse import quote
 
 from dualgrasp.errors import DualgraspError, InputError
 from dualgrasp.io.atomic import write_text
+from dualgrasp.io.trials import TrialKey
 from dualgrasp.report.html import (
     esc,
     markdown_to_html,
@@ -70,8 +71,6 @@ def _settings(bench_dir: Path) -> str:
 
 
 def _trial_plan_dir(bench_dir: Path, rec: dict) -> Path:
-    from dualgrasp.evaluation.bench import TrialKey
-
     return TrialKey(rec["task"], rec["seed"], str(rec["method"])).directory(bench_dir) / "plan"
 
 

@@ -122,7 +122,8 @@ def _cells_text(cells) -> str:
 
 def _header(doc: dict) -> str:
     meta = [("method", doc.get("method")), ("reasoner", doc.get("reasoner")),
-            ("prompt variant", doc.get("prompt_variant")), ("mode", doc.get("mode"))]
+            ("prompt variant", doc.get("prompt_variant")), ("mode", doc.get("mode")),
+            ("outcome", doc.get("outcome")), ("robot", (doc.get("robot") or {}).get("name"))]
     items = "".join(f"<span>{esc(k)}: <b>{esc(v if v is not None else '–')}</b></span>" for k, v in meta)
     return (f'<header><h1>{esc(doc.get("task", "(no task)"))}</h1><div class="meta">{items}</div>'
             '<p class="legend"><span class="left">&#9632; left hand</span>'

@@ -1,7 +1,7 @@
 """Physics execution of a plan in the simulated world (pybullet).
 
 The world is rebuilt from the scene's task and seed exactly as ``simulate`` built it. For
-each planned arm: inverse kinematics (:mod:`dualgrasp.planning.kinematics`, within Franka's joint
+each planned arm: inverse kinematics (:mod:`dualgrasp.robot.kinematics`, within Franka's joint
 limits) for the grasp and the pre-grasp, the arm placed at the pre-grasp, the approach to the
 grasp under position control, the fingers close, and both arms lift 10 cm together. Reported per arm: whether the IK reached the poses, whether the object came up
 with the hand, and which parts the fingers touch.
@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from dualgrasp.planning.kinematics import base_transform, pose_matrices, reachable_grasps, solve_ik
+from dualgrasp.robot.kinematics import PandaArm, pose_matrices, reachable_grasps, solve_ik
 from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
 from dualgrasp.sim.world import WorldConfig, build_world, place_objects, pybullet_client
@@ -64,6 +64,7 @@ class _Arm:
     q_pre: np.ndarray
     q_grasp: np.ndarray
     T_base_robot: np.ndarray
+    kinematics: PandaArm
     quat: np.ndarray
     grasp_tcp: np.ndarray
     object: str
@@ -117,14 +118,15 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
         ik_rng = np.random.default_rng(seed)
         for hand, a in arms.items():
             robot = robots[hand]
-            T_base_robot = base_transform(np.array(config.robot_bases[hand], dtype=float))
+            mount = config.robot.arms[hand]
             grasp_tcp = np.array(a["grasp"]["position"], dtype=float)
             pre_tcp = np.array(a["pregrasp"]["position"], dtype=float)
             quat = np.array(a["grasp"]["quat_xyzw"], dtype=float)
             # Our own Panda IK (joint limits respected; pre-grasp on the grasp's branch), then
             # checked in pybullet: the error is where pybullet puts the TCP.
-            _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], T_base_robot, ik_rng)
-            arm = _Arm(robot, pre.q[0], g.q[0], T_base_robot, quat, grasp_tcp, a["object"])
+            _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], mount.T_base_robot, ik_rng,
+                                         model=mount.kinematics)
+            arm = _Arm(robot, pre.q[0], g.q[0], mount.T_base_robot, mount.kinematics, quat, grasp_tcp, a["object"])
             _set_joints(p, cid, robot, arm.q_grasp)
             err_grasp = float(np.linalg.norm(_tcp_position(p, cid, arm) - grasp_tcp))
             _set_joints(p, cid, robot, arm.q_pre)
@@ -163,7 +165,8 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
         for hand, arm in targets.items():
             ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
             T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
-            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0)).q
+            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0),
+                                   model=arm.kinematics).q
         for k in range(10):
             for hand, arm in targets.items():
                 _drive(p, cid, arm.robot, lifts[hand][k], 0.0)

@@ -157,9 +157,10 @@ class Truth:
         return best
 
 
-def truth_document(task, seed: int, objects, legend: dict) -> dict:
-    """The ``truth.json`` content for settled objects (:class:`~dualgrasp.sim.world.PlacedObject`)."""
-    return {
+def truth_document(task, seed: int, objects, legend: dict, robot: dict | None = None) -> dict:
+    """The ``truth.json`` content for settled objects (:class:`~dualgrasp.sim.world.PlacedObject`);
+    ``robot``: the world's robot (``robot.json`` content), which ``dualgrasp execute`` rebuilds."""
+    doc = {
         "schema": TRUTH_SCHEMA,
         "task": task.id,
         "sentence": task.sentence,
@@ -182,6 +183,9 @@ def truth_document(task, seed: int, objects, legend: dict) -> dict:
         "rationale": task.rationale,
         "labels": legend,
     }
+    if robot is not None:
+        doc["robot"] = robot
+    return doc
 
 
 def _matrix(rows: list[list[float]], where: str, path: Path | None) -> np.ndarray:

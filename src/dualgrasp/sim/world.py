@@ -1,7 +1,8 @@
 """The simulated dual-arm world in pybullet (DIRECT mode, tiny renderer: CPU only).
 
-A table whose top is the base frame's z = 0; two Franka Pandas from ``pybullet_data``,
-the left one at +y and the right one at -y, facing +x; two RGB-D cameras in front of the
+A table whose top is the base frame's z = 0; two Franka Pandas from ``pybullet_data`` at the
+mounts of the robot description (:mod:`dualgrasp.robot.description`; by default the left one at +y
+and the right one at -y, facing +x); two RGB-D cameras in front of the
 robots at the table's left and right edges, looking back at the workspace, recorded as a calibrated rig
 would record them (K, ``T_base_cam``, depth in metres). Objects are part-labelled
 multibodies (``dualgrasp.sim.objects``): the segmentation mask gives object and part.
@@ -22,6 +23,9 @@ from scipy.spatial.transform import Rotation
 
 from dualgrasp.geometry.camera import intrinsics_from_fov, look_at
 from dualgrasp.geometry.transforms import make_transform
+from dualgrasp.robot.bullet import pybullet_client
+from dualgrasp.robot.collision import load_panda
+from dualgrasp.robot.description import DEFAULT_ROBOT, Robot, robot_document
 from dualgrasp.scene import Observation, Workspace, make_view
 from dualgrasp.sim.objects import build_object, create_multibody, get_object_pose
 from dualgrasp.sim.parts import ObjectSpec
@@ -29,13 +33,9 @@ from dualgrasp.sim.tasks import Task, load_task
 from dualgrasp.sim.truth import truth_document
 
 __all__ = ["CameraRig", "WorldConfig", "SimulatedScene", "PlacedObject", "simulate", "save_simulated", "render_view",
-           "pybullet_client", "place_objects", "build_world", "PANDA_HOME"]
+           "pybullet_client", "place_objects", "build_world"]
 
 log = logging.getLogger(__name__)
-
-#: Panda joint angles of the home pose (rad), arms up and clear of the table.
-PANDA_HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
-
 
 @dataclass(frozen=True)
 class CameraRig:
@@ -76,7 +76,7 @@ class WorldConfig:
 
     Attributes:
         rig: The cameras.
-        robot_bases: Panda base positions (base frame), by arm.
+        robot: The arms and their mounts (the same description the planner reads).
         table_size: Table top extent (x, y) and thickness, metres; its top is z = 0.
         table_center_x: x of the table's centre.
         workspace: The crop box recorded in the scene (objects live inside it).
@@ -85,8 +85,7 @@ class WorldConfig:
     """
 
     rig: CameraRig = field(default_factory=CameraRig)
-    robot_bases: dict[str, tuple[float, float, float]] = field(default_factory=lambda: {
-        "left": (0.0, 0.28, 0.0), "right": (0.0, -0.28, 0.0)})
+    robot: Robot = DEFAULT_ROBOT
     table_size: tuple[float, float, float] = (1.0, 1.4, 0.05)
     table_center_x: float = 0.55
     # Clear of the robots: their hands rest at x ~ 0.3 m, z ~ 0.5 m in the home pose.
@@ -124,43 +123,6 @@ class SimulatedScene:
     part_labels: dict[str, np.ndarray]
     task: Task
     seed: int
-
-
-@contextmanager
-def _quiet_fd(fd: int) -> Iterator[None]:
-    """Point a file descriptor at /dev/null for a while (pybullet's C code writes a build
-    banner to stderr when it connects)."""
-    import os
-
-    saved = os.dup(fd)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
-            yield
-    finally:
-        os.dup2(saved, fd)
-        os.close(saved)
-
-
-@contextmanager
-def pybullet_client() -> Iterator[tuple[object, int]]:
-    """A fresh DIRECT-mode pybullet client ``(module, client id)``, disconnected on exit."""
-    import sys
-
-    import pybullet_data
-
-    sys.stdout.flush()
-    sys.stderr.flush()
-    with _quiet_fd(1), _quiet_fd(2):
-        import pybullet as p
-
-        cid = p.connect(p.DIRECT)
-    try:
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
-        p.setGravity(0, 0, -9.81, physicsClientId=cid)
-        yield p, cid
-    finally:
-        p.disconnect(physicsClientId=cid)
 
 
 def _yaw_transform(x: float, y: float, z: float, yaw: float) -> np.ndarray:
@@ -272,21 +234,21 @@ def render_view(p, cid: int, rig: CameraRig, name: str, rng: np.random.Generator
 
 def build_world(p, cid: int, config: WorldConfig, placed: list[PlacedObject]
                 ) -> tuple[list[PlacedObject], dict[str, int]]:
-    """Create the table, the two Pandas (home pose, fingers open) and the placed objects in a
-    pybullet client; return the objects with their body ids and the robots' ids by arm."""
+    """Create the table, the two Pandas (at their mounts, home pose, fingers open) and the placed
+    objects in a pybullet client; return the objects with their body ids and the robots' ids by arm."""
     sx, sy, sz = config.table_size
     table_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2], physicsClientId=cid)
     table_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[sx / 2, sy / 2, sz / 2],
                                     rgbaColor=[0.62, 0.50, 0.38, 1.0], physicsClientId=cid)
     p.createMultiBody(0.0, table_col, table_vis, [config.table_center_x, 0.0, -sz / 2], physicsClientId=cid)
     robots = {}
-    for arm, base in config.robot_bases.items():
-        robot = p.loadURDF("franka_panda/panda.urdf", list(base), useFixedBase=True, physicsClientId=cid)
-        for j, q in enumerate(PANDA_HOME):
+    for name, arm in config.robot.arms.items():
+        robot = load_panda(p, cid, arm.T_base_robot)
+        for j, q in enumerate(arm.kinematics.q_nominal):
             p.resetJointState(robot, j, q, physicsClientId=cid)
         for j in (9, 10):
             p.resetJointState(robot, j, 0.04, physicsClientId=cid)
-        robots[arm] = robot
+        robots[name] = robot
     out = []
     for po in placed:
         body = create_multibody(cid, po.spec, po.T_base_object)
@@ -324,7 +286,7 @@ def simulate(task: Task | str, seed: int, config: WorldConfig = WorldConfig()) -
             labels[name] = _part_label_image(seg, label_of)
     ws = Workspace(np.array(config.workspace[0]), np.array(config.workspace[1]))
     obs = Observation(tuple(views), ws, meta={"simulator": "pybullet", "task": task.id, "seed": int(seed)})
-    truth = truth_document(task, seed, settled, legend)
+    truth = truth_document(task, seed, settled, legend, robot=robot_document(config.robot))
     return SimulatedScene(observation=obs, truth=truth, part_labels=labels, task=task, seed=int(seed))
 
 

@@ -5,7 +5,8 @@ hands on one bottle) can collide although each grasp is reachable on its own. A 
 model of the links misses the Panda's wide hand and its forearm housing (measured against
 pybullet: 2-7 % of the configurations it accepted were in contact), so the check uses the
 collision meshes of pybullet_data's ``panda.urdf``, the same files the simulator and the hand
-model (:mod:`dualgrasp.grasps.gripper`) read, in a private pybullet client with no physics.
+model (:mod:`dualgrasp.grasps.gripper`) read, in a private pybullet client with no physics, with
+each arm at its mount (:class:`~dualgrasp.robot.description.Robot`).
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ import weakref
 
 import numpy as np
 
-from dualgrasp.planning.choose import ARMS, ArmModel
+from scipy.spatial.transform import Rotation
 
-__all__ = ["ArmPairChecker"]
+from dualgrasp.robot.description import DEFAULT_ROBOT, Robot
+
+__all__ = ["ArmPairChecker", "load_panda"]
 
 #: Arm links checked against the table: not the base and link 1 (they stand on it), nor the
 #: hand and fingers (8-10: the grasp generator keeps them above the support plane).
@@ -29,22 +32,32 @@ _ARM_JOINTS = tuple(range(7))
 _FINGER_JOINTS = (9, 10)
 
 
+def load_panda(p, cid: int, T_base_robot: np.ndarray, *, visual: bool = True) -> int:
+    """Load pybullet_data's ``franka_panda/panda.urdf`` with its base (``panda_link0``) at the mount
+    ``T_base_robot`` (4, 4), fixed; the body id. ``visual=False``: collision shapes only (10x faster)."""
+    T = np.asarray(T_base_robot, dtype=float)
+    flags = 0 if visual else p.URDF_IGNORE_VISUAL_SHAPES
+    return p.loadURDF("franka_panda/panda.urdf", T[:3, 3].tolist(), Rotation.from_matrix(T[:3, :3]).as_quat().tolist(),
+                      useFixedBase=True, flags=flags, physicsClientId=cid)
+
+
 class ArmPairChecker:
     """Whether the left and right arms, at given joints and finger openings, keep clear of each
     other (:meth:`clear`) and of the table plane (:meth:`clear_of_table`).
 
-    Opens a pybullet DIRECT client with the two arms at their bases on first use; close it
+    Opens a pybullet DIRECT client with the two arms at their mounts on first use; close it
     with :meth:`close` (or use the checker as a context manager).
 
     Args:
         margin: Required distance between any two links of the two arms, metres.
-        arms: The arms' bases (default: the rig's, :data:`dualgrasp.planning.choose.ARMS`).
+        robot: The arms and their mounts (default: :data:`dualgrasp.robot.description.DEFAULT_ROBOT`).
+        table_height: z of the table plane in the base frame; None: no table check.
     """
 
-    def __init__(self, *, margin: float = 0.01, arms: dict[str, ArmModel] | None = None,
+    def __init__(self, *, margin: float = 0.01, robot: Robot = DEFAULT_ROBOT,
                  table_height: float | None = None):
         self.margin = margin
-        self.arms = arms or ARMS
+        self.robot = robot
         self.table_height = table_height
         self._stack = None
         self._p = None
@@ -52,16 +65,15 @@ class ArmPairChecker:
     def _open(self) -> None:
         from contextlib import ExitStack
 
-        from dualgrasp.sim.world import pybullet_client
+        from dualgrasp.robot.bullet import pybullet_client
 
         self._stack = ExitStack()
         self._p, self._cid = self._stack.enter_context(pybullet_client())
         # Disconnected by close(), or when the checker is collected (a plan that raised).
         self._finalizer = weakref.finalize(self, self._stack.close)
         # Collision shapes only: the visual meshes would take 10x longer to load.
-        self._robots = {h: self._p.loadURDF("franka_panda/panda.urdf", list(map(float, a.base)), useFixedBase=True,
-                                            flags=self._p.URDF_IGNORE_VISUAL_SHAPES, physicsClientId=self._cid)
-                        for h, a in self.arms.items()}
+        self._robots = {h: load_panda(self._p, self._cid, a.T_base_robot, visual=False)
+                        for h, a in self.robot.arms.items()}
         self._table = None
         if self.table_height is not None:
             shape = self._p.createCollisionShape(self._p.GEOM_PLANE, physicsClientId=self._cid)

@@ -15,8 +15,8 @@ limits are slightly wider than Franka's; we use Franka's, so every solution here
 the simulator.
 
 Frames: ``robot`` is the arm's own base (``panda_link0``); ``base`` is dualgrasp's base frame
-(docs/conventions.md). ``T_base_robot`` places an arm: for the default rig, a pure translation
-to (0, +-0.28, 0) (``dualgrasp.planning.choose.ARMS``; the simulator loads both URDFs unrotated).
+(docs/conventions.md). ``T_base_robot`` places an arm: its mount in the robot description
+(:mod:`dualgrasp.robot.description`; for the default rig a pure translation to (0, +-0.28, 0)).
 
 Inverse kinematics (:func:`solve_ik`) is Levenberg-Marquardt on the 6-D pose error with the
 analytic geometric Jacobian, per-target adaptive damping, joint limits handled by projection
@@ -58,9 +58,8 @@ class PandaArm:
         hand_yaw: Rotation of the hand (``panda_hand``) about the flange z, radians.
         tcp_offset: TCP along the hand's z, metres (dualgrasp's TCP, docs/grasps.md).
         q_min, q_max: (7,) joint limits, radians.
-        q_nominal: (7,) the first seed of inverse kinematics when none is given: the
-            simulator's home pose (``dualgrasp.sim.world.PANDA_HOME``), a mid-workspace
-            configuration well inside the limits.
+        q_nominal: (7,) the first seed of inverse kinematics when none is given, and the
+            simulator's home pose: a mid-workspace configuration well inside the limits.
     """
 
     a: np.ndarray = field(default_factory=lambda: _arr(0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088))

@@ -1,4 +1,9 @@
-"""Files written by ``dualgrasp plan``: plan.json, crops/, transcript.jsonl, candidates.npy."""
+"""A plan's directory, as ``dualgrasp plan`` writes it: plan.json, crops/, transcript.jsonl,
+candidates.npy, the report's data and report.html.
+
+This stands above planning (the plan and its document), io (atomic directories, images) and
+report (the page): none of those floors imports it.
+"""
 
 from __future__ import annotations
 
@@ -9,52 +14,12 @@ import numpy as np
 
 from dualgrasp.io.atomic import atomic_output_dir, safe_stem, write_json
 from dualgrasp.io.images import write_color_png
-from dualgrasp.planning.plan import ArmPlan, Plan
+from dualgrasp.planning.document import plan_document
+from dualgrasp.planning.plan import Plan
 from dualgrasp.reasoning.grid import mark_cells
+from dualgrasp.report.data import MAX_POINTS, write_report_data
 
-__all__ = ["PLAN_SCHEMA", "plan_document", "write_plan"]
-
-PLAN_SCHEMA = "dualgrasp.plan/1"
-
-
-def _r(x, nd: int = 5):
-    return np.round(np.asarray(x, dtype=float), nd).tolist()
-
-
-def _arm(a: ArmPlan | None) -> dict | None:
-    if a is None:
-        return None
-    return {
-        "object": a.object,
-        "cells": a.cells,
-        "grasp": {"index": a.grasp, "center": _r(a.center), "position": _r(a.position),
-                  "quat_xyzw": _r(a.quat_xyzw, 6), "width": round(a.width, 5), "score": round(a.score, 5)},
-        "pregrasp": {"position": _r(a.pre_position), "quat_xyzw": _r(a.pre_quat_xyzw, 6)},
-        "joints": {"grasp": _r(a.joints, 6), "pregrasp": _r(a.pre_joints, 6)},
-    }
-
-
-def plan_document(plan: Plan) -> dict:
-    """The content of ``plan.json`` (docs/plan-format.md)."""
-    return {
-        "schema": PLAN_SCHEMA,
-        "task": plan.task,
-        "method": plan.method,
-        "reasoner": plan.reasoner,
-        "prompt_variant": plan.variant,
-        "objects": [
-            {"name": o.name, "proposal": o.proposal, "center": _r(o.center), "extent": _r(o.extent),
-             "grid": None if o.grid is None else {"rows": o.grid.rows, "cols": o.grid.cols,
-                                                   "view": plan.perception.observation.views[o.grid.view].name},
-             "cells": {"left": o.cells["left"], "right": o.cells["right"]}}
-            for o in plan.objects
-        ],
-        "allocation": plan.allocation,
-        "mode": plan.mode,
-        "arms": {"left": _arm(plan.arms["left"]), "right": _arm(plan.arms["right"])},
-        "timings_s": {k: round(v, 4) for k, v in plan.timings_s.items()},
-        "warnings": plan.warnings,
-    }
+__all__ = ["write_plan"]
 
 
 def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = None, force: bool = False,
@@ -63,8 +28,6 @@ def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = N
     left hand blue, right red), ``transcript.jsonl``, ``candidates.npy``, what the report shows
     (``overview/``, ``scene3d.npz`` with at most ``cloud_points`` cloud points, default
     :data:`dualgrasp.report.data.MAX_POINTS`) and, with ``report``, ``report.html``, atomically."""
-    from dualgrasp.report.data import MAX_POINTS, write_report_data
-
     out = Path(out)
     with atomic_output_dir(out, force=force, kind="plan") as tmp:
         write_json(tmp / "plan.json", plan_document(plan))

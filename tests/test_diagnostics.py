@@ -1,0 +1,76 @@
+"""Frame diagnostics of a plan (dualgrasp.planning.diagnostics): camera disagreement measured on the
+objects, a tilted table, a base frame upside down, reach in metres."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+pytest.importorskip("pybullet")
+
+from dualgrasp.geometry.transforms import make_transform  # noqa: E402
+from dualgrasp.perception import PerceptionConfig, perceive  # noqa: E402
+from dualgrasp.planning.diagnostics import frame_warnings, object_disagreement, out_of_reach, reach_warning  # noqa: E402
+from dualgrasp.robot.description import DEFAULT_ROBOT  # noqa: E402
+from dualgrasp.scene import Observation  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def obs():
+    from dualgrasp.sim.world import simulate
+
+    return simulate("drill", 13).observation
+
+
+def _moved(obs: Observation, index: int, delta: np.ndarray, workspace=True) -> Observation:
+    views = list(obs.views)
+    v = views[index]
+    T = delta @ v.T_base_cam
+    T.setflags(write=False)
+    views[index] = replace(v, T_base_cam=T)
+    return Observation(tuple(views), obs.workspace if workspace else None, obs.meta)
+
+
+def test_exact_calibration_agrees_on_the_objects(obs):
+    p = perceive(obs, PerceptionConfig())
+    d = object_disagreement(p)
+    assert set(d) == {"front_right"} and d["front_right"][0] < 0.005, d
+    assert frame_warnings(p, 0.02, refined=False) == []
+
+
+def test_a_yawed_camera_is_caught_on_the_objects_not_on_the_table(obs):
+    """8 deg about the base's vertical axis (7 cm at the objects): the table slides onto itself. (The
+    nearest-point median sees a shift along a surface only in part: 5 deg, 4.6 cm, measures 1.9 cm.)"""
+    delta = make_transform(Rotation.from_euler("z", 8, degrees=True).as_matrix())
+    p = perceive(_moved(obs, 1, delta), PerceptionConfig())
+    whole = next(a for a in p.alignment if a.name == "front_right").disagreement_before_m
+    objects = object_disagreement(p)["front_right"][0]
+    assert whole < 0.005 < 0.02 < objects, (whole, objects)
+    assert any("camera front_right disagrees" in w and "of the objects" in w for w in frame_warnings(p, 0.02, refined=False))
+    assert not any("disagrees" in w for w in frame_warnings(p, 0.02, refined=True))
+
+
+def test_a_tilted_base_frame_and_an_upside_down_one(obs):
+    tilt = make_transform(Rotation.from_euler("x", 12, degrees=True).as_matrix())
+    tilted = Observation(tuple(replace(v, T_base_cam=tilt @ v.T_base_cam) for v in obs.views), None, obs.meta)
+    w = frame_warnings(perceive(tilted, PerceptionConfig()), 0.02, refined=False)
+    assert any("tilted 12.0 deg" in x and "T_base_cam" in x for x in w), w
+    flip = make_transform(Rotation.from_euler("x", 180, degrees=True).as_matrix())
+    flipped = Observation(tuple(replace(v, T_base_cam=flip @ v.T_base_cam) for v in obs.views), None, obs.meta)
+    w = frame_warnings(perceive(flipped, PerceptionConfig(measure=False)), 0.02, refined=False)
+    # The table's normal points down in this frame: no horizontal plane faces up, or the scene is below it.
+    assert any("no horizontal support plane" in x or "below the support plane" in x for x in w), w
+
+
+def test_reach_in_metres():
+    near = np.array([[0.5, 0.0, 0.05]])
+    far = np.array([[1.3, 0.0, 0.05], [1.35, 0.02, 0.1]])
+    assert out_of_reach(near, DEFAULT_ROBOT) == set()
+    assert out_of_reach(far, DEFAULT_ROBOT) == {"left", "right"}
+    d = float(np.linalg.norm(far[0] - DEFAULT_ROBOT.arms["left"].shoulder))
+    msg = reach_warning("flashlight", "left", far, DEFAULT_ROBOT)
+    assert f"{d:.2f} m from the left shoulder" in msg and f"{d:.2f} m from the right" in msg
+    assert "a Panda reaches 0.855 m" in msg and "T_base_cam" in msg and "robot.json" in msg
