@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: demo real-demo test bench alignment clean
+.PHONY: demo real-demo real-frames test bench alignment clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(STAMP)
 real-demo: $(STAMP)
 	$(BIN)/dualgrasp import arc2017 data/real/arc2017_tote_2cam $(OUT)/arc2017_scene --force
 	$(BIN)/dualgrasp fuse $(OUT)/arc2017_scene --out $(OUT)/arc2017_fused --refine --reference camera-1 --force
+
+# Plans on the four real captures with their frames made right (docs/robot.md); benchmarks/results/real_frames.md.
+real-frames: $(STAMP)
+	$(BIN)/python benchmarks/real_frames.py --write
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -1,4 +1,4 @@
-"""Benchmark: batched Panda inverse kinematics (dualgrasp.planning.kinematics) against pybullet's IK.
+"""Benchmark: batched Panda inverse kinematics (dualgrasp.robot.kinematics) against pybullet's IK.
 
 Target sets, in the robot frame of the left arm (base at (0, 0.28, 0) of the base frame, as
 ``build_world`` loads it; pybullet's world frame is dualgrasp's base frame):
@@ -71,7 +71,7 @@ def make_targets(n: int) -> dict[str, np.ndarray]:
     """The three target sets, (n, 4, 4) each, robot frame."""
     from scipy.spatial.transform import Rotation
 
-    from dualgrasp.planning.kinematics import PANDA_ARM, base_transform, forward
+    from dualgrasp.robot.kinematics import PANDA_ARM, base_transform, forward
 
     rng = np.random.default_rng(0)
     fk = forward(rng.uniform(PANDA_ARM.q_min, PANDA_ARM.q_max, size=(n, 7)))
@@ -94,13 +94,14 @@ class Sim:
     """One panda.urdf in a quiet DIRECT client, placed like ``build_world`` places the left arm."""
 
     def __init__(self, stack):
-        from dualgrasp.planning.kinematics import base_transform
-        from dualgrasp.sim.world import PANDA_HOME, pybullet_client
+        from dualgrasp.robot.kinematics import base_transform
+        from dualgrasp.robot.bullet import pybullet_client
+        from dualgrasp.robot.kinematics import PANDA_ARM
 
         self.p, self.cid = stack.enter_context(pybullet_client())
         self.robot = self.p.loadURDF("franka_panda/panda.urdf", list(ARM_BASE), useFixedBase=True,
                                      physicsClientId=self.cid)
-        self.home = PANDA_HOME
+        self.home = tuple(PANDA_ARM.q_nominal)
         self.T_base_robot = base_transform(ARM_BASE)
 
     def set_q(self, q) -> None:
@@ -109,7 +110,7 @@ class Sim:
 
     def tcp(self, q) -> np.ndarray:
         """TCP pose (4, 4), robot frame, of pybullet's arm at joints ``q``."""
-        from dualgrasp.planning.kinematics import pose_matrices
+        from dualgrasp.robot.kinematics import pose_matrices
 
         self.set_q(q)
         s = self.p.getLinkState(self.robot, 8, computeForwardKinematics=True, physicsClientId=self.cid)
@@ -140,7 +141,7 @@ class Sim:
         """Errors of joints ``q`` (N, 7) for the targets in pybullet, success counts, limit violations."""
         from scipy.spatial.transform import Rotation
 
-        from dualgrasp.planning.kinematics import PANDA_ARM
+        from dualgrasp.robot.kinematics import PANDA_ARM
 
         got = np.stack([self.tcp(x) for x in q])
         pos = np.linalg.norm(got[:, :3, 3] - T_robot[:, :3, 3], axis=1)
@@ -166,7 +167,7 @@ def timed(fn, repeats: int, warmup: int) -> tuple[list[float], Any]:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from contextlib import ExitStack
 
-    from dualgrasp.planning.kinematics import solve_ik
+    from dualgrasp.robot.kinematics import solve_ik
 
     targets = make_targets(args.targets)
     res: dict[str, Any] = {}
