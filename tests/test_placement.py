@@ -1,6 +1,7 @@
 """place_observation: level a scene on its table and move its objects to the robot's work spot."""
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -272,3 +273,33 @@ def test_a_ceiling_is_not_a_table():
 def test_nothing_in_range_is_an_error():
     with pytest.raises(SceneError, match="no point of any camera"):
         place_observation(_obs(np.full((240, 320), 7.0, dtype=np.float32)), rng=np.random.default_rng(0))
+
+
+def test_cli_place_and_import_place(tmp_path, capsys):
+    """`dualgrasp import tum ... --place` and `dualgrasp place` write a levelled scene and say in one
+    line what they did; the placed scene plans with no object out of reach; a bad --spot is one line."""
+    import json
+
+    from cli_helpers import run
+
+    src = Path(__file__).resolve().parents[1] / "data" / "real" / "tum_rgbd_desk_1cam"
+    code, out, err = run(capsys, ["import", "tum", src, tmp_path / "imported"])
+    assert code == 0, err
+    code, out, err = run(capsys, ["place", tmp_path / "imported", "--out", tmp_path / "placed"])
+    assert code == 0, err
+    line = [x for x in out.splitlines() if "levelled the table" in x]
+    assert len(line) == 1 and "from the left/right shoulders" in line[0], out
+    doc = json.loads((tmp_path / "placed" / "scene.json").read_text())
+    T = np.array(doc["cameras"][0]["T_base_cam"])
+    assert T[2, 3] > 0.3 and T[0, 3] < 0.45  # the camera above the table, on the robot's side
+    assert doc["workspace"] is not None and (tmp_path / "placed" / "LICENSE.Open3D").exists()
+    code, out2, err = run(capsys, ["import", "tum", src, tmp_path / "imported_placed", "--place"])
+    assert code == 0 and "levelled the table" in out2, err
+    again = json.loads((tmp_path / "imported_placed" / "scene.json").read_text())
+    np.testing.assert_allclose(again["cameras"][0]["T_base_cam"], T, atol=1e-6)
+    code, out, err = run(capsys, ["plan", tmp_path / "placed", "--task", "pick up the mug", "--out", tmp_path / "plan"])
+    assert code in (0, 3), err
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert not any("out of the" in w for w in plan["warnings"]), plan["warnings"]
+    code, out, err = run(capsys, ["place", tmp_path / "imported", "--out", tmp_path / "bad", "--spot", "0.5"])
+    assert code == 2 and "--spot" in err and not (tmp_path / "bad").exists()

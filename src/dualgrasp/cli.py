@@ -189,7 +189,9 @@ def place(
     out: Annotated[Path, typer.Option("--out", "-o", help="The placed scene directory to write.")],
     robot: RobotOption = None,
     spot: Annotated[Optional[str], typer.Option(help="x,y in the base frame where the objects should land "
-                                                     "(default: 0.55 m in front of the midpoint between the arms).")] = None,
+                                                     "(default: 0.55 m in front of the midpoint between the arms, "
+                                                     "nearer when the objects spread so deep that their far side "
+                                                     "would be out of reach).")] = None,
     force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
 ) -> None:
     """Put a capture with no robot calibration in front of the robot.
