@@ -250,11 +250,16 @@ def test_grounding_by_user_masks_and_their_scene_round_trip(tmp_path):
     for name, obj in (("water bottle", "bottle"), ("mug", "cup")):
         o = next(x for x in plan.objects if x.name == name)
         assert np.linalg.norm(o.center[:2] - truth[obj][:2]) < 0.03, name
-    from dualgrasp.errors import InputError
-
-    with pytest.raises(InputError, match="no camera has a mask named 'kettle'"):
-        plan_task(loaded, "Lift the kettle", reasoner=RulesReasoner(), objects=["kettle"],
-                  rng=np.random.default_rng(0), config=PlanConfig(grounding="masks"))
+    # A name with no mask is not found (no arm, a warning), never guessed; a name matches the mask
+    # holding all its words ("bottle" -> "water bottle").
+    none = plan_task(loaded, "Lift the kettle", reasoner=RulesReasoner(), objects=["kettle"],
+                     rng=np.random.default_rng(0), config=PlanConfig(grounding="masks"))
+    assert none.outcome == "no_grasp" and none.allocation == {}
+    assert any(w.startswith("kettle: not found") and "no mask named 'kettle'" in w and "mug, water bottle" in w
+               for w in none.warnings), none.warnings
+    short = plan_task(loaded, "Lift the bottle", reasoner=RulesReasoner(), objects=["bottle"],
+                      rng=np.random.default_rng(0), config=PlanConfig(grounding="masks"))
+    assert np.linalg.norm(short.objects[0].center[:2] - truth["bottle"][:2]) < 0.03
 
 
 def test_vlm_grounding_on_a_set_of_marks_image(chat_server, monkeypatch):
@@ -284,6 +289,13 @@ def test_vlm_grounding_on_a_set_of_marks_image(chat_server, monkeypatch):
     assert grounding.image_urls()[0].startswith("data:image/png;base64,")  # the set-of-marks image
     assert plan.objects[0].proposal == 0 and plan.allocation == {"drill": "right"}
     assert [e["step"] for e in reasoner.transcript.entries][:2] == ["ground", "allocate"]
+    assert "null when none of the marks is that object" in grounding.text()
+    # A VLM that finds no such object says null: the name is reported, no arm, no guess.
+    chat_server.handler = lambda received: answer({"objects": [{"name": "hammer", "mark": None}]})
+    none = plan_task(sc.observation, "Pick up the hammer", reasoner=reasoner, objects=["hammer"],
+                     rng=np.random.default_rng(0), config=PlanConfig(grounding="vlm"))
+    assert none.outcome == "no_grasp" and none.allocation == {}
+    assert any(w.startswith("hammer: not found") for w in none.warnings), none.warnings
 
 
 # The part-seg baseline's generic-part detector, on hand-made grids (top views; x forward, y left).
@@ -378,3 +390,44 @@ def test_part_seg_takes_a_cups_handle_and_a_stools_seat_by_side():
     ans = _generic_part_cells(_cell_request(seat, "bimanual", rows=4, cols=5, pitch=0.065, height=0.22))
     cols = {int(ans.cell_robot_left[0]) % 5, int(ans.cell_robot_right[0]) % 5}
     assert cols == {1, 0}  # columns 0 (+y) and 4 (-y)
+
+
+def test_names_no_candidate_fits_are_reported_and_pins_win(tmp_path, capsys):
+    """Honest grounding through the CLI: "the towel" on a table holding a bottle is not found (a
+    warning naming it and the size prior, no arm, exit 3); an unknown noun is not guessed; a pin
+    (--objects NAME=MARK) takes its mark; a bad pin is one line."""
+    import json
+
+    from cli_helpers import run
+    from dualgrasp.io.scene_format import save_scene
+    from dualgrasp.sim.world import simulate
+
+    save_scene(simulate("open_bottle", 14).observation, tmp_path / "scene")
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "hand me the towel", "--out", tmp_path / "a"])
+    doc = json.loads((tmp_path / "a" / "plan.json").read_text())
+    assert code == 3 and doc["outcome"] == "no_grasp" and doc["allocation"] == {}, out + err
+    assert any(w.startswith("towel: not found") and "size of a sponge" in w for w in doc["warnings"]), doc["warnings"]
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "dance a little jig", "--out", tmp_path / "b",
+                                  "--objects", "jig,bottle"])
+    assert "does not know: dance, little, jig" in out
+    doc = json.loads((tmp_path / "b" / "plan.json").read_text())
+    assert list(doc["allocation"]) == ["bottle"]
+    assert any(w.startswith("jig: not found") and "vocabulary" in w for w in doc["warnings"]), doc["warnings"]
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the gizmo", "--out", tmp_path / "c",
+                                  "--objects", "gizmo=0"])
+    doc = json.loads((tmp_path / "c" / "plan.json").read_text())
+    assert code == 0 and doc["objects"][0]["name"] == "gizmo" and doc["objects"][0]["proposal"] == 0, out + err
+    # A pin is obeyed, but a pin off the name's size prior is said.
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the flashlight", "--out",
+                                  tmp_path / "e", "--objects", "flashlight=0"])
+    doc = json.loads((tmp_path / "e" / "plan.json").read_text())
+    assert doc["objects"][0]["proposal"] == 0
+    assert any(w.startswith("flashlight: grounded on mark 0, but") and "factor" in w for w in doc["warnings"])
+    for bad, words in (("gizmo=9", "there is no mark 9"), ("gizmo=x", "proposal number"), ("a,a", "listed twice"),
+                       (" , ", "names no object")):
+        code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the gizmo",
+                                      "--out", tmp_path / "d", "--objects", bad])
+        # The progress log (INFO) may come first; the error is one line, the last.
+        lines = err.strip().splitlines()
+        assert code == 2 and words in lines[-1] and lines[-1].startswith("error:") and err.count("error:") == 1, err
+        assert not (tmp_path / "d").exists()

@@ -803,8 +803,82 @@ def test_ground_large_objects_and_synonyms():
     assert ground("Grab the cordless drill", ["cordless drill"], marks) == {"cordless drill": 2}
 
 
+def _reasons(task, names, marks) -> dict:
+    r = RulesReasoner()
+    req = GroundingRequest(task=task, names=tuple(names), image=np.zeros((4, 4, 3), np.uint8), marks=marks)
+    return {o.name: o.reason for o in r.ground(req).objects}
+
+
 def test_ground_fewer_marks_and_unknown_names():
+    """Honest grounding: a name whose fitting marks are taken is not found (never shares a mark it does
+    not fit); an unknown name takes the one mark left over, and only then."""
     marks = {7: mark("bottle")}
-    assert ground("Pour from the bottle into the cup", ["bottle", "cup"], marks) == {"bottle": 7, "cup": 7}
+    assert ground("Pour from the bottle into the cup", ["bottle", "cup"], marks) == {"bottle": 7, "cup": None}
+    assert "nothing left" in _reasons("Pour from the bottle into the cup", ["bottle", "cup"], marks)["cup"]
     marks = {0: mark("cup"), 1: mark("bottle")}
     assert ground("Put the gizmo by the bottle", ["gizmo", "bottle"], marks) == {"gizmo": 0, "bottle": 1}
+    marks = {0: mark("cup"), 1: mark("bottle"), 2: mark("fork")}
+    assert ground("Put the gizmo by the bottle", ["gizmo", "bottle"], marks) == {"gizmo": None, "bottle": 1}
+    why = _reasons("Put the gizmo by the bottle", ["gizmo", "bottle"], marks)["gizmo"]
+    assert "not in the rules reasoner's vocabulary" in why and "--objects 'gizmo=MARK'" in why
+
+
+def test_ground_never_assigns_beyond_the_size_margin():
+    """No name is assigned to a mark off its kind's prior by more than the margin (a factor of 2): a
+    tote-sized blob is no flashlight, a 2 cm die is no towel. (Sizes cannot tell a 38 cm whisk from a
+    long flashlight: alone, it fits; beside a 9 cm flashlight, the 9 cm one fits better.)"""
+    from dualgrasp.reasoning.rules import GROUNDING_MARGIN, KINDS
+
+    blob = mark((0.62, 0.40, 0.20))
+    assert ground("pick up the flashlight", ["flashlight"], {0: blob}) == {"flashlight": None}
+    why = _reasons("pick up the flashlight", ["flashlight"], {0: blob})["flashlight"]
+    assert "mark 0 (62 x 40 x 20 cm)" in why and "flashlight" in why and "factor" in why
+    whisk = mark((0.38, 0.07, 0.05))
+    assert ground("hand me the towel", ["towel"], {0: mark((0.02, 0.02, 0.02))}) == {"towel": None}
+    assert ground("pick up the flashlight", ["flashlight"], {0: mark((0.093, 0.034, 0.036)), 1: whisk}) == \
+        {"flashlight": 0}
+    assert ground("pick up the flashlight", ["flashlight"], {1: whisk}) == {"flashlight": 1}
+    # The margin, on every kind: a box 1.9 times too long on its longest side (and nothing else off)
+    # passes, 2.2 times is refused. (A lid alone on the table pays 0.3 more: it is not in this loop.)
+    for kind in (k for k in KINDS if not k.cover):
+        (l0, l1), (s0, s1), (h0, h1) = kind.prior
+        inside = (l1, (s0 + s1) / 2, (h0 + h1) / 2)
+        ok = ground("x", [kind.synonyms[0]], {0: mark((1.9 * inside[0], inside[1], inside[2]))})
+        off = ground("x", [kind.synonyms[0]], {0: mark((2.2 * inside[0], inside[1], inside[2]))})
+        assert ok == {kind.synonyms[0]: 0} and off == {kind.synonyms[0]: None}, kind.name
+    assert abs(GROUNDING_MARGIN - np.log(2.0)) < 1e-12
+
+
+def test_the_documented_vocabulary_is_the_reasoners():
+    """docs/planning.md lists every kind with its synonyms and size prior, as KINDS has them."""
+    from pathlib import Path
+
+    from dualgrasp.reasoning.rules import KINDS
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "planning.md").read_text(encoding="utf-8")
+    rows = {line.split("|")[1].strip(): line.split("|") for line in doc.splitlines()
+            if line.startswith("| ") and line.count("|") == 5}
+    for k in KINDS:
+        assert k.name in rows, k.name
+        row = rows[k.name]
+        assert [x.strip() for x in row[2].split(",")] == list(k.synonyms), k.name
+        assert row[3].strip() == " x ".join(f"{100 * lo:g}-{100 * hi:g}" for lo, hi in k.prior), k.name
+    assert len([r for r in rows if r not in ("kind", "---")]) == len(KINDS)
+
+
+def test_unknown_words():
+    from dualgrasp.reasoning.rules import unknown_words
+
+    assert unknown_words("dance a little jig") == ["dance", "little", "jig"]
+    assert unknown_words("Pour from the bottle into the cup") == []
+    assert unknown_words("Pick up the red mug carefully with your left hand") == ["red"]
+    assert unknown_words("Open the bottles, then brush the table") == []
+
+
+def test_size_prior_check_for_groundings_the_priors_did_not_make():
+    from dualgrasp.reasoning.rules import size_prior_check
+
+    assert size_prior_check("flashlight", mark((0.10, 0.03, 0.03))) is None
+    assert size_prior_check("gizmo", mark((2.0, 2.0, 2.0))) is None  # unknown: nothing to check
+    why = size_prior_check("flashlight", mark((0.62, 0.40, 0.20)))
+    assert "62 x 40 x 20 cm" in why and "flashlight" in why and "factor" in why

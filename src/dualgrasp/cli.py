@@ -72,6 +72,30 @@ def _load_robot(path: Path | None):
     return DEFAULT_ROBOT if path is None else load_robot(path)
 
 
+def _objects_option(text: str) -> tuple[list[str], dict[str, int]]:
+    """``--objects "flashlight=3, cup"`` -> (["flashlight", "cup"], {"flashlight": 3})."""
+    names: list[str] = []
+    pins: dict[str, int] = {}
+    for item in text.split(","):
+        name, eq, mark = (x.strip() for x in item.partition("="))
+        if not name:
+            if item.strip() or eq:
+                raise InputError(f"{item.strip()!r}: expected NAME or NAME=MARK", field="--objects")
+            continue
+        if name in names:
+            raise InputError(f"{name!r} is listed twice", field="--objects")
+        if eq:
+            if not mark.isdigit():
+                raise InputError(f"{item.strip()!r}: the mark must be a proposal number (see the overview image "
+                                 "or the report), e.g. flashlight=3", field="--objects")
+            pins[name] = int(mark)
+        names.append(name)
+    if not names:
+        raise InputError(f"names no object ({text!r}); give comma-separated names, or leave the option out",
+                         field="--objects")
+    return names, pins
+
+
 def _reference(obs, name: str | None) -> int | str:
     """``--reference``: a camera of the scene (default: the first)."""
     if name is not None and name not in [v.name for v in obs.views]:
@@ -114,6 +138,7 @@ def import_cmd(
     sync_tolerance: Annotated[float, typer.Option(help="rosbag: largest colour/depth stamp difference, seconds.", min=0.0, max=1.0)] = 0.02,
     workspace: Annotated[Optional[str], typer.Option(help="Crop box xmin,ymin,zmin,xmax,ymax,zmax in metres.")] = None,
     place: Annotated[bool, typer.Option("--place", help="Level the table and put the objects in front of the robot (as `dualgrasp place`).")] = False,
+    masks: Annotated[Optional[Path], typer.Option(help="Object masks from any segmenter: <camera>.<object>.png files (nonzero = the object), stored in the scene.")] = None,
     robot: RobotOption = None,
     force: Annotated[bool, typer.Option(help="Replace an existing scene at OUT.")] = False,
 ) -> None:
@@ -151,6 +176,8 @@ def import_cmd(
         kwargs = {} if depth_scale is None else {"depth_scale": depth_scale}
         imported = import_tum(src, K=K, workspace=ws, **kwargs)
     obs = imported.observation
+    if masks is not None:
+        obs = _with_mask_dir(obs, masks)
     note = ""
     if place:
         placed = _place(obs, rig, None)
@@ -174,6 +201,12 @@ def _import_rosbag(src: Path, colors: list[str], depths: list[str], infos: list[
     cams = [CameraTopics(color=c, depth=d, info=infos[i] if infos else None)
             for i, (c, d) in enumerate(zip(colors, depths))]
     return import_rosbag(src, cams, **kwargs)
+
+
+def _with_mask_dir(obs, directory: Path):
+    from dualgrasp.io.masks import read_mask_dir, with_masks
+
+    return with_masks(obs, read_mask_dir(directory, [v.name for v in obs.views]), source=directory)
 
 
 def _place(obs, rig, spot):
@@ -366,7 +399,9 @@ def plan(
     scene: Annotated[Path, typer.Argument(help="Scene directory (with scene.json).")],
     task: Annotated[str, typer.Option("--task", "-t", help="The task sentence, e.g. 'Open the bottle'.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory.")],
-    objects: Annotated[Optional[str], typer.Option(help="Comma-separated target objects (default: from the task).")] = None,
+    objects: Annotated[Optional[str], typer.Option(help="Comma-separated target objects (default: from the task); "
+                                                        "NAME=MARK pins a name to a proposal mark of the overview "
+                                                        "image, e.g. 'flashlight=3,cup'.")] = None,
     reasoner: Annotated[str, typer.Option(help="rules (offline), openai (any OpenAI-compatible endpoint) or replay.")] = "rules",
     model: Annotated[Optional[str], typer.Option(help="openai: the model name.")] = None,
     base_url: Annotated[Optional[str], typer.Option(help="openai: endpoint, e.g. http://localhost:8000/v1 for vLLM.")] = None,
@@ -374,7 +409,8 @@ def plan(
     transcript: Annotated[Optional[Path], typer.Option(help="replay: the transcript.jsonl to answer from.")] = None,
     method: Annotated[str, typer.Option(help="ours, geometry-only, arm-only, region-only or part-seg.")] = "ours",
     prompt_variant: Annotated[str, typer.Option(help="Step-2 prompt: roles (ours) or paper.")] = "roles",
-    grounding: Annotated[str, typer.Option(help="geometric, vlm, or masks (the scene's per-camera object masks).")] = "geometric",
+    grounding: Annotated[Optional[str], typer.Option(help="geometric, vlm, or masks (the scene's per-camera object masks, or --masks); default: masks with --masks, else geometric.")] = None,
+    masks: Annotated[Optional[Path], typer.Option(help="Object masks from any segmenter for this plan: <camera>.<object>.png files (nonzero = the object).")] = None,
     cell_size: Annotated[float, typer.Option(help="Grid cell on the object, metres (default: the Panda's opening).", min=0.01, max=0.5)] = 0.08,
     pregrasp: Annotated[float, typer.Option(help="Pre-grasp distance back along the approach, metres.", min=0.0, max=0.5)] = 0.10,
     external: Annotated[Optional[Path], typer.Option("--grasps", help="Candidate grasps (graspnet .npy, base frame).")] = None,
@@ -408,7 +444,11 @@ def plan(
     rig = _load_robot(robot)
     with err_console.status("loading scene"):
         obs = load_scene(scene)
-    names = None if objects is None else [o.strip() for o in objects.split(",") if o.strip()]
+    if masks is not None:
+        obs = _with_mask_dir(obs, masks)
+    if grounding is None:
+        grounding = "masks" if masks is not None else "geometric"
+    names, pins = (None, {}) if objects is None else _objects_option(objects)
     from dualgrasp.perception import PerceptionConfig
     from dualgrasp.planning.choose import ChoiceConfig
 
@@ -416,10 +456,17 @@ def plan(
                         choice=ChoiceConfig(pregrasp_distance=pregrasp),
                         perception=PerceptionConfig(refine=refine, reference=_reference(obs, reference)))
     with err_console.status("planning"):
-        result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, robot=rig, config=config,
-                                                 rng=np.random.default_rng(seed), grasps=loaded))
+        result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, pins=pins, robot=rig,
+                                                 config=config, rng=np.random.default_rng(seed), grasps=loaded))
         write_plan(result, out, transcript=rsn.transcript.entries, force=force)
     _print_plan_summary(result, out)
+    if reasoner == "rules":
+        from dualgrasp.reasoning.rules import unknown_words
+
+        words = unknown_words(task)
+        if words:
+            console.print(f"  words of the task the rules reasoner does not know: {escape(', '.join(words))} "
+                          "(its vocabulary: docs/planning.md)", soft_wrap=True)
     if result.outcome == "no_grasp":
         raise typer.Exit(EXIT_NO_GRASP)
 

@@ -142,14 +142,21 @@ def write_depth_png(path: str | Path, depth_m: np.ndarray, depth_scale: float) -
     _write_png(path, Image.fromarray(units.astype(np.uint16)))
 
 
-def read_mask(path: str | Path, *, field: str = "mask") -> np.ndarray:
-    """Read a single-channel PNG mask -> (H, W) bool (nonzero = inside)."""
+def read_labels(path: str | Path, *, field: str = "mask") -> np.ndarray:
+    """Read a single-channel PNG of labels (8 or 16 bit, palette indices) -> (H, W) int64."""
     path = Path(path)
     img = _open_png(path, field)
     if img.mode not in ("1", "L", "I;16", "I;16B", "I;16L", "I", "P"):
         raise SceneError(f"expected a single-channel mask PNG, got PIL mode {img.mode!r}", path=path, field=field)
-    arr = _decode(img, path, field)
-    return np.asarray(arr) != 0
+    arr = np.asarray(_decode(img, path, field))
+    if arr.ndim != 2:
+        raise SceneError(f"expected a single-channel mask, got shape {arr.shape}", path=path, field=field)
+    return arr.astype(np.int64)
+
+
+def read_mask(path: str | Path, *, field: str = "mask") -> np.ndarray:
+    """Read a single-channel PNG mask -> (H, W) bool (nonzero = inside)."""
+    return read_labels(path, field=field) != 0
 
 
 def write_mask_png(path: str | Path, mask: np.ndarray) -> None:

@@ -11,8 +11,10 @@ Each importer returns an in-memory :class:`~dualgrasp.scene.Observation`; the CL
     ``test-background.*`` (no pose: the base frame is the camera frame).
 ``apc2016``
     Princeton APC 2016 vision toolbox (andyzeng/apc-vision-toolbox): ``cam.info.txt``
-    with the color K and one camera-to-world pose per frame, ``frame-N.{color,depth}.png``
-    with depth circularly bit-shifted right by 3 (upstream ``readDepth.m``), 1e-4 m.
+    with the color K, the bin-to-world pose (the workspace: the bin's inside) and one
+    camera-to-world pose per frame, ``frame-N.{color,depth}.png`` with depth circularly
+    bit-shifted right by 3 (upstream ``readDepth.m``), 1e-4 m, and the ground-truth masks
+    ``segm/frame-N.segm.png`` (carried into the scene as object masks).
 ``tum``
     One TUM RGB-D style frame: a color and a 16-bit depth PNG, given K and depth scale
     (defaults: the TUM/ROS defaults fx=fy=525, cx=319.5, cy=239.5, 1/5000 m).
@@ -29,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dualgrasp.errors import InputError
-from dualgrasp.io.images import read_color, read_depth
+from dualgrasp.io.images import read_color, read_depth, read_labels
 from dualgrasp.scene import Observation, Workspace, make_view, validate_intrinsics
 
 __all__ = ["ImportedScene", "import_arc2017", "import_apc2016", "import_tum", "IMPORTERS", "TUM_DEFAULT_K"]
@@ -173,6 +175,18 @@ def _parse_apc_info(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
     return K, poses
 
 
+def _parse_apc_bin(path: Path) -> np.ndarray | None:
+    """The ``# Bin-to-world transformation matrix`` of ``cam.info.txt``, or None."""
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("# Bin-to-world transformation matrix"):
+            T = _matrix_after(lines, i, 4, path, "bin-to-world")
+            if not np.all(np.isfinite(T)):
+                raise InputError("expected finite numbers", path=path, field="bin-to-world")
+            return T
+    return None
+
+
 def _matrix_after(lines: list[str], i: int, n: int, path: Path, field: str) -> np.ndarray:
     try:
         m = np.array([[float(x) for x in lines[i + 1 + r].split()] for r in range(n)])
@@ -190,18 +204,68 @@ def read_apc_depth(path: Path) -> np.ndarray:
     return (d * APC_DEPTH_SCALE).astype(np.float32)
 
 
+#: The inside of an APC 2016 shelf bin in its own frame (``cam.info.txt``'s bin-to-world pose): x from
+#: the front edge to the back wall, y between the side walls, z up from the floor, metres. Measured
+#: on the sample's depth in the bin frame (floor z = 0, side walls at y = +-0.155, back wall at x =
+#: 0.435, top lip at z = 0.245), shrunk by 1 cm so the walls and the lip are cropped, and 3 cm under
+#: the floor so that all of the floor (with its depth noise) stays for the support plane.
+APC_BIN_BOX = ((0.0, -0.145, -0.03), (0.425, 0.145, 0.235))
+
+
+def _apc_bin_workspace(T_world_bin: np.ndarray) -> Workspace:
+    """The base-frame box around the bin's inside (the world-axis box of its rotated corners)."""
+    lo, hi = np.array(APC_BIN_BOX[0]), np.array(APC_BIN_BOX[1])
+    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    world = corners @ T_world_bin.T
+    return Workspace(world[:, :3].min(axis=0), world[:, :3].max(axis=0))
+
+
+def _apc_masks(src: Path, frame: str, shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """The ground-truth masks of one frame (``segm/<frame>.segm.png``: label = value / 6, a 1-based
+    index into ``segm/objectNames.mat``), by the dataset's object names; {} when the frame has none."""
+    path = src / "segm" / f"{frame}.segm.png"
+    if not path.is_file():
+        return {}
+    names_path = src / "segm" / "objectNames.mat"
+    from scipy.io import loadmat
+
+    try:
+        raw = loadmat(names_path)["objectNames"]
+        all_names = [str(np.asarray(raw.ravel()[i]).ravel()[0]) for i in range(raw.size)]
+    except (OSError, KeyError, ValueError, IndexError) as exc:
+        raise InputError(f"cannot read the object names ({exc})", path=names_path) from exc
+    labels = read_labels(path, field="ground-truth labels")
+    if labels.shape != shape:
+        raise InputError(f"is {labels.shape[1]}x{labels.shape[0]}, the images are {shape[1]}x{shape[0]}", path=path)
+    out = {}
+    for value in np.unique(labels[labels > 0]):
+        index = int(value) // 6
+        if int(value) % 6 or not 1 <= index <= len(all_names):
+            raise InputError(f"label {int(value)} is not 6 x an index into objectNames.mat (1-{len(all_names)})",
+                             path=path)
+        out[all_names[index - 1]] = labels == value
+    return out
+
+
 def import_apc2016(src: str | Path, *, frames: list[int] | None = None,
-                   workspace: Workspace | None = None) -> ImportedScene:
+                   workspace: Workspace | None = None, masks: bool = True) -> ImportedScene:
     """Import an APC 2016 scene folder (``cam.info.txt`` + ``frame-*.{color,depth}.png``).
 
     Args:
         src: The scene folder.
         frames: Frame numbers to import (default: all with a pose).
-        workspace: Optional crop box.
+        workspace: Optional crop box; default: the inside of the shelf bin (:data:`APC_BIN_BOX`)
+            at the bin-to-world pose of ``cam.info.txt``, when it gives one.
+        masks: Carry the dataset's ground-truth masks (``segm/``) into the scene as object masks,
+            named as the dataset names the objects (``kleenex_tissue_box``).
     """
     src = _check_dir(src)
     info = src / "cam.info.txt"
     K, poses = _parse_apc_info(info)
+    if workspace is None:
+        T_bin = _parse_apc_bin(info)
+        if T_bin is not None:
+            workspace = _apc_bin_workspace(T_bin)
     chosen = sorted(poses) if frames is None else list(frames)
     views = []
     for f in chosen:
@@ -209,9 +273,11 @@ def import_apc2016(src: str | Path, *, frames: list[int] | None = None,
             raise InputError(f"no pose for frame {f} (frames with a pose: {sorted(poses)})", path=info)
         color_path = src / f"frame-{f:06d}.color.png"
         depth_path = src / f"frame-{f:06d}.depth.png"
-        views.append(make_view(f"frame-{f:06d}", color=read_color(color_path), depth=read_apc_depth(depth_path),
-                               K=K, T_base_cam=poses[f], color_path=color_path, depth_path=depth_path,
-                               scene_path=info))
+        color = read_color(color_path)  # before the depth: a missing frame names its colour image first
+        depth = read_apc_depth(depth_path)
+        views.append(make_view(f"frame-{f:06d}", color=color, depth=depth, K=K,
+                               T_base_cam=poses[f], masks=_apc_masks(src, f"frame-{f:06d}", depth.shape) or None
+                               if masks else None, color_path=color_path, depth_path=depth_path, scene_path=info))
     meta = {"importer": "apc2016", "source": src.name, "frames": chosen,
             "depth_source": "uint16 PNG rotated right by 3 bits, 1e-4 m per unit after decoding",
             "license": "BSD-2-Clause (andyzeng/apc-vision-toolbox); see LICENSE in this folder"}

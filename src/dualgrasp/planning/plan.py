@@ -10,6 +10,7 @@ only stateful, slow, fallible part, and the planner does not know which one answ
 from __future__ import annotations
 
 import logging
+import re
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
@@ -176,50 +177,91 @@ def _marks_image(perception: Perception) -> np.ndarray:
 
 
 def _ground(task: str, names: list[str], perception: Perception, reasoner: Reasoner, grounding: str,
-            marks_image: np.ndarray, T_rig_base: np.ndarray) -> dict:
+            marks_image: np.ndarray, T_rig_base: np.ndarray, pins: dict[str, int]) -> tuple[dict, dict[str, str]]:
+    """``({name: proposal}, {name: why no proposal is it})``. Pinned names take their mark; the
+    others are grounded among the other marks (by the rules reasoner's size priors, the VLM, or
+    the masks), and a name no candidate fits is reported, never guessed."""
     props = {p.id: p for p in perception.proposals.objects}
     if not props:
         raise InputError("no object on the table: the scene has no object proposal", field="scene")
-    req = GroundingRequest(task=task, names=tuple(names), image=marks_image,
-                           marks={pid: _summary(f"#{pid}", p, T_rig_base) for pid, p in props.items()})
+    for name, mark in pins.items():
+        if mark not in props:
+            raise InputError(f"{name}={mark}: there is no mark {mark}; the marks (the overview image, the report) "
+                             f"are {', '.join(map(str, sorted(props)))}", field="--objects")
+    ground = {name: props[mark] for name, mark in pins.items()}
+    rest = [n for n in names if n not in pins]
+    free = {pid: p for pid, p in props.items() if pid not in set(pins.values())}
+    if not rest:
+        return ground, {}
+    if not free:
+        return ground, {n: "nothing left: every candidate is pinned to another name" for n in rest}
     if grounding == "masks":
-        return _ground_by_masks(names, perception)
+        found, missing = _ground_by_masks(rest, perception)
+        ground.update(found)
+        return ground, missing
+    req = GroundingRequest(task=task, names=tuple(rest), image=marks_image,
+                           marks={pid: _summary(f"#{pid}", p, T_rig_base) for pid, p in free.items()})
     if grounding == "vlm":
         ans = reasoner.ground(req)
     else:
         from dualgrasp.reasoning.rules import RulesReasoner
 
         ans = RulesReasoner().ground(req)
-    return {o.name: props[o.mark] for o in ans.objects}
+    missing = {}
+    for o in ans.objects:
+        if o.mark is None:
+            missing[o.name] = o.reason or "the reasoner found no candidate that is it"
+        else:
+            ground[o.name] = props[o.mark]
+    return ground, missing
 
 
-def _ground_by_masks(names: list[str], perception: Perception) -> dict:
-    """Each name's proposal: the one whose per-view masks overlap the user's masks most
-    (intersection over union, summed over the views that have a mask of that name)."""
+def _words(name: str) -> set[str]:
+    return {w for w in re.split(r"[^0-9a-z]+", name.lower()) if w}
+
+
+def _mask_name(name: str, known: list[str]) -> tuple[str | None, str | None]:
+    """The mask that is ``name``: the one named so, else the one whose name holds all its words
+    ("tissue box" -> ``kleenex_tissue_box``); ``(None, why)`` when none or several do."""
+    if name in known:
+        return name, None
+    hits = [k for k in known if _words(name) <= _words(k)]
+    if len(hits) == 1:
+        return hits[0], None
+    if hits:
+        return None, (f"ambiguous: the masks {', '.join(hits)} all match {name!r}; name one "
+                      f"(--objects {hits[0]})")
+    return None, f"no mask named {name!r} or holding its words (masks: {', '.join(known) or 'none'})"
+
+
+def _ground_by_masks(names: list[str], perception: Perception) -> tuple[dict, dict[str, str]]:
+    """Each name's proposal: the one whose per-view masks overlap the name's masks most
+    (intersection over union, summed over the views that have that mask), and the names no mask
+    or no proposal fits, with why."""
     views = perception.observation.views
-    out = {}
+    known = sorted({k for v in views for k in (v.masks or {})})
+    out, missing = {}, {}
     for name in names:
+        mask_name, why = _mask_name(name, known)
+        if mask_name is None:
+            missing[name] = why
+            continue
         scores = {p.id: 0.0 for p in perception.proposals.objects}
-        seen = False
         for vi, view in enumerate(views):
-            mask = (view.masks or {}).get(name)
+            mask = (view.masks or {}).get(mask_name)
             if mask is None:
                 continue
-            seen = True
             for p in perception.proposals.objects:
                 vm = p.views[vi]
                 if vm is not None:
                     union = int((vm.mask | mask).sum())
                     scores[p.id] += int((vm.mask & mask).sum()) / max(union, 1)
-        if not seen:
-            known = sorted({k for v in views for k in (v.masks or {})})
-            raise InputError(f"no camera has a mask named {name!r} (masks: {', '.join(known) or 'none'})",
-                             field="--grounding masks")
         best = max(scores, key=scores.get)
         if scores[best] <= 0:
-            raise InputError(f"the mask of {name!r} overlaps no object proposal", field="--grounding masks")
+            missing[name] = f"its mask ({mask_name}) overlaps no object proposal"
+            continue
         out[name] = next(p for p in perception.proposals.objects if p.id == best)
-    return out
+    return out, missing
 
 
 def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
@@ -334,7 +376,7 @@ def _check_config(config: PlanConfig) -> None:
 
 
 def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects: list[str] | None = None,
-              robot: Robot = DEFAULT_ROBOT, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
+              pins: dict[str, int] | None = None, robot: Robot = DEFAULT_ROBOT, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
               grasps: GraspSet | None = None, prepared: Prepared | None = None) -> Plan:
     """Plan which arm grasps which object, where, with which grasp.
 
@@ -344,6 +386,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         task: The task sentence.
         reasoner: A :class:`~dualgrasp.reasoning.base.Reasoner` (rules, openai, replay).
         objects: Target object names; default: the reasoner extracts them from the task.
+        pins: ``{name: mark}``: names pinned to proposal marks (the numbers of the overview image and
+            the report), not grounded by the reasoner; a pinned name not in ``objects`` is added.
         robot: The arms and their mounts in the scene's base frame (``dualgrasp.robot.load_robot``;
             default: the built-in rig, docs/robot.md).
         config: Options.
@@ -357,13 +401,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         ReasonerError: the reasoner gave no usable answer.
     """
     _check_config(config)
+    pins = dict(pins or {})
     warnings: list[str] = []
     T_rig_base = np.linalg.inv(robot.T_base_rig)
     if prepared is not None:
         perception, candidates, builtin = prepared.perception, prepared.candidates, prepared.builtin
         timings = dict(prepared.timings_s)
-        names, ground, summaries, allocation, grids, plans, step1_timings = _ask_reasoner(
-            task, objects, perception, reasoner, config, T_rig_base)
+        answers = _ask_reasoner(task, objects, perception, reasoner, config, T_rig_base, pins)
     else:
         if obs is None:
             raise InputError("plan_task needs an observation or a prepared scene", field="obs")
@@ -376,12 +420,14 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         # proposals: they run in a thread while the grasps are generated, so a VLM's two round
         # trips overlap with the heaviest local step.
         with ThreadPoolExecutor(max_workers=1) as pool:
-            step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base)
+            step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base, pins)
             t = time.perf_counter()
             candidates = _candidates(perception, config, rng, grasps)
             timings["grasps"] = time.perf_counter() - t
-            names, ground, summaries, allocation, grids, plans, step1_timings = step1.result()
-    timings.update(step1_timings)
+            answers = step1.result()
+    timings.update(answers.timings)
+    names, ground, allocation, plans = answers.names, answers.ground, answers.allocation, answers.plans
+    warnings += answers.warnings
     use_regions = config.method in ("ours", "region-only", "part-seg")
     warnings += frame_warnings(perception, config.max_disagreement, refined=config.perception.refine,
                                reference=config.perception.reference)
@@ -570,19 +616,45 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     return candidates, pool
 
 
+@dataclass(frozen=True)
+class _Answers:
+    """What the reasoner (or a baseline) decided before any grasp is chosen."""
+
+    names: list[str]
+    ground: dict
+    allocation: dict[str, str]
+    plans: dict[str, ObjectPlan]
+    timings: dict[str, float]
+    warnings: list[str]
+
+
 def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, reasoner: Reasoner,
-                  config: PlanConfig, T_rig_base: np.ndarray):
-    """Target names, their proposals, step 1 (the reasoner's allocation, or the geometric
-    baselines') and step 2 (cells on the gridded crops):
-    ``(names, {name: proposal}, summaries, allocation, grids, object plans, timings)``."""
+                  config: PlanConfig, T_rig_base: np.ndarray, pins: dict[str, int]) -> _Answers:
+    """Target names, their proposals (names no proposal fits are dropped, with a warning), step 1
+    (the reasoner's allocation, or the geometric baselines') and step 2 (cells on the gridded crops)."""
     timings = {}
     t = time.perf_counter()
     names = list(objects) if objects else list(reasoner.extract_objects(task).objects)
+    names += [n for n in pins if n not in names]
     if not names:
         raise InputError(f"the task {task!r} names no object to grasp", field="--task")
     marks_image = _marks_image(perception)  # the set-of-marks overview, for grounding and allocation
-    ground = _ground(task, names, perception, reasoner, config.grounding, marks_image, T_rig_base)
+    ground, missing = _ground(task, names, perception, reasoner, config.grounding, marks_image, T_rig_base, pins)
+    warnings = [f"{n}: not found, so no arm takes it: {why}" for n, why in missing.items()]
+    if config.grounding != "geometric" or pins:
+        # Groundings the size priors did not make (a VLM's, masks, pins) are kept, but never unsaid
+        # when they fail the name's prior beyond the margin.
+        from dualgrasp.reasoning.rules import size_prior_check
+
+        for n, prop in ground.items():
+            if config.grounding != "geometric" or n in pins:
+                why = size_prior_check(n, _summary(n, prop, T_rig_base))
+                if why:
+                    warnings.append(f"{n}: grounded on mark {prop.id}, but {why}")
+    names = [n for n in names if n in ground]
     timings["grounding"] = time.perf_counter() - t
+    if not names:
+        return _Answers([], {}, {}, {}, timings, warnings)
     summaries = tuple(_summary(n, ground[n], T_rig_base) for n in names)
     t = time.perf_counter()
     if config.method in ("geometry-only", "region-only", "part-seg"):
@@ -613,7 +685,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
             for name in names:
                 plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name], T_rig_base))
     timings["cells"] = time.perf_counter() - t
-    return names, ground, summaries, allocation, grids, plans, timings
+    return _Answers(names, ground, allocation, plans, timings, warnings)
 
 
 def _cells_by_proximity(obj: ObjectPlan, arm: str, T_rig_base: np.ndarray) -> dict[str, list[str]]:

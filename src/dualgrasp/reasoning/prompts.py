@@ -52,8 +52,9 @@ def grounding_prompt(req: GroundingRequest) -> str:
         f"Task: {req.task!r}\n"
         f"The image shows the table with every object candidate boxed and numbered. Candidates (mark: size "
         f"at position): {marks}.\n"
-        f"For each of these objects: {', '.join(req.names)}, give the number of the mark that is that object. "
-        'Answer: {"objects": [{"name": "<obj>", "mark": <n>}, ...]}'
+        f"For each of these objects: {', '.join(req.names)}, give the number of the mark that is that object, "
+        'or null when none of the marks is that object (do not guess). '
+        'Answer: {"objects": [{"name": "<obj>", "mark": <n or null>}, ...]}'
     )
 
 

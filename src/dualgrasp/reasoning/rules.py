@@ -105,12 +105,19 @@ Cells (:meth:`RulesReasoner.select_cells`)
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
     partial views) gives a cost per (name, mark): the sum of the log-ratio distances outside the
-    ranges, +0.5 for a non-lid whose bottom is raised above the lowest mark's (it sits on something),
+    ranges (the height taken as the box's, or up to its top above the lowest mark's bottom, whichever
+    fits: a raised box may be the visible top of something standing on the table, a stool's seat over
+    its legs), +0.5 for a non-lid whose bottom is raised above the lowest mark's (it sits on something),
     +0.3 for a lid on the table. :func:`scipy.optimize.linear_sum_assignment` assigns names to
-    distinct marks at the least total cost. A lid/cover whose container is also named takes a free
-    mark only if one fits it better than sharing (cost 0.7): a lid touching its pot is one proposal.
-    With fewer marks than names the names left over share their best mark. Names of unknown kind
-    cost 0 everywhere and take what the others leave.
+    distinct marks at the least total cost, among the marks within :data:`GROUNDING_MARGIN` (ln 2: a
+    factor of 2 off the prior in all). A name with no mark within the margin, or whose fitting marks
+    the other names took, is *not found*: its answer has ``mark`` None and a reason naming the closest
+    mark and its size, and the planner gives it no arm (a warning says why). A lid/cover whose
+    container is also named takes a free mark only if one fits it better than sharing (cost 0.7): a
+    lid touching its pot is one proposal. A name the vocabulary does not know has no size to check:
+    it takes the one mark left over when exactly one is (and it is the only unknown name), and is
+    otherwise not found rather than guessed. :func:`unknown_words` lists the task words the rules
+    have no meaning for (``dualgrasp plan`` prints them).
 """
 
 from __future__ import annotations
@@ -243,7 +250,25 @@ KINDS: tuple[Kind, ...] = (
     Kind("sponge", ("sponge", "cloth", "rag", "towel"), ((0.06, 0.30), (0.04, 0.20), (0.005, 0.06)), one_hand=True),
     Kind("cutting board", ("cutting board", "chopping board"), ((0.20, 0.50), (0.15, 0.40), (0.01, 0.05))),
     Kind("phone", ("phone", "remote", "remote control"), ((0.10, 0.22), (0.04, 0.10), (0.005, 0.03)), one_hand=True),
+    # Everyday objects of the real captures' kind (tote and desk clutter), with real-world sizes.
+    Kind("flashlight", ("flashlight", "torch", "led flashlight"), ((0.08, 0.35), (0.02, 0.07), (0.02, 0.07)),
+         one_hand=True),
+    Kind("scissors", ("scissors", "scissor", "shears"), ((0.12, 0.30), (0.04, 0.12), (0.005, 0.04)),
+         one_hand=True),
+    Kind("toothbrush", ("toothbrush",), ((0.14, 0.22), (0.01, 0.04), (0.01, 0.04)), one_hand=True),
+    Kind("tape", ("tape", "tape roll", "duct tape", "roll of tape"), ((0.05, 0.16), (0.05, 0.16), (0.01, 0.06)),
+         one_hand=True),
+    Kind("glove", ("glove", "mitten"), ((0.15, 0.32), (0.07, 0.16), (0.01, 0.06)), one_hand=True),
+    Kind("sock", ("sock", "socks"), ((0.10, 0.35), (0.05, 0.20), (0.01, 0.10)), one_hand=True),
+    Kind("tissue box", ("tissue box", "kleenex box", "tissues"), ((0.10, 0.28), (0.10, 0.14), (0.08, 0.14)),
+         one_hand=True),
+    Kind("ball", ("ball", "globe", "die", "dice"), ((0.03, 0.40), (0.03, 0.40), (0.03, 0.40)), one_hand=True),
 )
+
+#: A name is grounded only on a candidate whose box is off its kind's size prior by at most this
+#: cost (the sum of the log-ratios outside the ranges, plus the raised/lid terms): a factor of 2
+#: in all. Beyond it the name is reported as not found, never assigned.
+GROUNDING_MARGIN = math.log(2.0)
 
 _PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
 _VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
@@ -369,6 +394,28 @@ _OBJECT_FOLLOWERS = _DETERMINERS | {"it", "them", "up", "off", "over", "down", "
                                      "all", "round", "around"}
 _OPENING_PARTS = {"cap", "lid", "cork", "top", "cover", "stopper"}
 _REMOVING = {"take", "remove", "pull", "lift", "twist", "get", "taking", "removing", "pulling", "lifting"}
+
+
+#: Words with no meaning of their own for the rules (they only join or quantify).
+_FUNCTION_WORDS = {"and", "or", "of", "for", "by", "from", "out", "up", "down", "away", "please", "now", "first",
+                   "also", "it", "them", "me", "you", "all", "round", "around", "back", "again", "too", "very",
+                   "is", "are", "be", "can", "could", "would", "will", "do", "then", "there", "here", "into",
+                   "carefully", "gently", "slowly", "quickly", "together", "hands", "hand", "both", "other"}
+
+
+def unknown_words(task: str) -> list[str]:
+    """The words of ``task`` the rules reasoner has no meaning for, in order, once each: not a
+    vocabulary noun (:data:`KINDS`), not a verb of its lexicon, not a part, content or function word.
+    Colours and other adjectives land here too: the rules do not read them."""
+    known = (_DETERMINERS | _INSTRUMENT_PREPS | _PLACE_PREPS | _BOUNDARY | _CLAUSE_START | _NON_GRASPABLE
+             | _CONTENTS | _PART_WORDS | _FUNCTION_WORDS | _OPENING_PARTS | _REMOVING)
+    out: list[str] = []
+    for t in _tokens(task):
+        if not t.isalpha() or t in known or _singular(t) in _VOCAB_WORDS or _plain_singular(t) in _VOCAB_WORDS \
+                or _verb_class(t) is not None or t in _IRREGULAR_PLURALS or t in out:
+            continue
+        out.append(t)
+    return out
 
 
 def _verb_class(word: str) -> str | None:
@@ -1176,37 +1223,62 @@ class RulesReasoner:
                       for i in range(len(names))])
         covers = [i for i, k in enumerate(kinds) if k is not None and k.cover
                   and any(kk is not None and kk.container for j, kk in enumerate(kinds) if j != i)]
-        main = [i for i in range(len(names)) if i not in covers]
+        known = [i for i in range(len(names)) if i not in covers and kinds[i] is not None]
+        unknown = [i for i in range(len(names)) if kinds[i] is None]
         got: dict[int, int] = {}
         why: dict[int, str] = {}
-        if main:
-            rows, cols = linear_sum_assignment(C[main])
+        missing: dict[int, str] = {}  # name index -> why no mark is it
+        if known:
+            # Marks beyond the margin are never assigned: a name with no mark within it is not found.
+            feasible = np.where(C[known] <= GROUNDING_MARGIN, C[known], GROUNDING_MARGIN + 1e3)
+            rows, cols = linear_sum_assignment(feasible)
             for r, c in zip(rows, cols):
-                got[main[r]] = c
-                why[main[r]] = "optimal assignment"
-            for i in main:
-                if i not in got:
-                    got[i] = int(np.argmin(C[i]))
-                    why[i] = "fewer marks than names: shares its best mark"
+                if C[known[r], c] <= GROUNDING_MARGIN:
+                    got[known[r]], why[known[r]] = int(c), "optimal assignment"
+            for i in known:
+                if i in got:
+                    continue
+                best = int(np.argmin(C[i]))
+                if C[i, best] > GROUNDING_MARGIN:
+                    missing[i] = (f"no candidate fits the size of a {kinds[i].name} ({_fmt_prior(kinds[i].prior)}): the "
+                                  f"closest, mark {marks[best]} ({_fmt_cm(request.marks[marks[best]].extent)}), is off "
+                                  f"by a factor {math.exp(C[i, best]):.1f} (at most {math.exp(GROUNDING_MARGIN):.1f})")
+                else:
+                    taken = [names[j] for j, c in got.items() if c == best]
+                    missing[i] = (f"nothing left: the candidates that fit a {kinds[i].name} are taken "
+                                  f"(mark {marks[best]} by {', '.join(taken) or 'another name'})")
         share_cost = 0.7
         for i in covers:
             used = set(got.values())
             free = [c for c in range(len(marks)) if c not in used]
-            containers = [got[j] for j in main if kinds[j] is not None and kinds[j].container]
+            containers = [got[j] for j in known if j in got and kinds[j].container]
             own = min(free, key=lambda c: C[i, c]) if free else None
-            if own is not None and (C[i, own] < share_cost or not containers):
+            if own is not None and C[i, own] <= GROUNDING_MARGIN and (C[i, own] < share_cost or not containers):
                 got[i], why[i] = own, "a lid-shaped mark of its own"
             elif containers:
                 got[i], why[i] = containers[0], "touching its container: one proposal, shared"
             else:
-                got[i], why[i] = int(np.argmin(C[i])), "shares its best mark"
-        ans = GroundingAnswer(objects=[ObjectMark(name=names[i], mark=int(marks[got[i]])) for i in range(len(names))])
+                missing[i] = f"no lid-shaped candidate and its container was not found"
+        # Names the vocabulary does not know: their size means nothing here. One such name takes the
+        # one candidate left over, if exactly one is; otherwise it is not guessed.
+        left = [c for c in range(len(marks)) if c not in set(got.values())]
+        for i in unknown:
+            if len(unknown) == 1 and len(left) == 1:
+                got[i], why[i] = left[0], "not in the vocabulary; the only candidate left"
+            else:
+                missing[i] = (f"{names[i]!r} is not in the rules reasoner's vocabulary (docs/planning.md) and "
+                              f"{len(left)} candidates are left: not guessed (pin it with --objects "
+                              f"'{names[i]}=MARK', or use a VLM's grounding)")
+        ans = GroundingAnswer(objects=[ObjectMark(name=names[i], mark=int(marks[got[i]]) if i in got else None,
+                                                  reason=None if i in got else missing[i])
+                                       for i in range(len(names))])
         problem = check_grounding(request, ans)
         if problem:
             self._fail("ground", None, info, problem, t0)
         resp = "; ".join(
-            f"{names[i]} -> mark {marks[got[i]]} ({_fmt_cm(request.marks[marks[got[i]]].extent)}, "
-            f"{'prior of a ' + kinds[i].name if kinds[i] else 'unknown kind'}, cost {C[i, got[i]]:.2f}, {why[i]})"
+            (f"{names[i]} -> mark {marks[got[i]]} ({_fmt_cm(request.marks[marks[got[i]]].extent)}, "
+             f"{'prior of a ' + kinds[i].name if kinds[i] else 'unknown kind'}, cost {C[i, got[i]]:.2f}, {why[i]})")
+            if i in got else f"{names[i]} -> not found ({missing[i]})"
             for i in range(len(names)))
         self._record("ground", None, info, "size priors + optimal assignment: " + resp, ans, t0)
         return ans
@@ -1216,15 +1288,38 @@ class RulesReasoner:
         if kind is None:
             return 0.0
         ext = np.asarray(s.extent, dtype=float)
-        cost = 0.0
-        for v, (lo, hi) in zip(ext, kind.prior):
+
+        def off(v: float, rng) -> float:
             v = max(float(v), 1e-3)
-            cost += max(0.0, math.log(lo / v), math.log(v / hi))
+            return max(0.0, math.log(rng[0] / v), math.log(v / rng[1]))
+
+        cost = off(ext[0], kind.prior[0]) + off(ext[1], kind.prior[1])
+        # A candidate raised above the table may be the visible top of something standing on it (a
+        # stool's seat over thin legs): its height is then up to its top above the table.
+        cost += min(off(ext[2], kind.prior[2]), off(ext[2] + raised, kind.prior[2]))
         if kind.cover:
             cost += 0.3 if raised < 0.02 else 0.0
         elif raised > 0.05:
             cost += 0.5
         return cost
+
+
+def size_prior_check(name: str, summary: ObjectSummary) -> str | None:
+    """Why the candidate ``summary`` does not fit ``name``'s size prior beyond
+    :data:`GROUNDING_MARGIN` (None when it fits, or the vocabulary does not know the name): for
+    groundings that did not come from the priors (a VLM's, masks, pins), so none passes unsaid."""
+    kind = _kind(name)
+    if kind is None:
+        return None
+    cost = RulesReasoner._fit_cost(kind, summary, 0.0)
+    if cost <= GROUNDING_MARGIN:
+        return None
+    return (f"its candidate ({_fmt_cm(summary.extent)}) is off the size of a {kind.name} "
+            f"({_fmt_prior(kind.prior)}) by a factor {math.exp(cost):.1f} (at most {math.exp(GROUNDING_MARGIN):.1f})")
+
+
+def _fmt_prior(prior) -> str:
+    return " x ".join(f"{100 * lo:.0f}-{100 * hi:.0f}" for lo, hi in prior) + " cm"
 
 
 def _fmt_cm(x) -> str:

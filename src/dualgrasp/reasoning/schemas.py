@@ -59,8 +59,11 @@ class CellAnswer(_Answer):
 
 
 class ObjectMark(_Answer):
+    """One named object's mark; ``mark`` None: no candidate is that object (``reason`` says why)."""
+
     name: str = Field(min_length=1)
-    mark: int = Field(ge=0)
+    mark: int | None = Field(default=None, ge=0)
+    reason: str | None = None
 
 
 class GroundingAnswer(_Answer):

@@ -110,7 +110,7 @@ def check_grounding(req: GroundingRequest, ans: GroundingAnswer) -> str | None:
     missing = [n for n in req.names if n not in got]
     if missing:
         return f"no mark for {missing[0]!r}"
-    bad = [m for m in got.values() if m not in req.marks]
+    bad = [m for m in got.values() if m is not None and m not in req.marks]
     if bad:
         return f"mark {bad[0]} does not exist (marks: {sorted(req.marks)})"
     return None

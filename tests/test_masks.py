@@ -1,0 +1,95 @@
+"""The segmenter hook: masks as <camera>.<object>.png files on import and plan, the APC 2016
+importer's ground-truth masks and bin workspace, grounding by masks on a real capture."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from cli_helpers import _restore_root_logger, run  # noqa: F401 (fixture)
+from dualgrasp.errors import InputError
+from dualgrasp.io.importers import APC_BIN_BOX, import_apc2016
+from dualgrasp.io.masks import read_mask_dir, with_masks
+
+APC = Path(__file__).resolve().parents[1] / "data" / "real" / "apc2016_shelf_15view"
+
+
+@pytest.fixture(scope="module")
+def apc():
+    return import_apc2016(APC, frames=[0, 7])
+
+
+def test_apc_import_carries_the_ground_truth_masks_and_the_bin(apc):
+    obs = apc.observation
+    names = {"creativity_chenille_stems", "i_am_a_bunny_book", "kleenex_tissue_box", "laugh_out_loud_joke_book"}
+    for v in obs.views:
+        assert set(v.masks) == names
+        gt = np.asarray(Image.open(APC / "segm" / f"{v.name}.segm.png"))
+        np.testing.assert_array_equal(v.masks["kleenex_tissue_box"], gt == 132)
+    # The workspace is the bin's inside: the bin's origin (front, floor, middle) is on its front face.
+    ws = obs.workspace
+    assert ws is not None
+    bin_origin = np.array([1.47328990, -0.00644825452, 1.03730530])
+    assert np.all(ws.min <= bin_origin + [0.001, 0, 0.011]) and np.all(bin_origin <= ws.max)
+    assert ws.max[0] - ws.min[0] == pytest.approx(APC_BIN_BOX[1][0] - APC_BIN_BOX[0][0], abs=0.01)
+    # Most of the objects' pixels land inside it.
+    from dualgrasp.geometry.fusion import backproject_view
+
+    v = obs.views[1]
+    pts = backproject_view(v).points
+    inside = ws.contains(pts)
+    assert inside.mean() > 0.3
+    no_masks = import_apc2016(APC, frames=[7], masks=False).observation
+    assert no_masks.views[0].masks is None
+
+
+def test_mask_directory_round_trip_and_errors(apc, tmp_path):
+    d = tmp_path / "masks"
+    d.mkdir()
+    v = apc.observation.views[0]
+    Image.fromarray(v.masks["kleenex_tissue_box"].astype(np.uint8) * 255).save(d / f"{v.name}.tissue box.png")
+    got = read_mask_dir(d, [x.name for x in apc.observation.views])
+    np.testing.assert_array_equal(got[v.name]["tissue box"], v.masks["kleenex_tissue_box"])
+    obs = with_masks(apc.observation, got, source=d)
+    assert "tissue box" in obs.views[0].masks and "tissue box" not in (obs.views[1].masks or {})
+    Image.fromarray(np.zeros((4, 4), np.uint8)).save(d / "frame-000007.tiny.png")
+    with pytest.raises(InputError, match="4x4"):
+        with_masks(apc.observation, read_mask_dir(d, [x.name for x in apc.observation.views]), source=d)
+    (d / "frame-000007.tiny.png").unlink()
+    Image.fromarray(np.zeros((4, 4), np.uint8)).save(d / "kitchen.bowl.png")
+    with pytest.raises(InputError, match="names no camera of the scene") as err:
+        read_mask_dir(d, ["frame-000000", "frame-000007"])
+    assert "kitchen.bowl.png" in str(err.value)
+    with pytest.raises(InputError, match="not a directory"):
+        read_mask_dir(tmp_path / "none", ["a"])
+
+
+def test_cli_masks_on_import_and_plan(apc, tmp_path, capsys):
+    """`import --masks` stores them; `plan --masks` grounds on them (the default grounding then)."""
+    d = tmp_path / "masks"
+    d.mkdir()
+    for v in apc.observation.views:
+        Image.fromarray(v.masks["kleenex_tissue_box"].astype(np.uint8) * 255).save(d / f"{v.name}.tissues.png")
+    code, out, err = run(capsys, ["import", "apc2016", APC, tmp_path / "scene", "--frames", "0,7", "--masks", d])
+    assert code == 0, err
+    doc = json.loads((tmp_path / "scene" / "scene.json").read_text())
+    assert "tissues" in doc["cameras"][0]["masks"] and "kleenex_tissue_box" in doc["cameras"][0]["masks"]
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the tissue box", "--out",
+                                  tmp_path / "plan", "--grounding", "masks"])
+    assert code in (0, 3), err
+    plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
+    assert [o["name"] for o in plan["objects"]] == ["tissue box"]  # kleenex_tissue_box holds its words
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the book", "--out",
+                                  tmp_path / "plan2", "--grounding", "masks"])
+    plan = json.loads((tmp_path / "plan2" / "plan.json").read_text())
+    assert code == 3 and any("ambiguous" in w and "i_am_a_bunny_book" in w for w in plan["warnings"]), plan
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    Image.fromarray(np.zeros((4, 4), np.uint8)).save(bad / "nocam.x.png")
+    code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the box", "--out",
+                                  tmp_path / "plan3", "--masks", bad])
+    assert code == 2 and "names no camera" in err and not (tmp_path / "plan3").exists()
