@@ -96,6 +96,14 @@ def _objects_option(text: str) -> tuple[list[str], dict[str, int]]:
     return names, pins
 
 
+def _proposal_config(split: str):
+    from dualgrasp.geometry.proposals import SPLIT_METHODS, ProposalConfig
+
+    if split not in SPLIT_METHODS:
+        raise InputError(f"unknown split {split!r}; choose {' or '.join(SPLIT_METHODS)}", field="--split")
+    return ProposalConfig(split=split)
+
+
 def _reference(obs, name: str | None) -> int | str:
     """``--reference``: a camera of the scene (default: the first)."""
     if name is not None and name not in [v.name for v in obs.views]:
@@ -268,6 +276,7 @@ def fuse(
     refine: Annotated[bool, typer.Option(help="Refine extrinsics by ICP against the reference camera.")] = False,
     reference: Annotated[Optional[str], typer.Option(help="Reference camera name (default: the first).")] = None,
     voxel: Annotated[float, typer.Option(help="Voxel size in metres.", min=0.0005, max=0.1)] = 0.005,
+    split: Annotated[str, typer.Option(help="Split touching objects: none, or regions (docs/fusion.md).")] = "none",
     seed: Annotated[int, typer.Option(help="Seed of the RANSAC plane fit.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -287,7 +296,7 @@ def fuse(
     with err_console.status("loading scene"):
         obs = load_scene(scene)
     config = PerceptionConfig(refine=refine, reference=_reference(obs, reference),
-                              fusion=FusionConfig(voxel_size=voxel))
+                              fusion=FusionConfig(voxel_size=voxel), proposals=_proposal_config(split))
     with err_console.status(f"fusing {len(obs.views)} views"):
         result = perceive(obs, config, rng=np.random.default_rng(seed))
         write_fusion(result, out, refine=refine, force=force)
@@ -417,6 +426,7 @@ def plan(
     robot: RobotOption = None,
     refine: Annotated[bool, typer.Option(help="Refine the cameras' extrinsics by ICP before fusing.")] = False,
     reference: Annotated[Optional[str], typer.Option(help="Reference camera for --refine (default: the first).")] = None,
+    split: Annotated[str, typer.Option(help="Split touching objects: none, or regions (depth jumps, creases and colour edges; docs/fusion.md).")] = "none",
     seed: Annotated[int, typer.Option(help="Seed of the plane fit and the grasp sampling.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -454,7 +464,8 @@ def plan(
 
     config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding, cell_size=cell_size,
                         choice=ChoiceConfig(pregrasp_distance=pregrasp),
-                        perception=PerceptionConfig(refine=refine, reference=_reference(obs, reference)))
+                        perception=PerceptionConfig(refine=refine, reference=_reference(obs, reference),
+                                                    proposals=_proposal_config(split)))
     with err_console.status("planning"):
         result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, pins=pins, robot=rig,
                                                  config=config, rng=np.random.default_rng(seed), grasps=loaded))

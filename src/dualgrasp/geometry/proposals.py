@@ -8,7 +8,7 @@ mask and box found by projecting its points into that view with an occlusion che
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -18,6 +18,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.segmentation import SegmentationConfig, split_clusters
 from dualgrasp.geometry.transforms import apply, invert
 from dualgrasp.scene import CameraView, Observation
 
@@ -37,6 +38,9 @@ log = logging.getLogger(__name__)
 
 _UP = np.array([0.0, 0.0, 1.0])
 
+#: Values of ``ProposalConfig.split``.
+SPLIT_METHODS = ("none", "regions")
+
 
 @dataclass(frozen=True)
 class ProposalConfig:
@@ -52,6 +56,11 @@ class ProposalConfig:
         min_points: Smaller clusters are noise.
         mask_depth_tolerance: A pixel belongs to a projected object if its measured
             depth is within this of the object's surface there, metres.
+        split: How clusters of touching objects are split: ``"none"`` (Euclidean
+            clusters as they are) or ``"regions"`` (split along per-view regions bounded
+            by depth jumps, concave creases and colour edges, merged across views; see
+            :mod:`dualgrasp.geometry.segmentation`).
+        segmentation: Options of the ``"regions"`` split.
     """
 
     plane_distance: float = 0.008
@@ -61,6 +70,12 @@ class ProposalConfig:
     cluster_tolerance: float = 0.012
     min_points: int = 50
     mask_depth_tolerance: float = 0.015
+    split: str = "none"
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+
+    def __post_init__(self) -> None:
+        if self.split not in SPLIT_METHODS:
+            raise ValueError(f"split must be one of {SPLIT_METHODS}, got {self.split!r}")
 
 
 @dataclass(frozen=True)
@@ -334,6 +349,20 @@ def _view_masks(objects: list[np.ndarray], view: CameraView, voxel: float, tol: 
     return out
 
 
+def _split(cloud: SceneCloud, idx: np.ndarray, sub: np.ndarray, obs: Observation, plane: SupportPlane | None,
+           config: ProposalConfig) -> np.ndarray:
+    """Split the clusters ``sub`` of points ``idx`` along image regions; renumber by decreasing size."""
+    split = split_clusters(cloud.points[idx], cloud.view_ids[idx], cloud.pixels[idx], sub, obs,
+                           None if plane is None else plane.normal, 0.0 if plane is None else plane.offset,
+                           config.min_height, cloud.voxel_size, config.min_points, config.segmentation)
+    ids, inverse, counts = np.unique(split, return_inverse=True, return_counts=True)
+    keep = (ids >= 0) & (counts >= config.min_points)
+    order = np.argsort(-counts[keep], kind="stable")
+    new_id = np.full(len(ids), -1, dtype=np.int64)
+    new_id[np.flatnonzero(keep)[order]] = np.arange(keep.sum())
+    return new_id[inverse]
+
+
 def propose_objects(
     cloud: SceneCloud,
     obs: Observation,
@@ -364,6 +393,8 @@ def propose_objects(
     # Static background (from background depth images) can support objects but is never one.
     idx_above = np.flatnonzero(above & ~cloud.background)
     sub = cluster_points(cloud.points[idx_above], config.cluster_tolerance, config.min_points)
+    if config.split == "regions" and len(sub) and sub.max() >= 0:
+        sub = _split(cloud, idx_above, sub, obs, plane, config)
     labels = np.full(len(cloud), -1, dtype=np.int64)
     labels[idx_above] = sub
     num = int(sub.max()) + 1 if len(sub) else 0

@@ -1,0 +1,447 @@
+"""Split Euclidean clusters of touching objects along image regions.
+
+Two objects that touch are one Euclidean cluster: no gap of ``cluster_tolerance``
+separates them. Their boundary is still visible in each view as a depth jump, a concave
+crease between two surfaces, or a colour change. This module finds those boundaries per
+view, cuts each view into regions, merges regions of different views that cover the same
+3-D points, and splits the clusters along the merged regions.
+
+Steps (see docs/fusion.md, "Separating touching objects"):
+
+1. **Per view edge map**, on the organised depth image (small holes filled) of the pixels
+   above the support plane: depth jumps larger than ``depth_jump * depth`` between
+   neighbours; concave creases (per-pixel normals ``normal_step`` pixels apart differing by
+   more than ``normal_angle_deg`` and folding towards each other: a box against a wall, a
+   book leaning on a box; the convex edges of one box are not cut); colour edges (Lab
+   gradient of the smoothed image above ``color_gradient``).
+2. **Regions**: 4-connected components of the non-edge pixels; regions smaller than
+   ``min_region`` of the image are dropped (their points join a neighbour in step 4). A
+   region enclosed by a single other region behind colour edges only (a print or a label on
+   a box) joins it.
+3. **Across views**: every clustered point is projected into every view (kept where the
+   measured depth agrees) and reads its region there. Regions (a, r) and (b, s) are one
+   segment when the points both views see that carry r mostly carry s, or the other way
+   round (share >= ``overlap``; greedy, strongest first; two regions one view separated are
+   never joined through another view). A region that covers two regions of another view
+   (each a quarter of its points or more) merged what that view separated: it joins nothing,
+   and its points use their region in another view.
+4. **Split**: each point takes its own view's segment (else another view's); inside each
+   Euclidean cluster, points without one take the segment of their nearest labelled point,
+   and segments under ``min_points`` points are absorbed the same way. A segment lying inside
+   a larger one's footprint on the plane and not above its top (a mug's inside, cut from its
+   outside by the rim) joins it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dualgrasp.scene import CameraView, Observation
+
+__all__ = ["SegmentationConfig", "view_regions", "split_clusters"]
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """Options of the region split (``ProposalConfig(split="regions")``).
+
+    Attributes:
+        depth_jump: Neighbouring pixels more than this fraction of their depth apart are
+            on different surfaces (0.02: 1 cm at 0.5 m).
+        normal_angle_deg: Minimum angle of a concave crease between per-pixel normals.
+        normal_step: Pixel offset of the differences behind the normals, and between the
+            two normals compared.
+        color_gradient: Lab colour gradient (CIE76 units per pixel, after a Gaussian of
+            sigma 1.5 px) above which a pixel is a colour edge; 0 disables colour edges.
+        min_region: Regions smaller than this fraction of the image are not regions.
+        overlap: Two regions of different views are one segment when this share of the
+            points of one of them (among the points both views see) carries the other.
+    """
+
+    depth_jump: float = 0.02
+    normal_angle_deg: float = 25.0
+    normal_step: int = 3
+    color_gradient: float = 6.0
+    min_region: float = 0.002
+    overlap: float = 0.3
+
+
+def _camera_xyz(depth: np.ndarray, view: CameraView, u0: int = 0, v0: int = 0
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera-frame x, y, z images (float32) of a depth image whose top-left pixel is ``(u0, v0)``."""
+    cam = view.camera
+    h, w = depth.shape
+    u = (np.arange(u0, u0 + w, dtype=np.float32) - np.float32(cam.cx)) / np.float32(cam.fx)
+    v = (np.arange(v0, v0 + h, dtype=np.float32) - np.float32(cam.cy)) / np.float32(cam.fy)
+    z = depth.astype(np.float32)
+    return u[None, :] * z, v[:, None] * z, z
+
+
+def _filled_depth(depth: np.ndarray) -> np.ndarray:
+    """Depth with small holes filled by the mean of the valid pixels of their 5x5 neighbourhood
+    (at least 4 of them). Registered depth of a lower-resolution sensor (the APC 2016 F200
+    frames) has a grid of holes that would otherwise cut every surface into dots."""
+    valid = (depth > 0).astype(np.float32)
+    d = np.where(depth > 0, depth, 0).astype(np.float32)
+    cnt = cv2.boxFilter(valid, -1, (5, 5), normalize=False)
+    tot = cv2.boxFilter(d, -1, (5, 5), normalize=False)
+    return np.where(depth > 0, d, np.where(cnt >= 4, tot / np.maximum(cnt, 1), 0)).astype(np.float32)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _edges(view: CameraView, depth: np.ndarray, valid: np.ndarray, config: SegmentationConfig,
+           u0: int = 0, v0: int = 0, color: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Edge maps of a window of one view (top-left ``(u0, v0)``): ``(geometric, colour)``,
+    (h, w) bool each; geometric = depth jumps and concave creases. ``depth``, ``valid`` and
+    ``color`` are the window's."""
+    depth = np.where(valid, depth, 0).astype(np.float32)
+    # Depth jumps: the 3x3 spread of valid depth against the pixel's depth.
+    big = np.float32(1e6)
+    k3 = np.ones((3, 3), np.uint8)
+    hi = cv2.dilate(depth, k3)
+    lo = cv2.erode(np.where(valid, depth, big).astype(np.float32), k3)
+    jump = np.float32(config.depth_jump) * depth
+    edges = valid & ((hi - depth > jump) | (depth - lo > jump))
+
+    # Per-pixel normals of the smoothed organised cloud (validity-normalised 5x5 box filter).
+    s = max(1, int(config.normal_step))
+    wgt = cv2.boxFilter(valid.astype(np.float32), -1, (5, 5), normalize=False)
+    inv = 1.0 / np.maximum(wgt, 1e-6)
+    P = [cv2.boxFilter(c, -1, (5, 5), normalize=False) * inv for c in _camera_xyz(depth, view, u0, v0)]
+    du = [np.zeros_like(c) for c in P]
+    dv = [np.zeros_like(c) for c in P]
+    for c, a, b in zip(P, du, dv):
+        a[:, s:-s] = c[:, 2 * s:] - c[:, :-2 * s]
+        b[s:-s] = c[2 * s:] - c[:-2 * s]
+    n = [dv[1] * du[2] - dv[2] * du[1], dv[2] * du[0] - dv[0] * du[2], dv[0] * du[1] - dv[1] * du[0]]
+    norm = np.sqrt(_dot(n, n))
+    ok = valid & (wgt >= 12) & (norm > 1e-12)
+    scale = np.where(_dot(n, P) > 0, -1.0, 1.0).astype(np.float32) / np.maximum(norm, 1e-12)  # towards the camera
+    n = [c * scale for c in n]
+    cos_thr = np.float32(np.cos(np.radians(config.normal_angle_deg)))
+    crease = np.zeros_like(valid)
+    for axis in (0, 1):
+        sl_a = (slice(None), slice(None, -s)) if axis == 1 else (slice(None, -s), slice(None))
+        sl_b = (slice(None), slice(s, None)) if axis == 1 else (slice(s, None), slice(None))
+        n1, n2 = [c[sl_a] for c in n], [c[sl_b] for c in n]
+        dp = [c[sl_b] - c[sl_a] for c in P]
+        dot = _dot(n1, n2)
+        # (n2 - n1) . (p2 - p1) < 0: the two surfaces fold towards each other (concave).
+        fold = _dot([b - a for a, b in zip(n1, n2)], dp)
+        c = ok[sl_a] & ok[sl_b] & (dot < cos_thr) & (fold < 0)
+        crease[sl_a] |= c  # both ends: the crease lies between them
+        crease[sl_b] |= c
+    edges |= crease & valid
+
+    color_edges = np.zeros_like(valid)
+    if config.color_gradient > 0:
+        rgb = cv2.GaussianBlur(view.color if color is None else color, (0, 0), 1.5)
+        lab = cv2.cvtColor(rgb.astype(np.float32) * np.float32(1 / 255.0), cv2.COLOR_RGB2Lab)
+        gx = cv2.Sobel(lab, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(lab, cv2.CV_32F, 0, 1, ksize=3)
+        grad = np.sqrt((gx * gx + gy * gy).sum(axis=2)) * np.float32(1 / 8.0)
+        color_edges = valid & (grad > config.color_gradient)
+    return edges, color_edges
+
+
+def view_regions(view: CameraView, depth: np.ndarray, valid: np.ndarray,
+                 config: SegmentationConfig = SegmentationConfig()) -> np.ndarray:
+    """(H, W) int32 region labels of one view (0, 1, ...; -1 for edges, small regions, invalid).
+
+    Args:
+        view: The view (its colour and intrinsics).
+        depth: (H, W) depth to segment (the view's, holes filled: :func:`_filled_depth`).
+        valid: (H, W) bool, the pixels to segment (above the support plane).
+        config: Options.
+    """
+    out = np.full(valid.shape, -1, dtype=np.int32)
+    rows, cols = np.flatnonzero(valid.any(axis=1)), np.flatnonzero(valid.any(axis=0))
+    if len(rows) == 0:
+        return out
+    m = 8  # margin for the filters
+    v0, v1 = max(int(rows[0]) - m, 0), min(int(rows[-1]) + m + 1, valid.shape[0])
+    u0, u1 = max(int(cols[0]) - m, 0), min(int(cols[-1]) + m + 1, valid.shape[1])
+    win_valid = valid[v0:v1, u0:u1]
+    geom, col = _edges(view, depth[v0:v1, u0:u1], win_valid, config, u0, v0, view.color[v0:v1, u0:u1])
+    inner = (win_valid & ~geom & ~col).astype(np.uint8)
+    num, lab, stats, _ = cv2.connectedComponentsWithStats(inner, connectivity=4, ltype=cv2.CV_32S)
+    min_px = max(1, int(config.min_region * view.width * view.height))
+    keep = stats[:, cv2.CC_STAT_AREA] >= min_px
+    keep[0] = False  # background of connectedComponents
+    new = np.arange(num, dtype=np.int32)
+    new[~keep] = -1
+    _merge_enclosed(lab, new, stats, keep, win_valid, geom)
+    ids = np.unique(new[new >= 0])
+    compact = np.full(num + 1, -1, dtype=np.int32)
+    compact[ids] = np.arange(len(ids), dtype=np.int32)
+    out[v0:v1, u0:u1] = compact[new[lab]]
+    return out
+
+
+def _lookup(points: np.ndarray, view: CameraView, depth: np.ndarray, reg: np.ndarray, tol: float) -> np.ndarray:
+    """Region (N,) of base-frame points in ``view``: -1 on an unlabelled pixel, -2 where the view does
+    not see the point (outside the image, or the measured depth there differs by more than ``tol``)."""
+    T = np.linalg.inv(view.T_base_cam)
+    p = points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    cam = view.camera
+    z = p[:, 2]
+    ok = z > 1e-6
+    zs = np.where(ok, z, 1.0)
+    u = np.rint(cam.fx * p[:, 0] / zs + cam.cx).astype(np.int64)
+    v = np.rint(cam.fy * p[:, 1] / zs + cam.cy).astype(np.int64)
+    ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+    out = np.full(len(points), -2, dtype=np.int64)
+    i = np.flatnonzero(ok)
+    d = depth[v[i], u[i]]
+    i = i[(d > 0) & (np.abs(d - z[i]) < tol)]
+    out[i] = reg[v[i], u[i]]
+    return out
+
+
+def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: SegmentationConfig) -> np.ndarray:
+    """Join regions of different views that cover the same points (in ``groups``).
+
+    ``seen`` (V, N): per view, each point's region there (-1 unlabelled, -2 not seen). Regions
+    (a, r) and (b, s) are one segment when the points labelled s in b are at least ``overlap``
+    of the points of either that view b sees. A region that covers two regions of another view
+    (each a quarter or more of its points seen there) merged what that view separated: it is
+    returned as ambiguous (bool per node) and takes part in no join.
+    """
+    V = len(counts)
+    num_nodes = int(groups.offsets[-1])
+    ambiguous = np.zeros(num_nodes, dtype=bool)
+    cand = []
+    for a in range(V):
+        for b in range(V):
+            if a == b or counts[a] == 0 or counts[b] == 0:
+                continue
+            both = (seen[a] >= 0) & (seen[b] >= -1)  # labelled in a, seen (labelled or not) in b
+            ra, rb = seen[a, both], seen[b, both]
+            vis = np.bincount(ra, minlength=counts[a])  # points of each region of a seen by b
+            lab = rb >= 0
+            if not lab.any():
+                continue
+            keys, co = np.unique(ra[lab] * counts[b] + rb[lab], return_counts=True)
+            r, s_ = keys // counts[b], keys % counts[b]
+            strong = (co >= 20) & (co >= 0.25 * vis[r])
+            many = np.bincount(r[strong], minlength=counts[a]) >= 2
+            ambiguous[groups.offsets[a] + np.flatnonzero(many)] = True
+            if a < b:
+                # The same pairs from b's side, for the symmetric share.
+                both2 = (seen[b] >= 0) & (seen[a] >= -1)
+                vis_b = np.bincount(seen[b, both2], minlength=counts[b])
+                frac = np.maximum(co / np.maximum(vis[r], 1), co / np.maximum(vis_b[s_], 1))
+                for f, x, y in zip(frac.tolist(), (groups.offsets[a] + r).tolist(), (groups.offsets[b] + s_).tolist()):
+                    if f >= config.overlap:
+                        cand.append((f, x, y))
+    for f, x, y in sorted(cand, reverse=True):
+        if not (ambiguous[x] or ambiguous[y]):
+            groups.join(x, y)
+    return ambiguous
+
+
+def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None, cell: float,
+                 inside: float = 0.8, rise: float = 0.01) -> np.ndarray:
+    """Merge segments that lie inside another one of the same cluster, seen from above.
+
+    A mug's or a bowl's inside is cut from its outside by the rim (a depth jump, a crease),
+    but in a top view it lies within the outside's footprint and below its top. A segment
+    with ``inside`` of its points within the footprint (convex hull on the plane) of a larger
+    one, and whose top rises less than ``rise`` above that one's, joins it; an object
+    standing on another one rises above it and stays apart.
+    """
+    ids, cnt = np.unique(seg, return_counts=True)
+    if len(ids) < 2:
+        return seg
+    up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=np.float64)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(up, ref)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    p = points.astype(np.float64)
+    flat = np.stack([p @ e1, p @ e2], axis=1)
+    height = p @ up
+    origin = flat.min(axis=0)
+    cells = np.floor((flat - origin) / cell).astype(np.int32)
+    shape = (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
+    seg = seg.copy()
+    order = ids[np.argsort(-cnt, kind="stable")]
+    for i, big in enumerate(order):
+        mb = seg == big
+        if mb.sum() < 3:
+            continue
+        hull = cv2.convexHull(cells[mb].astype(np.int32))
+        foot = np.zeros(shape, np.uint8)
+        cv2.fillConvexPoly(foot, hull, 1)
+        top = np.percentile(height[mb], 98)
+        for small in order[i + 1:]:
+            ms = seg == small
+            if not ms.any():
+                continue
+            share = foot[cells[ms, 1], cells[ms, 0]].mean()
+            if share >= inside and np.percentile(height[ms], 98) <= top + rise:
+                seg[ms] = big
+    return seg
+
+
+def _merge_enclosed(lab: np.ndarray, new: np.ndarray, stats: np.ndarray, keep: np.ndarray, valid: np.ndarray,
+                    geom: np.ndarray, ring: int = 4) -> None:
+    """Merge (in ``new``, label -> label) each region enclosed by one other region behind colour
+    edges only: a print or a label on a surface, not an object (an object in front of another
+    is bounded by a depth jump, and one beside it does not lie inside it)."""
+    h, w = lab.shape
+    k = np.ones((2 * ring + 1, 2 * ring + 1), np.uint8)
+    # Smallest first: a print inside a label inside a box folds into the box.
+    for r in sorted(np.flatnonzero(keep), key=lambda i: stats[i, cv2.CC_STAT_AREA]):
+        x, y, bw, bh = (int(c) for c in stats[r, :4])
+        a0, b0 = max(y - ring - 1, 0), max(x - ring - 1, 0)
+        a1, b1 = min(y + bh + ring + 1, h), min(x + bw + ring + 1, w)
+        sub = lab[a0:a1, b0:b1]
+        m = (sub == r).astype(np.uint8)
+        band = cv2.dilate(m, k).astype(bool) & ~m.astype(bool)
+        if not band.any():
+            continue
+        if (~valid[a0:a1, b0:b1][band]).mean() > 0.5 or geom[a0:a1, b0:b1][band].mean() > 0.2:
+            continue  # on the silhouette, or partly bounded by depth: a surface of its own
+        around = new[sub[band]]
+        around = around[(around >= 0) & (around != new[r])]
+        if len(around) == 0:
+            continue
+        vals, cnt = np.unique(around, return_counts=True)
+        if len(vals) == 1 or cnt.max() >= 0.9 * cnt.sum():
+            target = int(vals[np.argmax(cnt)])
+            new[new == new[r]] = target
+
+
+def _above_mask(view: CameraView, depth: np.ndarray, normal: np.ndarray | None, offset: float, min_height: float,
+                workspace) -> np.ndarray:
+    """(H, W) bool: pixels with depth whose base-frame point lies above the plane (and in the workspace)."""
+    valid = depth > 0
+    if normal is None and workspace is None:
+        return valid
+    x, y, z = _camera_xyz(depth, view)
+    R, t = view.T_base_cam[:3, :3], view.T_base_cam[:3, 3]
+
+    def along(d: np.ndarray) -> np.ndarray:  # d . (R p + t) per pixel, float32
+        r = (R.T @ d).astype(np.float32)
+        return r[0] * x + r[1] * y + r[2] * z + np.float32(d @ t)
+
+    if normal is not None:
+        valid &= along(np.asarray(normal, dtype=np.float64)) > min_height - offset
+    if workspace is not None:
+        for k in range(3):
+            c = along(np.eye(3)[k])
+            valid &= (c >= workspace.min[k]) & (c <= workspace.max[k])
+    return valid
+
+
+class _Groups:
+    """Union-find over (view, region) nodes that never joins two regions of one view."""
+
+    def __init__(self, nodes_per_view: list[int]):
+        self.offsets = np.concatenate([[0], np.cumsum(nodes_per_view)]).astype(np.int64)
+        n = int(self.offsets[-1])
+        self.parent = np.arange(n)
+        self.views = [{int(v)} for v in np.repeat(np.arange(len(nodes_per_view)), nodes_per_view)]
+
+    def find(self, a: int) -> int:
+        while self.parent[a] != a:
+            self.parent[a] = self.parent[self.parent[a]]
+            a = int(self.parent[a])
+        return a
+
+    def join(self, a: int, b: int) -> None:
+        ra, rb = self.find(a), self.find(b)
+        if ra == rb or self.views[ra] & self.views[rb]:
+            return
+        self.parent[rb] = ra
+        self.views[ra] |= self.views[rb]
+
+
+def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray, labels: np.ndarray,
+                   obs: Observation, plane_normal: np.ndarray | None, plane_offset: float, min_height: float,
+                   voxel: float, min_points: int, config: SegmentationConfig = SegmentationConfig()
+                   ) -> np.ndarray:
+    """Split Euclidean clusters along per-view regions merged across views.
+
+    Args:
+        points: (N, 3) base-frame points of the clustered cloud.
+        view_ids: (N,) view of each point; pixels: (N, 2) its ``(u, v)`` there.
+        labels: (N,) cluster labels (-1: not in a cluster, left alone).
+        obs: The observation (per-view depth and colour).
+        plane_normal, plane_offset: The support plane (None: no plane), and ``min_height``
+            above it for the pixels to segment.
+        voxel: Fused voxel size (a point is seen by a view where the view's depth agrees within
+            ``max(2 * voxel, 1 cm)``; also the cell of the footprint test).
+        min_points: Segments with fewer points in a cluster are absorbed by their neighbours.
+        config: Options.
+
+    Returns:
+        (N,) new labels: 0, 1, ... (not renumbered by size), -1 where ``labels`` is -1.
+    """
+    n = len(points)
+    out = np.full(n, -1, dtype=np.int64)
+    sel = np.flatnonzero(labels >= 0)
+    if len(sel) == 0:
+        return out
+    V = len(obs.views)
+    # seen[v]: region label (or -1 on an edge pixel) of each selected point in view v, -2 where
+    # view v does not see it (outside the image, occluded, or depth disagrees).
+    seen = np.full((V, len(sel)), -2, dtype=np.int64)
+    counts = []
+    tol = max(2.0 * voxel, 0.01)
+    for vi, view in enumerate(obs.views):
+        depth = _filled_depth(view.depth)
+        valid = _above_mask(view, depth, plane_normal, plane_offset, min_height, obs.workspace)
+        reg = view_regions(view, depth, valid, config)
+        counts.append(int(reg.max()) + 1)
+        seen[vi] = _lookup(points[sel], view, depth, reg, tol)
+        mine = view_ids[sel] == vi  # a point's own pixel is authoritative in its own view
+        seen[vi, mine] = reg[pixels[sel[mine], 1], pixels[sel[mine], 0]]
+    groups = _Groups(counts)
+    ambiguous = _merge_views(seen, groups, counts, config) if V > 1 else np.zeros(int(groups.offsets[-1]), bool)
+    # Each point takes its own view's region unless that one is ambiguous, else the next view's.
+    node_of = np.where(seen >= 0, groups.offsets[:V, None] + seen, -1)
+    usable = node_of >= 0
+    usable[usable] = ~ambiguous[node_of[usable]]
+    own = view_ids[sel].astype(np.int64)
+    order = np.concatenate([own[None, :], (own[None, :] + np.arange(1, V)[:, None]) % V]) if V > 1 else own[None]
+    chosen = np.full(len(sel), -1, dtype=np.int64)
+    for row in order[::-1]:  # the last write wins: own view last
+        ok = usable[row, np.arange(len(sel))]
+        chosen[ok] = node_of[row, np.arange(len(sel))][ok]
+    seg = np.full(n, -1, dtype=np.int64)
+    has = chosen >= 0
+    roots = np.array([groups.find(i) for i in range(int(groups.offsets[-1]))], dtype=np.int64)
+    seg[sel[has]] = roots[chosen[has]]
+
+    next_id = 0
+    for k in np.unique(labels[sel]):
+        members = np.flatnonzero(labels == k)
+        s = seg[members]
+        for _ in range(2):
+            ids, cnt = np.unique(s[s >= 0], return_counts=True)
+            small = ids[cnt < min_points]
+            if len(small):
+                s = np.where(np.isin(s, small), -1, s)
+        if not np.any(s >= 0):
+            out[members] = next_id
+            next_id += 1
+            continue
+        lab = s >= 0
+        if not np.all(lab):
+            tree = cKDTree(points[members[lab]])
+            _, j = tree.query(points[members[~lab]])
+            s[~lab] = s[lab][j]
+        s = _merge_inner(points[members], s, plane_normal, voxel)
+        ids, inv = np.unique(s, return_inverse=True)
+        out[members] = next_id + inv
+        next_id += len(ids)
+    return out
