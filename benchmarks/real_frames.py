@@ -160,6 +160,11 @@ def _markdown(rep: dict) -> str:
         cands = ", ".join(f"{n}: {c}" for r in plans for n, c in (r.get("candidates_on_object") or {}).items())
         lines.append(f"| {s['capture']} | {s['setup']} | {len(plans)} | {got} | {reach} | "
                      f"{', '.join(frames) or '-'} | {cands or '-'} | {where} |")
+    for label, pick in (("before (as imported, built-in rig)", True), ("frames made right", False)):
+        plans = [r for s in rep["setups"] if s["setup"].startswith("before") == pick for r in s["plans"]]
+        lines += ["", f"**{label}**: {len(plans)} plans, {sum(r['outcome'] in ('planned', 'partial') for r in plans)} "
+                  f"with a grasp, {sum(bool(r['reach_warnings']) for r in plans)} failed for reach, "
+                  f"{sum(any('not found' in w for w in r.get('warnings', [])) for r in plans)} with a name not found."]
     return "\n".join(lines) + "\n"
 
 
