@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= runs
 
-.PHONY: demo real-demo real-frames test bench alignment clean
+.PHONY: demo real-demo real-frames bench-real test bench alignment clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,12 @@ real-demo: $(STAMP)
 
 # Plans on the four real captures with their frames made right (docs/robot.md); benchmarks/results/real_frames.md.
 real-frames: $(STAMP)
+	$(BIN)/python benchmarks/real_frames.py --write
+
+# The real-data benchmarks: proposals against ground-truth masks, tasks scored on them, frames.
+bench-real: $(STAMP)
+	$(BIN)/python benchmarks/segmentation.py --write
+	$(BIN)/python benchmarks/real_tasks.py --write
 	$(BIN)/python benchmarks/real_frames.py --write
 
 test: $(STAMP)
