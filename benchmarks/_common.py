@@ -124,6 +124,17 @@ def print_header(rep: dict[str, Any], title: str, width: int, versions: str) -> 
     print(f"reproduce : {rep['command']}")
 
 
+def markdown_head(rep: dict[str, Any], title: str, extra: str = "") -> list[str]:
+    """The first lines of a Markdown report: ``# title``, the machine and version line (from the
+    report's ``machine``, :func:`machine_info` with ``dualgrasp`` and ``git``), ``extra`` after it,
+    and the reproduce command."""
+    m = rep["machine"]
+    return [f"# {title}", "",
+            f"Machine: {m['cpu']}, {m['logical_cores']} logical cores; Python {m['python']}; dualgrasp "
+            f"{m.get('dualgrasp')} ({m.get('git')}).{' ' + extra if extra else ''}", "",
+            f"Reproduce: `{rep['command']}`", ""]
+
+
 # --------------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------------

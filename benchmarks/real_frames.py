@@ -16,8 +16,8 @@ a user would:
 Every plan uses the offline rules reasoner and its own grounding. Per plan it records the outcome
 (planned / partial / no_grasp), which arms got a grasp, and whether any warning is a reach warning
 (an object out of an arm's reach) or a frame warning (tilted table, cameras disagreeing). It says
-nothing about whether the grasp is on the named object: grounding on real clutter is the next
-issue's work (merged proposals, silently matched names), and the table lists where each grasp went.
+nothing about whether the grasp is on the named object (benchmarks/real_tasks.py scores that on the
+captures with ground-truth masks); the table lists where each grasp went.
 
     .venv/bin/python benchmarks/real_frames.py [--json PATH] [--out runs/real_frames]
 
@@ -32,7 +32,7 @@ from pathlib import Path
 
 if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, git_state, machine_info, make_parser, reproduce_command, start, write_json  # noqa: E402
+from _common import REPO, git_state, machine_info, make_parser, markdown_head, reproduce_command, start, write_json  # noqa: E402,E501
 
 DATA = REPO / "data" / "real"
 
@@ -134,15 +134,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _markdown(rep: dict) -> str:
-    m = rep["machine"]
-    lines = ["# Plans on the real captures, frames made right (benchmarks/real_frames.py)", "",
-             f"Machine: {m['cpu']}, {m['logical_cores']} logical cores; Python {m['python']}; "
-             f"dualgrasp {m.get('dualgrasp')} ({m.get('git')}).", "",
-             f"Reproduce: `{rep['command']}`", "",
+    lines = markdown_head(rep, "Plans on the real captures, frames made right (benchmarks/real_frames.py)") + [
              "Rules reasoner, its own grounding, seed 0. *with a grasp*: plans whose outcome is planned or "
              "partial. *failed for reach*: plans with a warning that an object is out of an arm's reach. "
-             "Whether a grasp is on the named object is not judged here (grounding on real clutter is "
-             "issue 13): the last column says which proposal (its size) each grasp went to.", "",
+             "Whether a grasp is on the named object is not judged here (benchmarks/real_tasks.py judges it on "
+             "the masked captures): the last column says which proposal (its size) each grasp went to.", "",
              "| capture | setup | plans | with a grasp | failed for reach | frame warnings | candidate grasps on the "
              "named object | grasps went to |",
              "|---|---|---|---|---|---|---|---|"]

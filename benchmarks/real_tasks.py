@@ -28,7 +28,7 @@ from pathlib import Path
 
 if str(Path(__file__).resolve().parent) not in sys.path:  # the shared helpers, however this script is started
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import REPO, git_state, machine_info, make_parser, reproduce_command, start, write_json  # noqa: E402
+from _common import REPO, git_state, machine_info, make_parser, markdown_head, reproduce_command, start, write_json  # noqa: E402,E501
 
 TASKS = REPO / "data" / "real" / "tasks.json"
 RESULTS = REPO / "benchmarks" / "results" / "real.md"
@@ -120,11 +120,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _markdown(rep: dict) -> list[str]:
-    m = rep["machine"]
-    lines = ["# Plain tasks on the masked real captures (benchmarks/real_tasks.py)", "",
-             f"Machine: {m['cpu']}, {m['logical_cores']} logical cores; Python {m['python']}; dualgrasp "
-             f"{m.get('dualgrasp')} ({m.get('git')}). Proposal split: `{rep['split']}`.", "",
-             f"Reproduce: `{rep['command']}`", "",
+    lines = markdown_head(rep, "Plain tasks on the masked real captures (benchmarks/real_tasks.py)",
+                          f"Proposal split: `{rep['split']}`.") + [
              "Tasks and truth: data/real/tasks.json. Rules reasoner. *right*: a grasp, and every planned hand's "
              "grasp centre inside a truth object's mask. Captures loaded as benchmarks/segmentation.py loads them "
              "(one camera: `place`).", "",
