@@ -245,6 +245,7 @@ def place(
     Example: dualgrasp place runs/tum_scene --out runs/tum_placed
     """
     from dualgrasp.io.atomic import check_output_dir
+    from dualgrasp.io.importers import licence_files
     from dualgrasp.io.scene_format import load_scene, save_scene
 
     check_output_dir(out, force=force)
@@ -254,7 +255,7 @@ def place(
         obs = load_scene(scene)
     placed = _place(obs, rig, None if xy is None else np.array([xy[0], xy[1], 0.0]))
     save_scene(placed.observation, out, depth_scale=_fitting_depth_scale(placed.observation), force=force,
-               extra_files=_licence_files(scene))
+               extra_files=licence_files(scene))
     console.print(f"wrote {out}: {escape(placed.summary)}", soft_wrap=True)
 
 
@@ -262,11 +263,6 @@ def _fitting_depth_scale(obs) -> float:
     """The finest of 0.1, 0.2, 0.5 and 1 mm per unit at which every depth fits a 16-bit PNG."""
     deepest = max(float(np.max(v.depth)) for v in obs.views)
     return next((s for s in (1e-4, 2e-4, 5e-4) if deepest / s <= 65535), 1e-3)
-
-
-def _licence_files(scene: Path) -> dict[str, Path]:
-    """A scene's licence files, kept beside the scene written from it."""
-    return {p.name: p for p in sorted(Path(scene).glob("LICENSE*")) if p.is_file()}
 
 
 @app.command()

@@ -105,7 +105,7 @@ from dualgrasp.errors import SceneError
 from dualgrasp.geometry.fusion import FusionConfig, backproject_view
 from dualgrasp.geometry.proposals import cluster_points
 from dualgrasp.geometry.transforms import invert
-from dualgrasp.robot.description import DEFAULT_ROBOT, HANDS, Robot
+from dualgrasp.robot.description import DEFAULT_ROBOT, HANDS, WORK_DISTANCE, Robot
 from dualgrasp.scene import CameraView, Observation, Workspace
 
 __all__ = ["PlacementConfig", "Placement", "place_observation"]
@@ -628,8 +628,6 @@ def _objects(points: np.ndarray, over: np.ndarray, config: PlacementConfig) -> n
 
 #: The objects' near side stays at least this far in front of the rig's origin (the arms' bases), metres.
 _NEAR = 0.15
-#: The default distance of the objects' centre in front of the rig's origin, metres (Robot.work_spot).
-_WORK_DISTANCE = 0.55
 
 
 def _farthest_reach(robot: Robot) -> float:
@@ -653,7 +651,7 @@ def _spot_distance(robot: Robot, depth: float) -> float:
     arms' bases. A footprint deeper than that span is as near as it can be; its far part stays out of reach."""
     lo = _NEAR + depth / 2
     hi = max(lo, _farthest_reach(robot) - depth / 2)
-    return float(np.clip(_WORK_DISTANCE, lo, hi))
+    return float(np.clip(WORK_DISTANCE, lo, hi))
 
 
 def place_observation(obs: Observation, *, robot: Robot = DEFAULT_ROBOT, spot: np.ndarray | None = None,

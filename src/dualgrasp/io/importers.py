@@ -34,7 +34,7 @@ from dualgrasp.errors import InputError
 from dualgrasp.io.images import read_color, read_depth, read_labels
 from dualgrasp.scene import Observation, Workspace, make_view, validate_intrinsics
 
-__all__ = ["ImportedScene", "import_arc2017", "import_apc2016", "import_tum", "IMPORTERS", "TUM_DEFAULT_K"]
+__all__ = ["ImportedScene", "licence_files", "import_arc2017", "import_apc2016", "import_tum", "IMPORTERS", "TUM_DEFAULT_K"]
 
 log = logging.getLogger(__name__)
 
@@ -80,8 +80,10 @@ def _load_matrix(path: Path, shape: tuple[int, int], field: str) -> np.ndarray:
     return m
 
 
-def _licenses(src: Path) -> dict[str, Path]:
-    return {p.name: p for p in sorted(src.glob("LICENSE*")) if p.is_file()}
+def licence_files(src: str | Path) -> dict[str, Path]:
+    """The licence files (``LICENSE*``) of a dataset or scene folder, ``{name: path}``: copied beside
+    every scene written from it."""
+    return {p.name: p for p in sorted(Path(src).glob("LICENSE*")) if p.is_file()}
 
 
 def _check_dir(src: Path) -> Path:
@@ -153,7 +155,7 @@ def import_arc2017(src: str | Path, *, workspace: Workspace | None = None,
     meta = {"importer": "arc2017", "layout": layout, "source": src.name,
             "depth_source": "uint16 PNG, 1e-4 m per unit",
             "license": "Apache-2.0 (andyzeng/arc-robot-vision); see LICENSE in this folder"}
-    return ImportedScene(Observation(tuple(views), workspace, meta), ARC_DEPTH_SCALE, meta, _licenses(src))
+    return ImportedScene(Observation(tuple(views), workspace, meta), ARC_DEPTH_SCALE, meta, licence_files(src))
 
 
 def _parse_apc_info(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
@@ -281,7 +283,7 @@ def import_apc2016(src: str | Path, *, frames: list[int] | None = None,
     meta = {"importer": "apc2016", "source": src.name, "frames": chosen,
             "depth_source": "uint16 PNG rotated right by 3 bits, 1e-4 m per unit after decoding",
             "license": "BSD-2-Clause (andyzeng/apc-vision-toolbox); see LICENSE in this folder"}
-    return ImportedScene(Observation(tuple(views), workspace, meta), APC_DEPTH_SCALE, meta, _licenses(src))
+    return ImportedScene(Observation(tuple(views), workspace, meta), APC_DEPTH_SCALE, meta, licence_files(src))
 
 
 def _find_one(src: Path, pattern: str, what: str) -> Path:
@@ -315,7 +317,7 @@ def import_tum(src: str | Path, *, color: str | None = None, depth: str | None =
                     "dualgrasp place (or import --place) levels it in front of the robot")
     meta = {"importer": "tum", "source": src.name, "depth_source": f"uint16 PNG, {depth_scale:g} m per unit",
             "license": "see the licence files in this folder"}
-    return ImportedScene(Observation((view,), workspace, meta), depth_scale, meta, _licenses(src))
+    return ImportedScene(Observation((view,), workspace, meta), depth_scale, meta, licence_files(src))
 
 
 IMPORTERS = {"arc2017": import_arc2017, "apc2016": import_apc2016, "tum": import_tum}

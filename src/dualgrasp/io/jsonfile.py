@@ -7,7 +7,7 @@ from pathlib import Path
 
 from dualgrasp.errors import InputError
 
-__all__ = ["read_json"]
+__all__ = ["field_path", "read_json"]
 
 
 def read_json(path: str | Path, *, default_name: str, missing: str) -> tuple[object, Path]:
@@ -31,3 +31,12 @@ def read_json(path: str | Path, *, default_name: str, missing: str) -> tuple[obj
     # ValueError: JSONDecodeError, and integers over 4300 digits; RecursionError: arrays nested too deep.
     except (OSError, ValueError, RecursionError) as exc:
         raise InputError(f"cannot read it as JSON ({exc})", path=path) from exc
+
+
+def field_path(loc: tuple) -> str:
+    """A pydantic error location as the field name our messages use: ``cameras[0].K``,
+    ``arms[1].mount.position`` (the ``schema_`` alias shown as ``schema``)."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
+    return out.replace("schema_", "schema")

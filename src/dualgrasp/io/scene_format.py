@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from dualgrasp.errors import SceneError
 from dualgrasp.io.atomic import atomic_output_dir, safe_stem, write_json
 from dualgrasp.io.images import read_color, read_depth, read_mask, write_color_png, write_depth_png, write_mask_png
+from dualgrasp.io.jsonfile import field_path
 from dualgrasp.scene import CameraView, Observation, Workspace, make_view
 
 __all__ = ["SCHEMA", "load_scene", "save_scene", "write_scene_files", "SceneFile", "CameraSpec"]
@@ -92,16 +93,6 @@ class SceneFile(_Strict):
     meta: dict[str, Any] = Field(default_factory=dict)
 
 
-def _field_path(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out.replace("schema_", "schema")
-
-
 def _parse(path: Path) -> SceneFile:
     try:
         raw = json.loads(path.read_text(encoding="utf-8"))
@@ -126,7 +117,7 @@ def _parse(path: Path) -> SceneFile:
         if err["type"] == "extra_forbidden":
             msg = "unknown field (check the spelling; see docs/scene-format.md)"
         # A key that renders as nothing ("") is shown quoted, so the message still names it.
-        field = _field_path(err["loc"]) or (repr(err["loc"][-1]) if err["loc"] else "")
+        field = field_path(err["loc"]) or (repr(err["loc"][-1]) if err["loc"] else "")
         raise SceneError(msg, path=path, field=field) from exc
 
 

@@ -26,10 +26,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from scipy.spatial.transform import Rotation
 
 from dualgrasp.errors import InputError
-from dualgrasp.io.jsonfile import read_json
+from dualgrasp.io.jsonfile import field_path, read_json
 from dualgrasp.robot.kinematics import PANDA_ARM, PandaArm
 
-__all__ = ["ROBOT_SCHEMA", "HANDS", "Arm", "Robot", "DEFAULT_ROBOT", "PANDA_REACH", "load_robot",
+__all__ = ["ROBOT_SCHEMA", "HANDS", "WORK_DISTANCE", "Arm", "Robot", "DEFAULT_ROBOT", "PANDA_REACH", "load_robot",
            "robot_from_dict", "robot_document", "make_robot"]
 
 ROBOT_SCHEMA = "dualgrasp.robot/1"
@@ -40,6 +40,9 @@ PANDA_REACH = 0.855
 _MODELS = ("panda",)
 _HAND_MODELS = ("panda_hand",)
 _MIN_ARM_SEPARATION = 0.05
+#: Where the objects go, in front of the rig's origin, metres: the simulated table's centre for the
+#: default rig, 0.70 m from each shoulder (:meth:`Robot.work_spot`, ``dualgrasp place``).
+WORK_DISTANCE = 0.55
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 
@@ -114,7 +117,7 @@ class Robot:
         T[:3, 3] = (left + right) / 2
         return T
 
-    def work_spot(self, distance: float = 0.55) -> np.ndarray:
+    def work_spot(self, distance: float = WORK_DISTANCE) -> np.ndarray:
         """(3,) where ``dualgrasp place`` puts the objects: ``distance`` metres along the rig
         frame's x from its origin, on the plane z = 0 of the base frame (the table). For the
         default rig: (0.55, 0, 0), the simulated table's centre, within both arms' reach."""
@@ -227,13 +230,6 @@ class _RobotFile(_Strict):
     meta: dict[str, Any] = Field(default_factory=dict)
 
 
-def _field_path(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else ("." if out else "") + str(part)
-    return out.replace("schema_", "schema")
-
-
 def robot_from_dict(raw: Any, *, path: str | Path | None = None) -> Robot:
     """Validate a parsed ``robot.json`` and build the :class:`Robot`.
 
@@ -251,7 +247,7 @@ def robot_from_dict(raw: Any, *, path: str | Path | None = None) -> Robot:
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = "unknown field (check the spelling; see docs/robot.md)"
-        raise InputError(msg, path=path, field=_field_path(err["loc"])) from exc
+        raise InputError(msg, path=path, field=field_path(err["loc"])) from exc
     arms = {}
     for i, a in enumerate(spec.arms):
         where = f"arms[{i}]"
