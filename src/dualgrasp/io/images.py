@@ -118,7 +118,9 @@ def read_depth(path: str | Path, depth_scale: float, *, field: str = "depth") ->
 
 def _write_png(path: Path, image: Image.Image) -> None:
     buf = io.BytesIO()
-    image.save(buf, format="PNG")
+    # zlib level 3, not PIL's 6: about 4x faster on a 640x480 colour image for ~10 % more bytes,
+    # and a plan writes several of these while the user waits for its summary (issue 16).
+    image.save(buf, format="PNG", compress_level=3)
     write_bytes(path, buf.getvalue())
 
 
