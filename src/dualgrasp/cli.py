@@ -678,6 +678,7 @@ def bench(
     clutter: Annotated[int, typer.Option(help="Distractors per scene: objects the task does not name, some "
                                               "touching its objects; a plan or grasp on one fails the trial.",
                                          min=0, max=MAX_CLUTTER)] = 2,
+    split: Annotated[str, typer.Option(help="Split touching objects: none, or regions (docs/fusion.md).")] = "none",
     execute: Annotated[bool, typer.Option("--execute", help="Also run every plan in physics: grasp success.")] = False,
     workers: Annotated[int, typer.Option(help="Worker processes.", min=1, max=64)] = 2,
     robot: RobotOption = None,
@@ -702,7 +703,7 @@ def bench(
     config = BenchConfig(tasks=_names(tasks, "--tasks"), trials=trials, seeds=_seeds(seeds), methods=_names(methods, "--methods"),
                          reasoner=reasoner, model=model, base_url=base_url, api_key_env=api_key_env,
                          replay_from=None if transcripts is None else str(transcripts), variant=prompt_variant,
-                         grounding=grounding, execute=execute, sensor=sensor, clutter=clutter,
+                         grounding=grounding, execute=execute, sensor=sensor, clutter=clutter, split=split,
                          robot=None if robot is None else robot_document(_load_robot(robot))).resolved()
     check_bench_dir(out, config, force=force)  # before the progress bar: a refusal is one line
     successes = 0

@@ -77,6 +77,8 @@ class BenchConfig:
             :data:`dualgrasp.sim.sensor.SENSORS`; ``exact``: the renderer's depth).
         score: Tolerances of the metric.
         clutter: Distractors per scene (objects the task does not name, :mod:`dualgrasp.sim.layout`).
+        split: How the proposals split touching objects (``ProposalConfig.split``: ``none`` or
+            ``regions``, docs/fusion.md).
     """
 
     tasks: tuple[str, ...] = ()
@@ -95,6 +97,7 @@ class BenchConfig:
     sensor: str = DEFAULT_SENSOR
     score: ScoreConfig = field(default_factory=ScoreConfig)
     clutter: int = 2
+    split: str = "none"
 
     def robot_model(self):
         """The :class:`~dualgrasp.robot.Robot` of ``robot`` (validated)."""
@@ -138,6 +141,10 @@ class BenchConfig:
             raise InputError(f"expected 0 to {MAX_CLUTTER} distractors, got {self.clutter}", field="--clutter")
         if self.grounding not in ("geometric", "vlm"):
             raise InputError(f"unknown grounding {self.grounding!r}; choose geometric or vlm", field="--grounding")
+        from dualgrasp.geometry.proposals import SPLIT_METHODS
+
+        if self.split not in SPLIT_METHODS:
+            raise InputError(f"unknown split {self.split!r}; choose {' or '.join(SPLIT_METHODS)}", field="--split")
         replay = None if self.replay_from is None else str(Path(self.replay_from).resolve())
         self.robot_model()  # raises on a bad description
         sensor_model(self.sensor)  # raises on an unknown name
@@ -162,6 +169,8 @@ class BenchConfig:
         if self.sensor == "exact":
             # Runs before the sensor model saw exact depth and recorded no sensor: they still resume.
             del d["sensor"]
+        if self.split == "none":
+            del d["split"]  # runs from before the option resume
         d["version"] = __version__
         return d
 
@@ -304,6 +313,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     from dualgrasp.reasoning.base import ReasonerError
     from dualgrasp.reasoning.replay import write_transcript
     from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.geometry.proposals import ProposalConfig
     from dualgrasp.perception import PerceptionConfig
     from dualgrasp.sim.world import CameraRig, WorldConfig, save_simulated, simulate
 
@@ -317,7 +327,8 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     write_json(scene_dir / "truth.json", scene.truth)
     truth = parse_truth(scene.truth)
     # The simulated cameras' calibration is exact: the cross-view measure would only cost time.
-    base = PlanConfig(variant=config.variant, grounding=config.grounding, perception=PerceptionConfig(measure=False))
+    base = PlanConfig(variant=config.variant, grounding=config.grounding, perception=PerceptionConfig(
+        measure=False, proposals=ProposalConfig(split=config.split)))
     t = time.perf_counter()
     prepared = prepare(scene.observation, config=base, rng=np.random.default_rng(seed))
     t_prepare = time.perf_counter() - t

@@ -121,7 +121,7 @@ def table_markdown(run) -> str:
         f"Simulated dual-arm world (pybullet), {cfg.trials} seeds per task ({describe_seeds(cfg.seed_list())}; "
         "seed = object placement and "
         f"dimensions; sides balanced), {_clutter(cfg)}, depth sensor: {describe_sensor(cfg)}, reasoner: {reasoner}, "
-        f"step-2 prompt: {cfg.variant}, grounding: {cfg.grounding}. "
+        f"step-2 prompt: {cfg.variant}, grounding: {cfg.grounding}, split of touching objects: {getattr(cfg, 'split', 'none')}. "
         "A trial succeeds when the arm configuration per object, the number of hands and every hand's "
         "grasp region (functional part; for bimanual carrying, each hand on its own side) are all right.",
         "",

@@ -34,6 +34,7 @@ Steps (see docs/fusion.md, "Separating touching objects"):
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import cv2
@@ -41,6 +42,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dualgrasp.scene import CameraView, Observation
+
+log = logging.getLogger(__name__)
 
 __all__ = ["SegmentationConfig", "view_regions", "split_clusters"]
 
@@ -261,9 +264,8 @@ def _split_folds(lab: np.ndarray, xyz: tuple[np.ndarray, np.ndarray, np.ndarray]
         lab[vv[second], uu[second]] = num
         num += 1
 
-def _lookup(points: np.ndarray, view: CameraView, depth: np.ndarray, reg: np.ndarray, tol: float) -> np.ndarray:
-    """Region (N,) of base-frame points in ``view``: -1 on an unlabelled pixel, -2 where the view does
-    not see the point (outside the image, or the measured depth there differs by more than ``tol``)."""
+def _project(points: np.ndarray, view: CameraView) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels ``(u, v)`` (N,), camera depth ``z`` (N,) and ``ok`` (N,): in front and in the image."""
     T = np.linalg.inv(view.T_base_cam)
     p = points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
     cam = view.camera
@@ -273,12 +275,30 @@ def _lookup(points: np.ndarray, view: CameraView, depth: np.ndarray, reg: np.nda
     u = np.rint(cam.fx * p[:, 0] / zs + cam.cx).astype(np.int64)
     v = np.rint(cam.fy * p[:, 1] / zs + cam.cy).astype(np.int64)
     ok &= (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+    return u, v, z, ok
+
+
+def _lookup(points: np.ndarray, view: CameraView, depth: np.ndarray, reg: np.ndarray, tol: float) -> np.ndarray:
+    """Region (N,) of base-frame points in ``view``: -1 on an unlabelled pixel, -2 where the view does
+    not see the point (outside the image, or the measured depth there differs by more than ``tol``)."""
+    u, v, z, ok = _project(points, view)
     out = np.full(len(points), -2, dtype=np.int64)
     i = np.flatnonzero(ok)
     d = depth[v[i], u[i]]
     i = i[(d > 0) & (np.abs(d - z[i]) < tol)]
     out[i] = reg[v[i], u[i]]
     return out
+
+
+def _seen_free(points: np.ndarray, views, depths: list[np.ndarray], tol: float) -> np.ndarray:
+    """(N,) bool: some view's ray passes through the point and ends more than ``tol`` beyond it."""
+    free = np.zeros(len(points), dtype=bool)
+    for view, depth in zip(views, depths):
+        u, v, z, ok = _project(points, view)
+        i = np.flatnonzero(ok)
+        d = depth[v[i], u[i]]
+        free[i[(d > 0) & (d > z[i] + tol)]] = True
+    return free
 
 
 def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: SegmentationConfig) -> np.ndarray:
@@ -323,6 +343,47 @@ def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: S
     return ambiguous
 
 
+def _merge_unseparated(points: np.ndarray, seg: np.ndarray, visible: np.ndarray, contact: float,
+                       seen_share: float = 0.2) -> np.ndarray:
+    """Join touching segments of a cluster that no view tells apart.
+
+    A round object seen by two cameras from opposite sides is two surfaces that share few
+    points, so its two views' regions may not be matched: each view's points keep their own
+    region and the object comes out as two halves, each seen by one camera only. Two objects
+    are told apart by a view that sees both (and gives them different regions). Two segments
+    within ``contact`` of each other are joined unless some view sees at least ``seen_share``
+    of the points of each.
+
+    Args:
+        points: (M, 3) points of one cluster; seg: (M,) their segments.
+        visible: (V, M) bool, view v sees the point (depth agrees there).
+    """
+    ids = np.unique(seg)
+    if len(ids) < 2:
+        return seg
+    frac = np.stack([visible[:, seg == k].mean(axis=1) for k in ids], axis=1)  # (V, K)
+    trees = {k: cKDTree(points[seg == k]) for k in ids}
+    parent = {k: k for k in ids}
+
+    def root(k):
+        while parent[k] != k:
+            k = parent[k]
+        return k
+
+    for i, a in enumerate(ids):
+        for j in range(i + 1, len(ids)):
+            b = ids[j]
+            if np.any((frac[:, i] >= seen_share) & (frac[:, j] >= seen_share)):
+                continue  # a view sees both: it separated them
+            d, _ = trees[a].query(points[seg == b], distance_upper_bound=contact)
+            if np.isfinite(d).any():
+                parent[root(b)] = root(a)
+    out = seg.copy()
+    for k in ids:
+        out[seg == k] = root(k)
+    return out
+
+
 def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None, cell: float,
                  inside: float = 0.8, rise: float = 0.01) -> np.ndarray:
     """Merge segments that lie inside another one of the same cluster, seen from above.
@@ -330,7 +391,7 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
     A mug's or a bowl's inside is cut from its outside by the rim (a depth jump, a crease),
     but in a top view it lies within the outside's footprint and below its top. A segment
     with ``inside`` of its points within the footprint (convex hull on the plane) of a larger
-    one, and whose top rises less than ``rise`` above that one's, joins it; an object
+    one (larger footprints first), and whose top rises less than ``rise`` above that one's, joins it; an object
     standing on another one rises above it and stays apart.
     """
     ids, cnt = np.unique(seg, return_counts=True)
@@ -348,7 +409,10 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
     cells = np.floor((flat - origin) / cell).astype(np.int32)
     shape = (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
     seg = seg.copy()
-    order = ids[np.argsort(-cnt, kind="stable")]
+    # Larger footprint first (not more points: a tray's flat inside outnumbers its rim).
+    area = [cv2.contourArea(cv2.convexHull(cells[seg == k].astype(np.int32))) if c >= 3 else 0.0
+            for k, c in zip(ids, cnt)]
+    order = ids[np.lexsort((-cnt, -np.asarray(area)))]
     for i, big in enumerate(order):
         mb = seg == big
         if mb.sum() < 3:
@@ -365,6 +429,104 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
             share = foot[cells[ms, 1], cells[ms, 0]].mean()
             if share >= inside and np.percentile(height[ms], 98) <= top + rise:
                 seg[ms] = big
+    return seg
+
+
+def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset: float, cell: float,
+                min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01, rest: float = 0.85, cap: float = 0.35,
+                contact: float = 0.01) -> np.ndarray:
+    """Join each segment that nothing supports to the segment of its cluster it touches most.
+
+    A thing on a table stands on the table or lies on another thing; a part that does neither
+    hangs on the object it belongs to: a mug's or a pot's handle, a tray's handles, a drill's
+    body over its grip. A segment whose lowest points (2nd percentile) are more than ``reach``
+    above ``min_height`` over the plane, and with less than ``rest`` of its points above another
+    segment of the cluster (within the convex hull of that one's plane cells, when it starts lower
+    by more than ``contact`` / 2), joins the neighbour with the most of its points within ``contact`` (at least twice
+    the fused cell). A lid on its pot, a box on a box, rest on the one below and stay apart.
+
+    Args:
+        points: (N, 3) base-frame points of one Euclidean cluster.
+        seg: (N,) segment of each point (>= 0).
+        normal, offset: The support plane (``normal . p + offset`` is the height above it).
+        cell: Fused voxel size (the plane cells are twice it).
+        min_height: Points lower than this above the plane were removed with it.
+
+    Returns:
+        (N,) segments, merged.
+    """
+    seg = seg.copy()
+    contact = max(contact, 2.0 * cell)
+    p = points.astype(np.float64)
+    cut = None
+    if workspace is not None:  # points within ``contact`` of a side or the top of the workspace box
+        lo, hi = np.asarray(workspace.min, dtype=np.float64), np.asarray(workspace.max, dtype=np.float64)
+        cut = np.any(p[:, :2] < lo[:2] + contact, axis=1) | np.any(p > hi - contact, axis=1)
+    up = np.asarray(normal, dtype=np.float64)
+    height = p @ up + offset
+    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(up, ref)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    flat = np.stack([p @ e1, p @ e2], axis=1)
+    cells = np.floor((flat - flat.min(axis=0)) / (2.0 * cell)).astype(np.int32)
+    shape = (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
+    for _ in range(4):  # a chain of parts (a drill's body over its grip over its battery)
+        ids = np.unique(seg)
+        if len(ids) < 2:
+            break
+        changed = False
+        for k in ids:
+            mine = seg == k
+            bottom = np.percentile(height[mine], 2) if mine.sum() >= 3 else 0.0
+            if mine.sum() < 3 or bottom <= min_height + reach:
+                continue
+            if cut is not None and cut[mine].any():
+                continue  # it leaves the workspace: what holds it (a shelf, a wall) may lie outside
+
+            others = ~mine
+            # Resting on another segment: most of it over that one's footprint (the convex hull
+            # of its plane cells), which starts lower. Hulls, not the points under it: the
+            # camera rarely sees what a lid or a box on a box covers.
+            resting = False
+            for t in ids:
+                mt = seg == t
+                if t == k or mt.sum() < 3 or np.percentile(height[mt], 2) >= bottom - contact / 2:
+                    continue
+                foot = np.zeros(shape, np.uint8)
+                hull = cv2.convexHull(cells[mt].astype(np.int32))
+                cv2.fillConvexPoly(foot, hull, 1)
+                if foot[cells[mine, 1], cells[mine, 0]].mean() >= rest:
+                    # A part much smaller than what it stands on (a cap, a knob) belongs to it.
+                    small = cv2.contourArea(cv2.convexHull(cells[mine].astype(np.int32))) < cap * cv2.contourArea(hull)
+                    resting = not small
+                    break
+            if resting:
+                continue
+            # Its points' nearest other point within ``contact``: the segments it touches.
+            d, j = cKDTree(p[others]).query(p[mine], distance_upper_bound=contact)
+            touching = seg[others][j[np.isfinite(d)]]
+            if len(touching):
+                t, n = np.unique(touching, return_counts=True)
+                target = t[np.argmax(n)]
+                if free is not None and mine.sum() > part * (seg == target).sum():
+                    # Not a small part of it: only when nothing is under the part of it beyond
+                    # the other's footprint, seen (the space below its lowest points there
+                    # crossed by a camera's ray). An object whose foot another one hides is
+                    # not floating.
+                    foot = np.zeros(shape, np.uint8)
+                    cv2.fillConvexPoly(foot, cv2.convexHull(cells[seg == target].astype(np.int32)), 1)
+                    over = mine & (foot[cells[:, 1], cells[:, 0]] == 0)
+                    if over.sum() < 3:
+                        continue
+                    low = over & (height <= height[over].min() + 0.01)
+                    drop = min(0.03, 0.5 * (height[low].min() - min_height))
+                    if drop <= 0 or free(p[low] - drop * up).mean() < 0.5:
+                        continue
+                seg[mine] = target
+                changed = True
+        if not changed:
+            break
     return seg
 
 
@@ -474,8 +636,10 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
     seen = np.full((V, len(sel)), -2, dtype=np.int64)
     counts = []
     tol = max(2.0 * voxel, 0.01)
+    depths = []
     for vi, view in enumerate(obs.views):
         depth = _filled_depth(view.depth)
+        depths.append(depth)
         valid = _above_mask(view, depth, plane_normal, plane_offset, min_height, obs.workspace)
         reg = view_regions(view, depth, valid, config)
         counts.append(int(reg.max()) + 1)
@@ -499,6 +663,8 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
     roots = np.array([groups.find(i) for i in range(int(groups.offsets[-1]))], dtype=np.int64)
     seg[sel[has]] = roots[chosen[has]]
 
+    row_of = np.full(n, -1, dtype=np.int64)
+    row_of[sel] = np.arange(len(sel))
     next_id = 0
     for k in np.unique(labels[sel]):
         members = np.flatnonzero(labels == k)
@@ -517,7 +683,12 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             tree = cKDTree(points[members[lab]])
             _, j = tree.query(points[members[~lab]])
             s[~lab] = s[lab][j]
+        s = _merge_unseparated(points[members], s, seen[:, row_of[members]] >= -1, max(2.0 * voxel, 0.01))
         s = _merge_inner(points[members], s, plane_normal, voxel)
+        if plane_normal is not None:
+            s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
+                            workspace=obs.workspace,
+                            free=lambda q: _seen_free(q, obs.views, depths, tol))
         ids, inv = np.unique(s, return_inverse=True)
         out[members] = next_id + inv
         next_id += len(ids)
