@@ -119,10 +119,7 @@ def test_cells_of_maps_the_cells_points_back_to_their_cells(plans):
     assert grid.cells_of(np.array([[5.0, 5.0, -5.0]]))[0] == ""
 
 
-@pytest.mark.parametrize("task", ["open_bottle", pytest.param("drill", marks=pytest.mark.xfail(
-    strict=True, reason="since the balanced-sides placement (issue 14), drill seed 5's chosen grasp has its "
-    "contact centre in cell 9, not in the chosen cell 13: the 3-D region filter (points within 1 cm) lets "
-    "through a grasp the 2-D cell check puts in the next cell; a planner inconsistency, not fixed here"))])
+@pytest.mark.parametrize("task", ["open_bottle", "drill"])  # drill seed 5 was a strict xfail before the grip rule
 def test_the_grasp_shows_in_the_chosen_cells(plans, task):
     # The contact centre projects into the hand's cells (the cap's cell, not the neck's below).
     from dualgrasp.grasps.gripper import PANDA

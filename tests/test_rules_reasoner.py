@@ -26,9 +26,10 @@ from dualgrasp.reasoning.base import (
     Reasoner,
     ReasonerError,
 )
-from dualgrasp.reasoning.rules import KINDS, RulesReasoner, kind_of
+from dualgrasp.reasoning.rules import KINDS, RulesReasoner, kind_of, lid_knob, lid_on, lids_to_find
 from dualgrasp.reasoning.validate import check_allocation, check_cells, check_grounding
-from dualgrasp.sim.objects import build_object
+from dualgrasp.sim.objects import _box, _cyl, build_object
+from dualgrasp.sim.parts import ObjectSpec, PartSpec
 from dualgrasp.sim.tasks import load_task, task_ids
 
 # ----------------------------------------------------------------------------------------------
@@ -220,7 +221,7 @@ def test_kind_of_maps_synonyms_and_phrases():
 EXTRACTION = [
     ("Stir the vegetables in the bowl with the fork", ["bowl", "fork"]),
     ("Pick up the pot", ["pot"]),
-    ("Open the pot", ["pot", "lid"]),
+    ("Open the pot", ["pot"]),  # the lid comes from the geometry (lids_to_find, lid_on, lid_knob)
     ("Open the bottle", ["bottle"]),
     ("Pour from the bottle into the cup", ["bottle", "cup"]),
     ("Sweep the table with the hand broom", ["hand broom"]),
@@ -231,7 +232,7 @@ EXTRACTION = [
     ("With the hand broom, sweep the table", ["hand broom"]),
     ("Grab the cordless drill", ["cordless drill"]),
     ("Lift the saucepan", ["saucepan"]),
-    ("Uncover the casserole", ["casserole", "lid"]),
+    ("Uncover the casserole", ["casserole"]),
     ("Unscrew the cap of the water bottle", ["water bottle"]),
     ("Carry the platter to the person", ["platter"]),
     ("Fill the mug from the bottle", ["mug", "bottle"]),
@@ -305,6 +306,8 @@ def test_benchmark_pipeline_names_from_extraction(task_id):
     task = load_task(task_id)
     r = RulesReasoner()
     names = r.extract_objects(task.sentence).objects
+    for n in lids_to_find(task.sentence, names):  # the planner adds the lid it finds in the geometry
+        names.insert(names.index(n) + 1, "lid")
     truth = {kind_of(name): t.arm for name, t in task.strategy.objects.items()}
     assert sorted(kind_of(n) for n in names) == sorted(truth)
     objects = [summary(n, kind_of(n), 0.5, 0.1 * (-1) ** k, proposal=k) for k, n in enumerate(names)]
@@ -882,3 +885,177 @@ def test_size_prior_check_for_groundings_the_priors_did_not_make():
     assert size_prior_check("gizmo", mark((2.0, 2.0, 2.0))) is None  # unknown: nothing to check
     why = size_prior_check("flashlight", mark((0.62, 0.40, 0.20)))
     assert "62 x 40 x 20 cm" in why and "flashlight" in why and "factor" in why
+
+
+# ----------------------------------------------------------------------------------------------
+# Objects the simulator does not make: the rules are stated in terms any object of the kind
+# satisfies, not in the simulated objects' proportions (issue 14).
+
+#: Drills of other proportions (the simulated one has its grip centre at 0.42 of its height).
+OTHER_DRILLS = {
+    "low grip (centre 0.31 H), tall body": dict(battery_height=0.02, grip_height=0.07, body_height=0.09),
+    "high grip (centre 0.57 H), tall battery": dict(battery_height=0.06, grip_height=0.12, body_height=0.03,
+                                                    body_width=0.045, grip_width=0.028),
+    "short fat grip, long body": dict(grip_height=0.05, grip_length=0.055, grip_width=0.04, body_length=0.26,
+                                      body_width=0.06, body_height=0.07),
+    "no battery": dict(battery_height=0.004, battery_length=0.045, battery_width=0.032),
+}
+
+
+@pytest.mark.parametrize("variant", list(OTHER_DRILLS))
+def test_cells_drill_grip_of_other_proportions(variant):
+    ov = OTHER_DRILLS[variant]
+    got = []
+    for camera in BOTH:
+        for yaw in (-150, -90, -30, 0, 30, 90, 150, 180):
+            y = 0.1 if camera == "front_left" else -0.1
+            req, parts = cell_request("Pick up the drill", "right", [place("drill", 0.5, y, yaw, **ov)], camera=camera,
+                                      cell=0.04, pad=0.12)
+            (right,) = select(req).cell_robot_right
+            got.append(parts[right]["handle"] > 0)
+    # Measured: 16 of 16 views (15 for the high grip); the fitted rule (grip centre at 0.42 H)
+    # missed the low grip in 4 of them.
+    assert sum(got) >= 15, f"{sum(got)}/{len(got)}"
+
+
+def test_cells_drill_low_grip_is_the_dominant_part():
+    """A grip centred at 0.31 of the height: the fitted rule (0.42 H) took the body in 14 of 16 views."""
+    ov = OTHER_DRILLS["low grip (centre 0.31 H), tall body"]
+    dom = 0
+    for camera in BOTH:
+        for yaw in (-150, -90, -30, 0, 30, 90, 150, 180):
+            y = 0.1 if camera == "front_left" else -0.1
+            req, parts = cell_request("Pick up the drill", "right", [place("drill", 0.5, y, yaw, **ov)], camera=camera,
+                                      cell=0.04, pad=0.12)
+            dom += dominant(parts, select(req).cell_robot_right[0]) == "handle"
+    assert dom >= 10  # measured 12 of 16
+
+
+def _chair(seat_top=0.25, back_top=0.45, seat=(0.40, 0.38, 0.03), leg_r=0.015, inset=0.03):
+    """A chair: a seat at ``seat_top`` on four legs and a backrest up to ``back_top`` at its +x edge."""
+    sx, sy, st = seat
+    grey = (0.5, 0.5, 0.5, 1.0)
+    legs = tuple(_cyl(leg_r, seat_top - st, (a * (sx / 2 - inset), b * (sy / 2 - inset), (seat_top - st) / 2))
+                 for a in (-1, 1) for b in (-1, 1))
+    parts = [PartSpec("seat", (_box((sx, sy, st), (0, 0, seat_top - st / 2)),), grey, 1.0),
+             PartSpec("legs", legs, grey, 0.5)]
+    if back_top > seat_top:
+        parts.append(PartSpec("back", (_box((0.03, sy, back_top - seat_top), (sx / 2 - 0.015, 0, (seat_top + back_top) / 2)),),
+                              grey, 0.5))
+    return ObjectSpec("stool", tuple(parts))
+
+
+def _at(spec, x, y, yaw_deg):
+    a = np.radians(yaw_deg)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [x, y, 0.0]
+    return spec, T
+
+
+_CHAIR_MISS = pytest.mark.xfail(strict=True, reason="known miss: the left hand's +y extreme is a cell the back shares")
+
+
+@pytest.mark.parametrize("camera,yaw,cell", [
+    pytest.param("front_left", -10, 0.045, marks=_CHAIR_MISS), ("front_left", -10, 0.08), ("front_left", 15, 0.045),
+    ("front_left", 15, 0.08), ("front_right", -10, 0.045), ("front_right", -10, 0.08), ("front_right", 15, 0.045),
+    ("front_right", 15, 0.08)])
+def test_cells_chair_seat_below_its_back(camera, yaw, cell):
+    """A chair's seat at 0.56 of its height, a backrest above: both hands on the seat's sides (the
+    old rule, cells reaching 0.75 H, had only the backrest to choose from)."""
+    req, parts = cell_request("Hand the chair over to the person", "bimanual", [_at(_chair(), 0.6, 0.0, yaw)],
+                              camera=camera, cell=cell)
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert dominant(parts, left) == "seat" and dominant(parts, right) == "seat"
+    assert cell_y(req, left) > float(req.obj.center[1]) > cell_y(req, right)
+
+
+@pytest.mark.parametrize("camera", BOTH)
+@pytest.mark.parametrize("seat_height", [0.12, 0.40])
+def test_cells_stool_seat_low_and_bar_stool(camera, seat_height):
+    """A footstool (seat 12 cm up) and a counter stool (40 cm; the cameras see no higher): the seat's sides."""
+    req, parts = cell_request("Hand the stool over to the person", "bimanual",
+                              [place("stool", 0.58, 0.0, 10, seat_height=seat_height)], camera=camera, cell=0.08)
+    ans = select(req)
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert dominant(parts, left) == "seat" and dominant(parts, right) == "seat"
+    assert cell_y(req, left) > float(req.obj.center[1]) > cell_y(req, right)
+
+
+_BIG = dict(knob_radius=0.035, knob_height=0.04)
+_TINY = dict(knob_radius=0.008, knob_height=0.01)
+
+
+@pytest.mark.parametrize("camera,knob", [
+    ("front_left", _BIG), ("front_left", _TINY), ("front_right", _TINY),
+    pytest.param("front_right", _BIG, marks=pytest.mark.xfail(
+        strict=True, reason="known miss: the left hand takes a cell of the lid's disc (the right hand does take the knob)"))],
+    ids=["front_left-big knob", "front_left-tiny knob", "front_right-tiny knob", "front_right-big knob"])
+def test_cells_open_pot_with_a_big_or_tiny_knob(camera, knob):
+    pot = place("pot", 0.52, 0.0, 10)
+    lid = place("lid", 0.52, 0.0, 10, z=pot[0].meta["body_height"], disc_radius=pot[0].meta["body_radius"], **knob)
+    req, parts = cell_request("Open the pot", "right", [pot, lid], target=(0, 1), camera=camera, name="lid")
+    (right,) = select(req).cell_robot_right
+    assert parts[right]["knob"] > 0
+    req, parts = cell_request("Open the pot", "left", [pot, lid], target=(0, 1), camera=camera, name="pot")
+    (left,) = select(req).cell_robot_left
+    assert dominant(parts, left) in ("left_handle", "right_handle", "body")
+
+
+def _surface(objects):
+    pts = []
+    for spec, T in objects:
+        for prims in spec.primitives(T).values():
+            pts += [sample_surface(s, 0.004)[0] for s in prims]
+    return np.concatenate(pts)
+
+
+def _knob_seen(objects, radius):
+    p = _surface(objects)
+    c = np.median(p[:, :2], axis=0)
+    return lid_knob(p[:, 2], np.linalg.norm(p[:, :2] - c, axis=1), radius)
+
+
+@pytest.mark.parametrize("knob", [dict(), dict(knob_radius=0.035, knob_height=0.04),
+                                  dict(knob_radius=0.008, knob_height=0.008)], ids=["sim knob", "big", "tiny"])
+@pytest.mark.parametrize("pot_size", [dict(), dict(body_radius=0.16, body_height=0.09)], ids=["sim pot", "wide low pot"])
+def test_lid_knob_seen_on_a_pot_of_any_size(knob, pot_size):
+    pot = place("pot", 0.5, 0.0, 0, **pot_size)
+    R = pot[0].meta["body_radius"]
+    lid = place("lid", 0.5, 0.0, 0, z=pot[0].meta["body_height"], disc_radius=R, **knob)
+    assert _knob_seen([pot, lid], R)
+    assert not _knob_seen([pot], R)  # a pot with a flat top and nothing on it
+
+
+def test_lid_knob_not_seen_in_an_open_pot():
+    """A hollow pot (a wall and a floor, no lid): its middle is its floor, low."""
+    ang = np.linspace(0, 2 * np.pi, 180, endpoint=False)
+    z = np.linspace(0, 0.14, 30)
+    wall = np.stack([0.12 * np.cos(ang)[None].repeat(30, 0), 0.12 * np.sin(ang)[None].repeat(30, 0),
+                     z[:, None].repeat(180, 1)], -1).reshape(-1, 3)
+    rr, aa = np.meshgrid(np.linspace(0, 0.12, 20), ang)
+    floor = np.stack([rr * np.cos(aa), rr * np.sin(aa), np.full_like(rr, 0.005)], -1).reshape(-1, 3)
+    p = np.concatenate([wall, floor])
+    assert not lid_knob(p[:, 2], np.linalg.norm(p[:, :2], axis=1), 0.12)
+
+
+def test_lids_to_find_comes_from_the_words_but_never_adds_a_name():
+    r = RulesReasoner()
+    assert r.extract_objects("Open the pot").objects == ["pot"]
+    assert lids_to_find("Open the pot", ["pot"]) == ["pot"]
+    assert lids_to_find("Uncover the casserole", ["casserole"]) == ["casserole"]
+    assert lids_to_find("Take the lid off the pot", ["lid", "pot"]) == []  # named: grounded as any name
+    assert lids_to_find("Pick up the pot", ["pot"]) == []
+    assert lids_to_find("Open the jar", ["jar"]) == []  # a jar's lid is a part of it (the top part rule)
+    assert lids_to_find("Open the bottle", ["bottle"]) == []
+
+
+def test_lid_on_finds_a_separate_lid_resting_on_the_pot():
+    pot = mark("pot", proposal=0)
+    top = float(pot.center[2] + pot.extent[2] / 2)
+    on_top = mark(np.array([0.24, 0.24, 0.035]), z0=top - 0.005, proposal=1)
+    beside = mark(np.array([0.24, 0.24, 0.035]), y=0.3, proposal=2)
+    cup = mark("bottle", z0=top - 0.005, proposal=3)  # on the pot, but not lid-shaped
+    assert lid_on(pot, {1: on_top, 2: beside, 3: cup}) == 1
+    assert lid_on(pot, {2: beside, 3: cup}) is None  # a lid on the table beside it: the pot is open

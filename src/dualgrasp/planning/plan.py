@@ -235,6 +235,42 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
     return ground, missing
 
 
+def _find_lids(task: str, names: list[str], ground: dict, perception: Perception, T_rig_base: np.ndarray,
+               pins: dict[str, int], warnings: list[str]) -> list[str]:
+    """A lid the task lifts (opening a pot) that no name mentions is looked for in the geometry,
+    never assumed from the words: a proposal of a lid's size resting on the pot's top is the
+    ``"lid"``; else, when a knob stands on the middle of the pot's own proposal (the lid on it, one
+    cluster), the lid is the top of that proposal, named ``"lid"`` on it as the shared grounding
+    does; else the pot is opened as one object, with a warning."""
+    from dualgrasp.reasoning.rules import lid_knob, lid_on, lids_to_find
+
+    out = list(names)
+    plane = perception.proposals.plane
+    for name in lids_to_find(task, names):
+        if name not in ground or "lid" in out:
+            continue
+        pot = ground[name]
+        used = {p.id for p in ground.values()} | set(pins.values())
+        free = {p.id: _summary(f"#{p.id}", p, T_rig_base) for p in perception.proposals.objects if p.id not in used}
+        mark = lid_on(_summary(name, pot, T_rig_base), free)
+        if mark is not None:
+            ground["lid"] = next(p for p in perception.proposals.objects if p.id == mark)
+            log.info("%s: the lid is mark %d, a lid-sized proposal resting on its top", name, mark)
+        else:
+            pts = np.asarray(pot.points, dtype=float)
+            heights = plane.height(pts) if plane is not None else pts[:, 2] - pts[:, 2].min()
+            d = pts - np.asarray(pot.center, dtype=float)
+            radial = np.linalg.norm(d @ np.asarray(pot.axes, dtype=float)[:, :2], axis=1)
+            if not lid_knob(heights, radial, float(pot.extent[1]) / 2):
+                warnings.append(f"{name}: the task lifts its lid, but no lid is seen (no lid-sized proposal on its "
+                                "top, no knob standing on it): planned as one object")
+                continue
+            ground["lid"] = pot
+            log.info("%s: a knob stands on its top: the lid is its top part (one proposal)", name)
+        out.insert(out.index(name) + 1, "lid")
+    return out
+
+
 def _words(name: str) -> set[str]:
     return {w for w in re.split(r"[^0-9a-z]+", name.lower()) if w}
 
@@ -678,6 +714,8 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
                 why = size_prior_check(n, _summary(n, prop, T_rig_base))
                 if why:
                     warnings.append(f"{n}: grounded on mark {prop.id}, but {why}")
+    if not objects:
+        names = _find_lids(task, names, ground, perception, T_rig_base, pins, warnings)
     names = [n for n in names if n in ground]
     timings["grounding"] = time.perf_counter() - t
     if not names:

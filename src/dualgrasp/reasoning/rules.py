@@ -20,10 +20,16 @@ Object extraction (:meth:`RulesReasoner.extract_objects`)
     ``bottle``, see :func:`kind_of`). Contents and things that are not grasped (vegetables, water,
     soup, the table, the person, the robot) are not in the vocabulary, so they are never listed; part
     words (cap, handle, knob...) are parts of the object, not objects. A noun that is also a verb
-    ("brush", "drill", "cover", "hand") at the start of a clause is read as the verb. Implied part:
-    "open"/"uncover"/"unlid" a pot (pot, saucepan, casserole) adds ``"lid"`` right after it, because
-    in this world a pot's lid is a separate object (``open_pot``); the reasoner cannot see whether
-    the pot has a lid when it extracts, so it assumes it does. Duplicate names are listed once.
+    ("brush", "drill", "cover", "hand") at the start of a clause is read as the verb. Duplicate names
+    are listed once. No object is implied by the words: "open the pot" names the pot only. The lid
+    comes from the geometry (:func:`lids_to_find`, :func:`lid_on`, :func:`lid_knob`, used by the
+    planner after grounding): when the task lifts a pot's lid (a kind whose lid is an object of its
+    own) and no lid is named, a lid-sized proposal resting on the pot's top (its centre over the
+    pot's footprint, its bottom within a quarter of the pot's height under the top) is ``"lid"``;
+    else a knob on the pot's own proposal (points over the middle of its footprint, within half its
+    radius of the axis, standing above its top surface by more than 5 % of its radius) shows the lid
+    on it, one cluster, and ``"lid"`` shares that proposal; else the pot is opened alone (one hand
+    holds, one takes its top), with a warning that no lid was seen.
 
 Allocation (:meth:`RulesReasoner.allocate`)
     Each object's role comes from the words before its mention in the same clause: the preposition
@@ -67,7 +73,8 @@ Cells (:meth:`RulesReasoner.select_cells`)
       (left hand: larger y). Falls back to the body (cup) or to the hand's side. A single hand on a
       pot never takes a cell that is only its top (reaching the top 20 % of the height, not the
       lower 35 %) and, when a knob shows a lid on it (the highest cell nearer the axis than the
-      median cell and >= 1.2 cm above the typical top), no cell whose points crowd at its top
+      median cell and above the typical cell top by more than 5 % of the object's radius, half its
+      shorter side), no cell whose points crowd at its top
       (mean height past 65 % of the cell's span): with a lid on, those are the lid.
     - **tool handle end** (fork, spoon, knife, spatula, broom/brush, hammer, screwdriver lying on
       the table): the long axis from the cell centres; the two end thirds are compared: the working
@@ -75,18 +82,26 @@ Cells (:meth:`RulesReasoner.select_cells`)
       cutlery and screwdrivers, the flatter (lower) one, for brushes and hammers the taller one or
       the one on the table (a broom's handle is raised). The handle end is the other one; in it the
       fullest cell, furthest from the working end.
-    - **drill grip**: the pistol grip below the body: max ``-4 |mid - 0.42| - thickness/t_max +
-      n/n_max``, never a cell that is only body (bottom above 0.55 H), less a cell that is only
-      battery (top under 0.3 H). (Weights measured on rendered sim drills, both cameras, 0.045 and
-      0.08 m cells; with 0.08 m cells a cell is rarely mostly grip, but the chosen one contains it.)
+    - **drill grip**: the pistol grip below the body, found from the drill's layers: at 24 heights,
+      the extent along the main horizontal axis of the cells that reach that height; the body is
+      the highest run of heights at least 60 % as long as the longest; the grip is the waist below
+      it (the heights where the extent is least, within a quarter of the range, the run around
+      their middle); below it a base (battery) or nothing. Then max ``-4 |mid - g| -
+      thickness/t_max + n/n_max`` (g the waist's middle, as a fraction of H), never a cell that is
+      only body (bottom at or above the body band's bottom), less 0.5 for a cell only under the
+      waist. No height is a simulated drill's: a grip centred at 0.3 or 0.57 of the height, a short
+      fat grip under a long body and a drill with no battery are tested
+      (``tests/test_rules_reasoner.py``).
     - **wall** (bowl, basket, plate held by one hand): a high cell near the rim on the hand's side.
     - **carrying with both hands** (pot, tray, stool, box, any bimanual object not being opened):
       the lateral extremes along base y, each hand on its own side: among the solid cells (for a
-      stool or chair only those at the seat's height, top >= 0.75 H),
+      stool or chair only those at the seat: the widest horizontal layer, the height within H/8 of
+      which the cells' mean point heights gather the most points; the seat's cells reach that layer),
       the left hand the largest ``(y - y_c) / half_span + 0.1 handle + 0.3 n / n_max - 0.1 at_table``,
       the right hand the same with -y: a thin protrusion (handle), a fuller cell (a round body's
       silhouette strip looks thin too) or a raised one (not a tray's foot) wins a near tie; on a
-      stool a cell reaching below half the height (down a leg) loses 0.15.
+      stool a cell reaching below half the seat's height (down a leg) loses 0.15, one reaching
+      H/16 above the seat (up a chair's back) 0.3.
     - **opening with both hands**: the right hand on the top part, the left hand on the body (a pot:
       its handle on the +y side, else the body's side, below the lid).
     - otherwise: the most populated cell nearest the axis (max ``n/n_max - radial/r_max``).
@@ -149,7 +164,7 @@ from dualgrasp.reasoning.schemas import (
 )
 from dualgrasp.reasoning.validate import check_allocation, check_cells, check_grounding
 
-__all__ = ["RulesReasoner", "Kind", "KINDS", "kind_of"]
+__all__ = ["RulesReasoner", "Kind", "KINDS", "kind_of", "lids_to_find", "lid_on", "lid_knob"]
 
 logger = logging.getLogger(__name__)
 
@@ -685,7 +700,9 @@ def _rule_side(cs: _Cells, sign: float, high_only: bool = False) -> _Choice:
     side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
     allowed = cs.solid.copy()
     if high_only:
-        allowed &= cs.top >= 0.75 * cs.H
+        allowed &= _seat_band(cs)[0]
+        if not allowed.any():
+            allowed = cs.solid.copy()
     score = side + 0.1 * cs.n / cs.nmax
     where = "left (+y)" if sign > 0 else "right (-y)"
     return _Choice(score, allowed, f"the {where} extreme of the object" + (" at its top (seat)" if high_only else ""))
@@ -693,10 +710,12 @@ def _rule_side(cs: _Cells, sign: float, high_only: bool = False) -> _Choice:
 
 def _has_knob(cs: _Cells) -> bool:
     """A lid with a knob on top: the highest cell is nearer the axis than the median cell and stands
-    >= 1.2 cm above the typical cell top (a pot alone has a flat top)."""
+    above the typical cell top by more than 5 % of the object's radius (half its shorter horizontal
+    side): a small protrusion over the lid's middle. A pot alone has a flat top (its rim)."""
     k = int(np.argmax(np.where(cs.solid, cs.top, -np.inf)))
+    radius = max(float(np.asarray(cs.req.obj.extent, dtype=float)[1]) / 2, 1e-3)
     return bool(cs.radial[k] <= np.median(cs.radial[cs.solid])
-                and cs.top[k] - np.median(cs.top[cs.solid]) > 0.012)
+                and cs.top[k] - np.median(cs.top[cs.solid]) > 0.05 * radius)
 
 
 def _lid_cells(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
@@ -750,13 +769,86 @@ def _rule_wall(cs: _Cells, sign: float) -> _Choice:
     return _Choice(score, cs.solid & (cs.top >= 0.6 * cs.H), "wall/rim on the hand's side")
 
 
+def _long_axis(cs: _Cells) -> np.ndarray:
+    """Each cell centre's coordinate along the object's main horizontal axis (the principal axis of
+    the solid cells' centres, weighted by their points)."""
+    xy = cs.c[:, :2]
+    w = cs.n * cs.solid
+    mean = (xy * w[:, None]).sum(0) / max(w.sum(), 1e-9)
+    d = xy - mean
+    cov = (d * w[:, None]).T @ d / max(w.sum(), 1e-9)
+    return d @ np.linalg.eigh(cov)[1][:, -1]
+
+
+#: Heights at which the layer profiles of :func:`_extent_profile` are taken (fractions of H).
+_LEVELS = (np.arange(24) + 0.5) / 24
+
+
+def _extent_profile(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
+    """``(levels, extent)``: at each height, how far the solid cells that reach it (bottom <= z <=
+    top) spread along the main horizontal axis, metres."""
+    s = _long_axis(cs)
+    z = _LEVELS * cs.H
+    cover = cs.solid[None, :] & (cs.bottom[None, :] <= z[:, None]) & (cs.top[None, :] >= z[:, None])
+    ext = np.array([float(s[c].max() - s[c].min()) if c.any() else 0.0 for c in cover])
+    return z, ext
+
+
+def _drill_layers(cs: _Cells) -> tuple[float, float, float]:
+    """``(grip_bottom, grip_top, body_bottom)`` heights of a pistol-grip drill, from its layers: the
+    body is the longest horizontal mass at the top (the highest run of heights whose extent along
+    the main axis is at least 60 % of the longest); the grip is the waist below it (the heights
+    below the body where the extent is least, within a quarter of the range); below the grip any
+    wider base (a battery) or nothing."""
+    z, ext = _extent_profile(cs)
+    emax = float(ext.max())
+    wide = ext >= 0.6 * emax
+    k = int(np.flatnonzero(wide).max())  # the top of the body band
+    while k > 0 and wide[k - 1]:
+        k -= 1
+    body_bottom = float(z[k])
+    below = np.arange(k)
+    if not len(below):  # nothing visible below the body
+        return 0.0, body_bottom, body_bottom
+    emin = float(ext[below].min())
+    waist = below[ext[below] <= emin + 0.25 * (emax - emin)]
+    j = int(waist[np.argmin(np.abs(waist - waist.mean()))])  # the contiguous waist run around its middle
+    lo = hi = j
+    while lo - 1 in set(waist.tolist()):
+        lo -= 1
+    while hi + 1 in set(waist.tolist()):
+        hi += 1
+    step = cs.H / len(_LEVELS)
+    return float(z[lo] - step / 2), float(min(z[hi] + step / 2, body_bottom)), body_bottom
+
+
 def _rule_drill(cs: _Cells) -> _Choice:
-    body_only = cs.bottom / cs.H > 0.55
-    battery_only = cs.top / cs.H < 0.3
-    # Weights chosen on rendered sim drills over random yaws, both cameras, 0.045 and 0.08 m cells.
-    score = (-4.0 * np.abs(cs.mid - 0.42) - 1.0 * cs.thick / cs.tmax - 1.0 * body_only - 0.5 * battery_only
+    g_lo, g_hi, body_bottom = _drill_layers(cs)
+    g_mid = (g_lo + g_hi) / 2 / cs.H
+    body_only = cs.bottom >= body_bottom  # every point of the cell in the body's band
+    base_only = cs.top <= g_lo  # every point below the grip (a battery)
+    score = (-4.0 * np.abs(cs.mid - g_mid) - 1.0 * cs.thick / cs.tmax - 1.0 * body_only - 0.5 * base_only
              + 1.0 * cs.n / cs.nmax)
-    return _Choice(score, cs.solid & ~body_only, "drill grip: the thin vertical part under the body, above the battery")
+    allowed = cs.solid & ~body_only
+    return _Choice(score, allowed if allowed.any() else cs.solid,
+                   f"drill grip: the thin part under the body (the waist at {100 * g_lo:.0f}-{100 * g_hi:.0f} cm, "
+                   f"the body from {100 * body_bottom:.0f} cm up), above any base")
+
+
+def _seat_band(cs: _Cells) -> tuple[np.ndarray, float]:
+    """``(cells, height)``: the seat of a stool or chair is its widest horizontal layer, the one that
+    gathers most points: the cells whose mean point height lies within H/8 of a height gather the
+    most points around the seat's height (their weighted mean); the seat's cells are those whose
+    points reach that layer (a chair's back above it and the legs below it do not gather as many)."""
+    w = cs.H / 8
+    z = cs.zmean
+    cand = np.flatnonzero(cs.solid)
+    mass = np.array([cs.n[cs.solid & (np.abs(z - z[i]) <= w)].sum() for i in cand])
+    best = cand[mass >= mass.max() - 1e-9]
+    i = int(best[np.argmax(z[best])])  # a tie: the higher layer
+    near = cs.solid & (np.abs(z - z[i]) <= w)
+    z_s = float((z[near] * cs.n[near]).sum() / cs.n[near].sum())
+    return cs.solid & (cs.top >= z_s - w) & (cs.bottom <= z_s + w), z_s
 
 
 def _rule_tool_end(cs: _Cells, kind: Kind) -> _Choice:
@@ -915,14 +1007,6 @@ class RulesReasoner:
             if m.name not in names:
                 names.append(m.name)
                 why.append(f"{m.name!r} (a {m.kind.name})" if m.kind and m.kind.name != m.name else repr(m.name))
-        uncover = any(t in ("open", "uncover", "unlid", "opening") for t in parsed.tokens)
-        has_cover = any(m.kind is not None and m.kind.cover for m in parsed.mentions)
-        if uncover and not has_cover:
-            for m in parsed.mentions:
-                if m.kind is not None and m.kind.name == "pot" and "lid" not in names:
-                    names.insert(names.index(m.name) + 1, "lid")
-                    why.append("'lid' implied: opening a pot lifts its lid, a separate object")
-                    break
         if not names:
             names = self._fallback_nouns(parsed.tokens)
             why = [f"{n!r} (not in the vocabulary: the noun after a determiner)" for n in names]
@@ -1185,7 +1269,7 @@ class RulesReasoner:
             return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
         # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
         high = kind is not None and kind.seat
-        pool = cs.solid & ((cs.top >= 0.75 * cs.H) if high else True)
+        pool, seat_z = _seat_band(cs) if high else (cs.solid.copy(), 0.0)
         if not pool.any():
             pool = cs.solid.copy()
         prot = cs.protrusions() & pool
@@ -1194,8 +1278,9 @@ class RulesReasoner:
         # A fuller cell beats a thin silhouette strip; a raised cell (a handle) beats one at table
         # level (a tray's foot) when nearly as far out.
         bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H)
-        if high:  # a stool's seat edge, not a cell that runs down a leg
-            bonus = bonus - 0.15 * (cs.bottom < 0.5 * cs.H)
+        if high:  # a stool's seat edge, not a cell that runs down a leg (half-way to the floor)
+            bonus = bonus - 0.15 * (cs.bottom < 0.5 * seat_z)
+            bonus = bonus - 0.3 * (cs.top > seat_z + cs.H / 16)  # nor one that runs up a chair's back
         left = _pick(cs, _Choice(side + bonus, pool, ""), excl_left, prefer_left)
         right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | {cs.labels[left]}, prefer_right)
         what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"
@@ -1302,6 +1387,62 @@ class RulesReasoner:
         elif raised > 0.05:
             cost += 0.5
         return cost
+
+
+#: Kinds whose lid lifts off as an object of its own (a pot's; a jar's or a box's lid is a part of it).
+_LIFTED_LID_KINDS = {"pot"}
+
+
+def lids_to_find(task: str, names: list[str]) -> list[str]:
+    """The names whose lid the task lifts off (opening a pot, "uncover the casserole") when no
+    lid or cover is named: the planner looks for that lid in the geometry (:func:`lid_on`,
+    :func:`lid_knob`); the words alone never add one."""
+    parsed = _parse(task)
+    kinds = [_kind(n) for n in names]
+    if any(k is not None and k.cover for k in kinds):
+        return []
+    return [n for n, k in zip(names, kinds) if k is not None and k.name in _LIFTED_LID_KINDS and _opening(parsed, k)]
+
+
+def lid_on(container: ObjectSummary, marks: dict[int, ObjectSummary]) -> int | None:
+    """The mark that is a lid resting on ``container``, or None: it fits a lid's size prior (within
+    :data:`GROUNDING_MARGIN`), its centre lies over the container's footprint (within half its
+    shorter side of the container's axis) and it sits at the container's top (its bottom no lower
+    than a quarter of the container's height under that top, its top above it). The best-fitting
+    one when several do."""
+    lid = _kind("lid")
+    c, e = np.asarray(container.center, dtype=float), np.asarray(container.extent, dtype=float)
+    top = c[2] + e[2] / 2
+    best, cost = None, GROUNDING_MARGIN
+    for m, s in sorted(marks.items()):
+        sc, se = np.asarray(s.center, dtype=float), np.asarray(s.extent, dtype=float)
+        if s.proposal == container.proposal or np.linalg.norm(sc[:2] - c[:2]) > e[1] / 2:
+            continue
+        bottom, stop = sc[2] - se[2] / 2, sc[2] + se[2] / 2
+        if bottom < top - 0.25 * e[2] or stop <= top:
+            continue
+        k = RulesReasoner._fit_cost(lid, s, bottom - (c[2] - e[2] / 2))  # raised above the container's floor
+        if k <= cost:
+            best, cost = m, k
+    return best
+
+
+def lid_knob(heights: np.ndarray, radial: np.ndarray, radius: float) -> bool:
+    """A lid's knob on an object's top (a lid on a pot that is one proposal with it): over the
+    middle of the footprint (within half the radius of the axis), points stand above the top
+    surface (the median height of the points in the top quarter of the height) by more than 5 % of
+    the radius, at least 10 of them and 0.2 % of the object's points. A pot without a lid has an
+    open rim or a flat top, with nothing standing above it; a lid without a knob is not seen, and
+    nothing is assumed. ``heights`` above the support plane and ``radial`` from the vertical axis,
+    per point; ``radius`` half the object's shorter horizontal side, metres."""
+    heights, radial = np.asarray(heights, dtype=float), np.asarray(radial, dtype=float)
+    if len(heights) == 0 or radius <= 0:
+        return False
+    top = float(heights.max())
+    upper = heights >= 0.75 * top
+    surface = float(np.median(heights[upper]))
+    knob = (radial < 0.5 * radius) & (heights > surface + 0.05 * radius)
+    return bool(knob.sum() >= max(10, 0.002 * len(heights)))
 
 
 def size_prior_check(name: str, summary: ObjectSummary) -> str | None:
