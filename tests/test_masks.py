@@ -125,7 +125,7 @@ def test_masks_make_their_own_proposals_out_of_touching_objects():
     for p, box in zip(sorted(props.objects, key=lambda p: p.extent[2]), (b, a)):
         assert np.all(np.abs(p.points[:, 1] - box.T_base_shape[1, 3]) < 0.03 + 0.004)
     # Off: the clustering alone.
-    off = propose_objects(cloud, masked, ProposalConfig(masks=False), rng=np.random.default_rng(0))
+    off = propose_objects(cloud, masked, ProposalConfig(masks=False, split="none"), rng=np.random.default_rng(0))
     assert len(off.objects) == 1
 
 
@@ -139,7 +139,7 @@ def test_apc_masks_cut_the_merged_shelf_blob_into_its_objects():
     # Frames 0, 7 and 14, as benchmarks/segmentation.py fuses them.
     obs = place_observation(import_apc2016(APC, frames=[0, 7, 14]).observation, rng=np.random.default_rng(0)).observation
     cloud = fuse(obs)
-    plain = propose_objects(cloud, obs, ProposalConfig(masks=False), rng=np.random.default_rng(0))
+    plain = propose_objects(cloud, obs, ProposalConfig(masks=False, split="none"), rng=np.random.default_rng(0))
     props = propose_objects(cloud, obs, rng=np.random.default_rng(0))
     assert len(props.objects) > len(plain.objects)
 

@@ -51,7 +51,7 @@ TOUCHING = {
 @pytest.mark.parametrize("name", sorted(TOUCHING))
 def test_touching_objects_split(name):
     objects = TOUCHING[name]
-    off = _proposals([Plane()] + objects, ProposalConfig())
+    off = _proposals([Plane()] + objects, ProposalConfig(split="none"))
     assert len(off.objects) == 1, "touching objects are one Euclidean cluster"
     on = _proposals([Plane()] + objects, SPLIT)
     assert len(on.objects) == 2

@@ -27,9 +27,12 @@ Steps (see docs/fusion.md, "Separating touching objects"):
    and its points use their region in another view.
 4. **Split**: each point takes its own view's segment (else another view's); inside each
    Euclidean cluster, points without one take the segment of their nearest labelled point,
-   and segments under ``min_points`` points are absorbed the same way. A segment lying inside
-   a larger one's footprint on the plane and not above its top (a mug's inside, cut from its
-   outside by the rim) joins it.
+   and segments under ``min_points`` points are absorbed the same way. Touching segments that
+   no view sees together (two halves of a round object, each seen by one camera) are joined.
+   A segment lying inside a larger one's footprint on the plane and not above its top (a mug's
+   inside, cut from its outside by the rim) joins it. A segment that neither stands on the
+   plane nor rests on another (a handle, a drill's body over its grip) joins the one it
+   touches most (:func:`_merge_held`).
 """
 
 from __future__ import annotations
@@ -442,8 +445,13 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
     body over its grip. A segment whose lowest points (2nd percentile) are more than ``reach``
     above ``min_height`` over the plane, and with less than ``rest`` of its points above another
     segment of the cluster (within the convex hull of that one's plane cells, when it starts lower
-    by more than ``contact`` / 2), joins the neighbour with the most of its points within ``contact`` (at least twice
-    the fused cell). A lid on its pot, a box on a box, rest on the one below and stay apart.
+    by more than ``contact`` / 2; a part much smaller than that one, a cap or a knob, does not
+    count as resting), joins the neighbour with the most of its points within ``contact`` (at
+    least twice the fused cell). A lid on its pot, a box on a box, rest on the one below and
+    stay apart. A small part (at most ``part`` of the neighbour's points) must not rise above
+    the neighbour's top; a larger one joins only where a camera saw free space under the part
+    of it beyond the neighbour's footprint (``free``), so an object whose foot another one
+    hides, or one leaving the ``workspace`` box (held by a shelf outside it), is not joined.
 
     Args:
         points: (N, 3) base-frame points of one Euclidean cluster.
@@ -509,7 +517,10 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
             if len(touching):
                 t, n = np.unique(touching, return_counts=True)
                 target = t[np.argmax(n)]
-                if free is not None and mine.sum() > part * (seg == target).sum():
+                small = mine.sum() <= part * (seg == target).sum()
+                if small and height[mine].max() > height[seg == target].max() + contact:
+                    continue  # a handle hangs on its object's side; a part above it is no handle
+                if free is not None and not small:
                     # Not a small part of it: only when nothing is under the part of it beyond
                     # the other's footprint, seen (the space below its lowest points there
                     # crossed by a camera's ray). An object whose foot another one hides is
