@@ -679,7 +679,13 @@ def bench(
                                               "touching its objects; a plan or grasp on one fails the trial.",
                                          min=0, max=MAX_CLUTTER)] = 2,
     execute: Annotated[bool, typer.Option("--execute", help="Also run every plan in physics: grasp success.")] = False,
-    workers: Annotated[int, typer.Option(help="Worker processes.", min=1, max=64)] = 2,
+    workers: Annotated[int, typer.Option(help="Scenes at a time: worker processes, or Ray tasks with --backend "
+                                              "ray (at most 64 processes, 1024 Ray tasks).", min=1, max=1024)] = 2,
+    backend: Annotated[str, typer.Option(help="process (worker processes here) or ray (Ray tasks: pip install "
+                                              "'dualgrasp[ray]'). Same results; either resumes the other's run.")
+                       ] = "process",
+    address: Annotated[Optional[str], typer.Option(help="ray: the cluster, auto or HOST:PORT (default: a local "
+                                                        "Ray instance for this run).")] = None,
     robot: RobotOption = None,
     sensor: SensorOption = DEFAULT_SENSOR_NAME,
     force: Annotated[bool, typer.Option(help="Start again in an OUT that holds another run.")] = False,
@@ -690,14 +696,17 @@ def bench(
     scenes of failed trials). Rerunning with the same --out skips finished trials.
 
     Example: dualgrasp bench --trials 10 --workers 2 --out runs/bench
+    (on a Ray cluster: dualgrasp bench --backend ray --address auto --workers 32 --out runs/bench)
     """
     from rich.table import Table
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
         TimeRemainingColumn
 
-    from dualgrasp.evaluation.bench import BenchConfig, check_bench_dir, run_bench
+    from dualgrasp.evaluation.bench import BenchConfig, check_backend, check_bench_dir, run_bench
     from dualgrasp.robot.description import robot_document
+
+    check_backend(backend, workers=workers, address=address)
 
     config = BenchConfig(tasks=_names(tasks, "--tasks"), trials=trials, seeds=_seeds(seeds), methods=_names(methods, "--methods"),
                          reasoner=reasoner, model=model, base_url=base_url, api_key_env=api_key_env,
@@ -717,7 +726,8 @@ def bench(
             successes += bool(record["success"])
             bar.update(task_id, completed=done, total=total, ok=f"{successes} aligned")
 
-        run = run_bench(config, out, workers=workers, force=force, progress=progress)
+        run = run_bench(config, out, workers=workers, backend=backend, address=address, force=force,
+                        progress=progress)
     from dualgrasp.evaluation.table import rates
 
     r = rates(run.records, run.config.methods, run.config.tasks)

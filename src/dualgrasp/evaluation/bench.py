@@ -38,8 +38,8 @@ from dualgrasp.io.atomic import MARKER, write_json
 from dualgrasp.io.trials import TrialKey, scene_directory
 from dualgrasp.sim.sensor import DEFAULT_SENSOR, sensor_model
 
-__all__ = ["BENCH_SCHEMA", "BenchConfig", "TrialKey", "BenchRun", "run_bench", "check_bench_dir", "read_results",
-           "trial_keys"]
+__all__ = ["BACKENDS", "BENCH_SCHEMA", "BenchConfig", "TrialKey", "BenchRun", "run_bench", "check_backend",
+           "check_bench_dir", "read_results", "trial_keys"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +48,11 @@ RESULTS = "results.jsonl"
 #: Cloud points in a failed trial's plan directory (and so in its report's 3-D view).
 TRIAL_CLOUD_POINTS = 6000
 SETTINGS = "bench.json"
+#: Where scenes run (:func:`run_bench`'s ``backend``).
+BACKENDS = ("process", "ray")
+#: Most worker processes on one machine, and most concurrent Ray tasks (a cluster).
+MAX_WORKERS = 64
+MAX_RAY_WORKERS = 1024
 #: Most distractors per scene (``--clutter``); more do not fit beside the large tasks' objects.
 MAX_CLUTTER = 6
 
@@ -296,8 +301,10 @@ def _make_reasoner(config: BenchConfig, out: Path, key: TrialKey):
                          api_key_env=config.api_key_env, transcript=transcript)
 
 
-def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig, out: Path) -> list[dict]:
-    """Simulate (task, seed), prepare once, and run and record the given methods."""
+def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig, out: Path, *,
+               append: bool = True) -> list[dict]:
+    """Simulate (task, seed), prepare once, and run and record the given methods (each trial's
+    files, then, with ``append``, its line in ``out/results.jsonl``)."""
     from dualgrasp.planning.document import plan_document
     from dualgrasp.plan_directory import write_plan
     from dualgrasp.planning.plan import PlanConfig, plan_task, prepare
@@ -384,30 +391,59 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
                                "plan": round(t_plan, 4)}
         if execution_s is not None:
             record["timings_s"]["execute"] = round(execution_s, 4)
-        _append_line(out / RESULTS, record)
+        if append:
+            _append_line(out / RESULTS, record)
         records.append(record)
     return records
 
 
-def run_bench(config: BenchConfig, out: str | Path, *, workers: int = 1, force: bool = False,
+def check_backend(backend: str, *, workers: int, address: str | None) -> None:
+    """Refuse a backend, worker count or address :func:`run_bench` cannot use (before anything is
+    written): an unknown backend, ``address`` without ``ray``, ``ray`` not installed, a cluster
+    address that is malformed or where nothing listens.
+
+    Raises:
+        InputError: what is wrong (for ``ray`` missing: the extra to install).
+    """
+    if backend not in BACKENDS:
+        raise InputError(f"unknown backend {backend!r}; backends: {', '.join(BACKENDS)}", field="--backend")
+    most = MAX_RAY_WORKERS if backend == "ray" else MAX_WORKERS
+    if not 1 <= workers <= most:
+        raise InputError(f"expected 1 to {most} workers with the {backend} backend, got {workers}", field="--workers")
+    if address is not None and backend != "ray":
+        raise InputError("the address of a Ray cluster needs --backend ray", field="--address")
+    if backend == "ray":
+        from dualgrasp.evaluation.ray_backend import check_address, import_ray
+
+        import_ray()
+        check_address(address)
+
+
+def run_bench(config: BenchConfig, out: str | Path, *, workers: int = 1, backend: str = "process",
+              address: str | None = None, force: bool = False,
               progress: Callable[[dict, int, int], None] | None = None) -> BenchRun:
     """Run (or resume) the benchmark into ``out`` and write its tables.
 
     Args:
         config: What to run (resolved here).
         out: The benchmark directory (created; resumed if it holds a run with the same settings).
-        workers: Worker processes; scenes are spread over them.
+        workers: Scenes run at the same time: worker processes, or concurrent Ray tasks.
+        backend: Where scenes run: ``process`` (worker processes on this machine) or ``ray``
+            (Ray tasks, :mod:`dualgrasp.evaluation.ray_backend`; needs ``dualgrasp[ray]``). The
+            backend is not a setting: the results are the same, and a run started with one
+            resumes with the other.
+        address: ``ray``: the cluster (``auto``, ``HOST:PORT``, ``ray://HOST:PORT``); None starts
+            a local Ray instance for the run and shuts it down after.
         force: Replace a run with other settings (or start a finished one again).
         progress: Called with ``(record, done, total)`` after every trial (resumed ones too).
 
     Raises:
-        InputError: a bad option. OutputError: ``out`` holds something else.
+        InputError: a bad option, ray missing or unreachable. OutputError: ``out`` holds something else.
     """
     from dualgrasp.evaluation.table import write_tables
 
     config = config.resolved()
-    if not 1 <= workers <= 64:
-        raise InputError(f"expected 1 to 64 workers, got {workers}", field="--workers")
+    check_backend(backend, workers=workers, address=address)
     out = Path(out)
     _prepare_out(out, config, force)
     keys = trial_keys(config)
@@ -442,7 +478,18 @@ def run_bench(config: BenchConfig, out: str | Path, *, workers: int = 1, force: 
             if progress:
                 progress(rec, count, total)
 
-    if workers == 1 or len(todo) <= 1:
+    if backend == "ray":
+        if todo:
+            from dualgrasp.evaluation.ray_backend import run_scenes
+
+            def recorded(records: list[dict]) -> None:
+                # The task wrote its files on its node; the driver records the lines, files first.
+                for rec in records:
+                    _append_line(out / RESULTS, rec)
+                finished(records)
+
+            run_scenes(todo, config, out, workers=workers, address=address, run_scene=_run_scene, finished=recorded)
+    elif workers == 1 or len(todo) <= 1:
         for (task_id, seed), methods in todo.items():
             finished(_run_scene(task_id, seed, methods, config, out))
     else:
