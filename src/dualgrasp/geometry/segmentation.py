@@ -346,25 +346,35 @@ def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: S
     return ambiguous
 
 
-def _merge_unseparated(points: np.ndarray, seg: np.ndarray, visible: np.ndarray, contact: float,
+def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
                        seen_share: float = 0.2) -> np.ndarray:
     """Join touching segments of a cluster that no view tells apart.
 
-    A round object seen by two cameras from opposite sides is two surfaces that share few
-    points, so its two views' regions may not be matched: each view's points keep their own
-    region and the object comes out as two halves, each seen by one camera only. Two objects
-    are told apart by a view that sees both (and gives them different regions). Two segments
-    within ``contact`` of each other are joined unless some view sees at least ``seen_share``
-    of the points of each.
+    When two views' regions of one object are not matched (a round object seen from opposite
+    sides shares few points between them; a view's region may also cover it and more), each
+    view's points keep their own region and the object comes out in two pieces. A view tells
+    two segments apart when it sees at least ``seen_share`` of the points of each inside regions
+    (not on edge pixels) and gives them different regions (the most common region of each's points there). Two segments within
+    ``contact`` of each other that no view tells apart are joined.
 
     Args:
         points: (M, 3) points of one cluster; seg: (M,) their segments.
-        visible: (V, M) bool, view v sees the point (depth agrees there).
+        seen: (V, M) region of each point in each view (-1: an edge pixel, -2: not seen).
     """
     ids = np.unique(seg)
     if len(ids) < 2:
         return seg
-    frac = np.stack([visible[:, seg == k].mean(axis=1) for k in ids], axis=1)  # (V, K)
+    V = seen.shape[0]
+    frac = np.zeros((V, len(ids)))
+    main = np.full((V, len(ids)), -1, dtype=np.int64)
+    for j, k in enumerate(ids):
+        lab = seen[:, seg == k]
+        frac[:, j] = (lab >= 0).mean(axis=1)  # edge pixels tell nothing apart
+        for v in range(V):
+            r = lab[v][lab[v] >= 0]
+            if len(r):
+                vals, n = np.unique(r, return_counts=True)
+                main[v, j] = vals[np.argmax(n)]
     trees = {k: cKDTree(points[seg == k]) for k in ids}
     parent = {k: k for k in ids}
 
@@ -376,8 +386,9 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, visible: np.ndarray,
     for i, a in enumerate(ids):
         for j in range(i + 1, len(ids)):
             b = ids[j]
-            if np.any((frac[:, i] >= seen_share) & (frac[:, j] >= seen_share)):
-                continue  # a view sees both: it separated them
+            both = (frac[:, i] >= seen_share) & (frac[:, j] >= seen_share)
+            if np.any(both & (main[:, i] != main[:, j])):
+                continue  # a view sees both and tells them apart
             d, _ = trees[a].query(points[seg == b], distance_upper_bound=contact)
             if np.isfinite(d).any():
                 parent[root(b)] = root(a)
@@ -694,7 +705,7 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             tree = cKDTree(points[members[lab]])
             _, j = tree.query(points[members[~lab]])
             s[~lab] = s[lab][j]
-        s = _merge_unseparated(points[members], s, seen[:, row_of[members]] >= -1, max(2.0 * voxel, 0.01))
+        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], max(2.0 * voxel, 0.01))
         s = _merge_inner(points[members], s, plane_normal, voxel)
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
