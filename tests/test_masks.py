@@ -111,8 +111,8 @@ def test_masks_make_their_own_proposals_out_of_touching_objects():
     shapes = [Plane(), a, b]
     obs = synthetic.render(shapes)
     cloud = fuse(obs)
-    plain = propose_objects(cloud, obs, rng=np.random.default_rng(0))
-    assert len(plain.objects) == 1  # merged: what the masks must undo
+    plain = propose_objects(cloud, obs, ProposalConfig(split="none"), rng=np.random.default_rng(0))
+    assert len(plain.objects) == 1  # merged by the clustering: what the masks must undo
     views = []
     for v in obs.views:
         _, label = raycast_depth(shapes, synthetic.K, v.T_base_cam, synthetic.WIDTH, synthetic.HEIGHT)

@@ -71,8 +71,8 @@ def test_single_objects_stay_whole(shapes):
     assert len(on.objects) == 1
 
 
-def test_default_is_off_and_names_are_checked():
-    assert ProposalConfig().split == "none"
+def test_default_is_regions_and_names_are_checked():
+    assert ProposalConfig().split == "regions"
     with pytest.raises(ValueError, match="split"):
         ProposalConfig(split="watershed")
 

@@ -102,7 +102,7 @@ class BenchConfig:
     sensor: str = DEFAULT_SENSOR
     score: ScoreConfig = field(default_factory=ScoreConfig)
     clutter: int = 2
-    split: str = "none"
+    split: str = "regions"
 
     def robot_model(self):
         """The :class:`~dualgrasp.robot.Robot` of ``robot`` (validated)."""

@@ -68,7 +68,7 @@ class ProposalConfig:
         split: How clusters of touching objects are split: ``"none"`` (Euclidean
             clusters as they are) or ``"regions"`` (split along per-view regions bounded
             by depth jumps, concave creases and colour edges, merged across views; see
-            :mod:`dualgrasp.geometry.segmentation`).
+            :mod:`dualgrasp.geometry.segmentation`; the default).
         segmentation: Options of the ``"regions"`` split.
         masks: When views carry object masks (``--masks``, a dataset's own masks), each
             named mask's points become one proposal of their own, cut out of the clusters
@@ -83,7 +83,7 @@ class ProposalConfig:
     cluster_tolerance: float = 0.012
     min_points: int = 50
     mask_depth_tolerance: float = 0.015
-    split: str = "none"
+    split: str = "regions"
     masks: bool = True
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
 

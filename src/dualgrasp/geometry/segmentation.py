@@ -347,15 +347,21 @@ def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: S
 
 
 def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
-                       seen_share: float = 0.2) -> np.ndarray:
+                       region_share: float = 0.2, seen_share: float = 0.5) -> np.ndarray:
     """Join touching segments of a cluster that no view tells apart.
 
     When two views' regions of one object are not matched (a round object seen from opposite
-    sides shares few points between them; a view's region may also cover it and more), each
-    view's points keep their own region and the object comes out in two pieces. A view tells
-    two segments apart when it sees at least ``seen_share`` of the points of each inside regions
-    (not on edge pixels) and gives them different regions (the most common region of each's points there). Two segments within
-    ``contact`` of each other that no view tells apart are joined.
+    sides shares few points between them), each view's points keep their own region and the
+    object comes out in two pieces, each seen well by one view only (the other sees the rim of
+    its silhouette, mostly edge pixels). A view tells two segments apart when
+
+    - at least ``region_share`` of the points of each lie in regions there (not on edge
+      pixels), and their most common regions differ; or
+    - it sees at least ``seen_share`` of the points of each, and the region most of one's
+      points lie in holds none of the other's (that one is all edges, or a region too small
+      to keep: a textured object beside a plain one).
+
+    Two segments within ``contact`` of each other that no view tells apart are joined.
 
     Args:
         points: (M, 3) points of one cluster; seg: (M,) their segments.
@@ -364,17 +370,26 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
     ids = np.unique(seg)
     if len(ids) < 2:
         return seg
-    V = seen.shape[0]
-    frac = np.zeros((V, len(ids)))
-    main = np.full((V, len(ids)), -1, dtype=np.int64)
-    for j, k in enumerate(ids):
-        lab = seen[:, seg == k]
-        frac[:, j] = (lab >= 0).mean(axis=1)  # edge pixels tell nothing apart
-        for v in range(V):
-            r = lab[v][lab[v] >= 0]
-            if len(r):
-                vals, n = np.unique(r, return_counts=True)
-                main[v, j] = vals[np.argmax(n)]
+    labels = [seen[:, seg == k] for k in ids]
+
+    def main(lab: np.ndarray) -> int:
+        r = lab[lab >= 0]
+        if not len(r):
+            return -1
+        vals, n = np.unique(r, return_counts=True)
+        return int(vals[np.argmax(n)])
+
+    def apart(i: int, j: int) -> bool:
+        for v in range(seen.shape[0]):
+            a, b = labels[i][v], labels[j][v]
+            ma, mb = main(a), main(b)
+            if (a >= 0).mean() >= region_share and (b >= 0).mean() >= region_share and ma != mb:
+                return True
+            if (a >= -1).mean() >= seen_share and (b >= -1).mean() >= seen_share and (
+                    (ma >= 0 and not np.any(b == ma)) or (mb >= 0 and not np.any(a == mb))):
+                return True
+        return False
+
     trees = {k: cKDTree(points[seg == k]) for k in ids}
     parent = {k: k for k in ids}
 
@@ -386,9 +401,8 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
     for i, a in enumerate(ids):
         for j in range(i + 1, len(ids)):
             b = ids[j]
-            both = (frac[:, i] >= seen_share) & (frac[:, j] >= seen_share)
-            if np.any(both & (main[:, i] != main[:, j])):
-                continue  # a view sees both and tells them apart
+            if apart(i, j):
+                continue
             d, _ = trees[a].query(points[seg == b], distance_upper_bound=contact)
             if np.isfinite(d).any():
                 parent[root(b)] = root(a)
