@@ -588,8 +588,11 @@ def execute(
     plan_dir: Annotated[Path, typer.Argument(metavar="PLAN", help="A plan directory (with plan.json), or the file.")],
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Also write the outcome as JSON here.")] = None,
     robot: RobotOption = None,
+    friction_scale: Annotated[float, typer.Option(help="Scale every object's friction (1: as documented in "
+                                                       "docs/simulation.md; bench --execute runs 0.7, 1 and 1.3).")
+                              ] = 1.0,
 ) -> None:
-    """Run a plan in the simulated world: reach, approach, close, lift 10 cm; report per arm.
+    """Run a plan in the simulated world: reach, approach, close, lift 10 cm, hold 2 s; report per arm.
 
     The world is rebuilt from the scene's task, seed and clutter, with the robot it was simulated with
     (truth.json records it), or --robot.
@@ -609,6 +612,8 @@ def execute(
         raise InputError("expected a dualgrasp.truth/1 document with task and seed", path=truth_path, field="task")
     if not isinstance(plan_doc, dict) or plan_doc.get("schema") != "dualgrasp.plan/1":
         raise InputError("expected a dualgrasp.plan/1 document", path=plan_path, field="schema")
+    if not 0 < friction_scale <= 10:
+        raise InputError(f"expected a friction scale in (0, 10], got {friction_scale}", field="--friction-scale")
     from dualgrasp.robot.description import robot_document, robot_from_dict
     from dualgrasp.sim.world import WorldConfig
 
@@ -621,11 +626,14 @@ def execute(
                                                "its joints may not reach", rig.name)
     with err_console.status("executing in the simulator"):
         outcome = execute_plan(truth["task"], int(truth["seed"]), plan_doc,
-                               config=WorldConfig(robot=rig, clutter=int(truth.get("clutter", 0))))
+                               config=WorldConfig(robot=rig, clutter=int(truth.get("clutter", 0))),
+                               friction_scale=friction_scale)
     for hand, o in outcome.items():
         console.print(f"  {hand} arm ({o.object}): {'reached' if o.reached else 'did not reach'} "
-                      f"(IK error {1000 * o.ik_error_m:.1f} mm), {'LIFTED' if o.lifted else 'not lifted'} "
-                      f"({100 * o.lift_m:.1f} cm), fingers on: {', '.join(o.touched_parts) or 'nothing'}")
+                      f"(IK error {1000 * o.ik_error_m:.1f} mm), approach {1000 * o.approach_error_m:.1f} mm short, "
+                      f"{'LIFTED' if o.lifted else 'not lifted: ' + str(o.cause)} "
+                      f"({100 * o.lift_m:.1f} cm up, {100 * o.held_m:.1f} cm after the hold, tilt {o.tilt_deg:.0f} deg), "
+                      f"fingers on: {', '.join(o.touched_parts) or 'nothing'}")
     if not outcome:
         console.print("the plan uses no arm")
     if out is not None:

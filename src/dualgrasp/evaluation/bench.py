@@ -84,6 +84,9 @@ class BenchConfig:
         clutter: Distractors per scene (objects the task does not name, :mod:`dualgrasp.sim.layout`).
         split: How the proposals split touching objects (``ProposalConfig.split``: ``none`` or
             ``regions``, docs/fusion.md).
+        frictions: With ``execute``: the friction scales every plan runs at (the same plan, in a
+            world rebuilt per scale; :func:`dualgrasp.sim.execute.execute_plan`'s ``friction_scale``).
+            1.0 is the headline and must be among them.
     """
 
     tasks: tuple[str, ...] = ()
@@ -103,6 +106,7 @@ class BenchConfig:
     score: ScoreConfig = field(default_factory=ScoreConfig)
     clutter: int = 2
     split: str = "none"
+    frictions: tuple[float, ...] = (0.7, 1.0, 1.3)
 
     def robot_model(self):
         """The :class:`~dualgrasp.robot.Robot` of ``robot`` (validated)."""
@@ -150,12 +154,17 @@ class BenchConfig:
 
         if self.split not in SPLIT_METHODS:
             raise InputError(f"unknown split {self.split!r}; choose {' or '.join(SPLIT_METHODS)}", field="--split")
+        frictions = tuple(float(f) for f in self.frictions)
+        if self.execute and (1.0 not in frictions or any(not 0 < f <= 10 for f in frictions)
+                             or len(set(frictions)) != len(frictions)):
+            raise InputError(f"friction scales must be distinct, in (0, 10] and include 1.0, got {self.frictions}",
+                             field="frictions")
         replay = None if self.replay_from is None else str(Path(self.replay_from).resolve())
         self.robot_model()  # raises on a bad description
         sensor_model(self.sensor)  # raises on an unknown name
         seeds = tuple(int(s) for s in self.seeds)
         return replace(self, tasks=tuple(tasks), methods=tuple(methods), replay_from=replay, seeds=seeds,
-                       trials=len(seeds) if seeds else self.trials)
+                       trials=len(seeds) if seeds else self.trials, frictions=frictions)
 
     def seed_list(self) -> list[int]:
         """The seeds each task runs: ``seeds``, or 0 .. ``trials`` - 1."""
@@ -176,6 +185,10 @@ class BenchConfig:
             del d["sensor"]
         if self.split == "none":
             del d["split"]  # runs from before the option resume
+        if self.execute:
+            d["frictions"] = list(self.frictions)
+        else:
+            del d["frictions"]  # only executed runs depend on it
         d["version"] = __version__
         return d
 
@@ -389,15 +402,11 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
                 if not (scene_dir / "scene").exists():
                     save_simulated(scene, scene_dir / "scene", force=True)
             if config.execute:
-                from dualgrasp.sim.execute import execute_plan
-
                 t = time.perf_counter()
-                outcome = execute_plan(task_id, seed, doc, config=world)
+                record.update(_execution_fields(task_id, seed, doc, world, config.frictions, aligned=score.success))
                 execution_s = time.perf_counter() - t
-                record["execution"] = {
-                    "success": bool(outcome) and all(o.lifted for o in outcome.values()),
-                    "arms": {h: asdict(o) for h, o in outcome.items()},
-                }
+        elif config.execute:
+            record.update(_execution_fields(task_id, seed, None, world, config.frictions, aligned=False))
         record["timings_s"] = {"simulate": round(t_sim, 4), "prepare": round(t_prepare, 4),
                                "plan": round(t_plan, 4)}
         if execution_s is not None:
@@ -406,6 +415,34 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
             _append_line(out / RESULTS, record)
         records.append(record)
     return records
+
+
+def friction_key(scale: float) -> str:
+    """How a friction scale is written in a record (``"0.7"``, ``"1"``, ``"1.3"``)."""
+    return f"{scale:g}"
+
+
+def _execution_fields(task_id: str, seed: int, doc: dict | None, world, frictions: tuple[float, ...], *,
+                      aligned: bool) -> dict:
+    """A trial's physics fields: ``aligned``, ``lifted``, ``task_success`` (aligned and lifted, at
+    friction 1) and ``execution`` (the arms at friction 1, and per friction scale the same plan run
+    again, ``execution["friction"]``). ``doc`` None (no plan): nothing lifted, cause ``no_plan``."""
+    from dualgrasp.sim.execute import classify_trial, execute_plan
+
+    runs = {}
+    for scale in frictions:
+        outcome = {} if doc is None else execute_plan(task_id, seed, doc, config=world, friction_scale=scale)
+        lifted = bool(outcome) and all(o.lifted for o in outcome.values())
+        runs[friction_key(scale)] = {"lifted": lifted, "task_success": aligned and lifted,
+                                     "cause": "no_plan" if doc is None else classify_trial(outcome),
+                                     "arms": {h: asdict(o) for h, o in outcome.items()}}
+    nominal = runs.get(friction_key(1.0)) or next(iter(runs.values()))
+    # "success" (= lifted) is the key records had before task success; tables of old runs read it.
+    execution = {"success": nominal["lifted"], "cause": nominal["cause"], "arms": nominal["arms"],
+                 "friction": {k: {x: v for x, v in r.items() if x != "arms" or k != friction_key(1.0)}
+                              for k, r in runs.items()}}
+    return {"aligned": aligned, "lifted": nominal["lifted"], "task_success": nominal["task_success"],
+            "execution": execution}
 
 
 def check_backend(backend: str, *, workers: int, address: str | None) -> None:

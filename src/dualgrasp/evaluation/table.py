@@ -15,7 +15,7 @@ from pathlib import Path
 from dualgrasp.io.atomic import write_bytes, write_text
 
 __all__ = ["PAPER_TABLE", "PAPER_ROW", "TASK_TITLES", "GROUPS", "describe_sensor", "rates", "table_markdown",
-           "write_tables", "write_chart"]
+           "physics_markdown", "physics_outcome", "write_tables", "write_chart"]
 
 #: Column titles of the seed's table.
 TASK_TITLES = {"stir": "Stir", "pick_pot": "Pick Pot", "open_pot": "Open Pot", "open_bottle": "Open Bottle",
@@ -105,6 +105,102 @@ def _row(title: str, row: dict, tasks, groups) -> str:
     return "| " + " | ".join(cells + [f"**{mean}**"]) + " |"
 
 
+def _nominal(r: dict) -> dict | None:
+    """The trial's physics outcome at friction 1: ``{"lifted", "task_success", "cause"}``, None if
+    it was not executed. Records from before task success (only ``execution.success``) still read."""
+    ex = r.get("execution")
+    if not ex:
+        return None
+    lifted = bool(r.get("lifted", ex.get("success", False)))
+    return {"lifted": lifted, "task_success": bool(r.get("task_success", r["success"] and lifted)),
+            "cause": ex.get("cause")}
+
+
+def physics_outcome(r: dict, friction: str = "1") -> dict | None:
+    """``{"lifted", "task_success", "cause"}`` of a trial at a friction scale (``"0.7"``, ``"1"``,
+    ``"1.3"``: :func:`dualgrasp.evaluation.bench.friction_key`), None if not run at it."""
+    if friction == "1":
+        return _nominal(r)
+    ex = r.get("execution") or {}
+    return (ex.get("friction") or {}).get(friction)
+
+
+def _rate_row(records, method, tasks, value) -> dict[str, float]:
+    """``{task: %, group: %, "mean": %}`` of ``value(record)`` (True/False, None: not counted)."""
+    row = {}
+    for t in tasks:
+        vs = [v for r in records if r["method"] == method and r["task"] == t
+              for v in [value(r)] if v is not None]
+        row[t] = 100.0 * _mean(vs) if vs else float("nan")
+    for g, (_, members) in GROUPS.items():
+        present = [row[t] for t in members if t in row and row[t] == row[t]]
+        if present:
+            row[g] = _mean(present)
+    row["mean"] = _mean(row[t] for t in tasks if row[t] == row[t])
+    return row
+
+
+def _frictions(cfg) -> list[str]:
+    return [f"{f:g}" for f in sorted(getattr(cfg, "frictions", (1.0,)))]
+
+
+def physics_markdown(records: list[dict], cfg, tasks, groups, header: str, sep: str) -> list[str]:
+    """The task-success sections of ``table.md`` (``bench --execute``): task success per method and
+    task, alignment and lifted beside it, the same at every friction scale, physics failures by cause."""
+    from dualgrasp.sim.execute import CAUSES, HoldCriteria
+
+    crit = HoldCriteria()
+    frictions = _frictions(cfg)
+    executed = [r for r in records if r.get("execution")]
+
+    def at(f, key):
+        return lambda r: None if (o := physics_outcome(r, f)) is None else o[key]
+
+    lines = ["# Task success in physics (%)", "",
+             "A trial succeeds when its plan is aligned (the strategy-alignment criteria below) and, run in "
+             "pybullet, every planned arm lifted its object: it is at least "
+             f"{100 * crit.lift_m:g} cm up when the hand has risen 10 cm and still after a {crit.hold_s:g} s hold, "
+             f"in the fingers, tilted at most {crit.tilt_deg:g} deg (docs/simulation.md, \"Physics execution\"). "
+             "Friction as documented (scale 1).", "", header, sep]
+    lines += [_row(m, _rate_row(records, m, tasks, at("1", "task_success")), tasks, groups) for m in cfg.methods]
+    lines += ["", "Beside it: aligned (the strategy, whatever the physics), lifted (whatever the strategy), and "
+              "task success and lifted with every object's friction scaled (the same plan, run again).", "",
+              header, sep]
+    for m in cfg.methods:
+        lines.append(_row(f"{m}: aligned", _rate_row(records, m, tasks, lambda r: bool(r["success"])), tasks, groups))
+        for f in frictions:
+            tag = "" if f == "1" else f" (friction x{f})"
+            lines.append(_row(f"{m}: lifted{tag}", _rate_row(records, m, tasks, at(f, "lifted")), tasks, groups))
+        for f in frictions:
+            if f != "1":
+                lines.append(_row(f"{m}: task success (friction x{f})",
+                                  _rate_row(records, m, tasks, at(f, "task_success")), tasks, groups))
+    lines += ["", "## Physics failures by cause", "",
+              "Trials whose plan did not lift every object, by the first failure of their arms (in this order): "
+              "`unreached` (IK did not reach the pre-grasp or the grasp within 1 cm), `approach_blocked` (the hand "
+              f"stopped more than {100 * crit.approach_m:g} cm short of its grasp on the approach, and the grasp failed), "
+              "`lift_blocked` (the hand itself did not rise 5 cm), `slipped` (no finger contact after closing, or the "
+              f"object rose less than {100 * crit.lift_m:g} cm with the hand), `dropped` (lifted, then lost during the hold), "
+              f"`tilted` (held but turned more than {crit.tilt_deg:g} deg), `no_arms`/`no_plan` (nothing to execute). "
+              "Last column: planned arms whose approach stopped short, lifted or not.", ""]
+    names = [c for c in (*CAUSES, "no_arms", "no_plan")
+             if any((o := physics_outcome(r, f)) and o["cause"] == c for r in executed for f in frictions)]
+    lines.append("| method | friction | executed | not lifted | " + " | ".join(f"`{c}`" for c in names)
+                 + " | approaches short |")
+    lines.append("|" + "---|" * (len(names) + 5))
+    for m in cfg.methods:
+        for f in frictions:
+            outs = [o for r in executed if r["method"] == m for o in [physics_outcome(r, f)] if o is not None]
+            tally = Counter(o["cause"] for o in outs if not o["lifted"])
+            short = "-"
+            if f == "1":
+                arms = [a for r in executed if r["method"] == m for a in r["execution"].get("arms", {}).values()]
+                short = str(sum(1 for a in arms if not a.get("approach_error_m", 0.0) <= crit.approach_m))
+            lines.append(f"| {m} | x{f} | {len(outs)} | {sum(not o['lifted'] for o in outs)} | "
+                         + " | ".join(str(tally.get(c, 0)) for c in names) + f" | {short} |")
+    return lines
+
+
 def table_markdown(run) -> str:
     """The content of ``table.md`` for a :class:`~dualgrasp.evaluation.bench.BenchRun`."""
     cfg = run.config
@@ -129,6 +225,8 @@ def table_markdown(run) -> str:
         sep,
     ]
     lines += [_row(m, r[m], tasks, groups) for m in cfg.methods]
+    if cfg.execute:
+        lines = physics_markdown(run.records, cfg, tasks, groups, header, sep) + [""] + lines
     lines += ["", "The seed paper's Table I, for reference: a real robot, GPT-5 as the reasoner, 10 positions "
               "per task (its VLPart row is our part-seg).", "", header, sep]
     for m in cfg.methods:
@@ -164,18 +262,6 @@ def table_markdown(run) -> str:
         rs = [r for r in run.records if r["method"] == m]
         lines.append(f"| {m} | " + " | ".join(_fmt(100.0 * _mean(r["criteria"][c] for r in rs)) for c in _CRITERIA)
                      + " |")
-    if cfg.execute:
-        lines += ["", "## Grasp success in physics (all planned arms lift their object 5 cm or more)", "",
-                  header, sep]
-        for m in cfg.methods:
-            row = {}
-            for t in tasks:
-                rs = [r for r in run.records if r["method"] == m and r["task"] == t and r.get("execution")]
-                row[t] = 100.0 * _mean(r["execution"]["success"] for r in rs) if rs else float("nan")
-            for g, (_, members) in GROUPS.items():
-                row[g] = _mean(row[t] for t in members if t in tasks and row[t] == row[t])
-            row["mean"] = _mean(row[t] for t in tasks if row[t] == row[t])
-            lines.append(_row(m, row, tasks, groups))
     timings = [r["timings_s"] for r in run.records if "timings_s" in r]
     if timings:
         def med(key):

@@ -3,13 +3,24 @@
 The world is rebuilt from the scene's task, seed and clutter exactly as ``simulate`` built it. For
 each planned arm: inverse kinematics (:mod:`dualgrasp.robot.kinematics`, within Franka's joint
 limits) for the grasp and the pre-grasp, the arm placed at the pre-grasp, the approach to the
-grasp under position control, the fingers close, and both arms lift 10 cm together. Reported per arm: whether the IK reached the poses, whether the object came up
-with the hand, and which parts the fingers touch.
+grasp under position control, the fingers close, both arms lift 10 cm together and hold the
+object there for 2 s. Reported per arm: whether the IK reached the poses, where the approach
+stopped, whether the fingers touch the object after closing and after the hold, how far the hand
+and the object rose, the object's tilt, and whether the arm *lifted* its object (it is at least
+5 cm up at the end of the lift and after the hold, in the fingers, tilted at most 30 degrees);
+an arm that did not is given the first physics failure that explains it (:func:`classify_arm`).
+
+The physics parameters (docs/simulation.md, "Physics parameters"): pybullet's 240 Hz step and 50
+solver iterations, objects' lateral friction :data:`OBJECT_FRICTION` times ``friction_scale`` (so
+``friction_scale`` scales every contact of an object: with the fingers, the table, other objects),
+the Panda's finger pads as its URDF has them (friction 1.0, spinning friction 0.1, contact
+stiffness 3e4 N/m and damping 1e3), no restitution and no rolling friction.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +31,8 @@ from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
 from dualgrasp.sim.world import WorldConfig, build_world, place_objects, pybullet_client
 
-__all__ = ["ArmOutcome", "execute_plan"]
+__all__ = ["ArmOutcome", "CAUSES", "HoldCriteria", "classify_arm", "classify_trial", "execute_plan",
+           "OBJECT_FRICTION"]
 
 log = logging.getLogger(__name__)
 
@@ -29,9 +41,37 @@ GRASP_LINK = 11
 GRASP_LINK_OFFSET = 0.105 - 0.1034
 FINGER_JOINTS = (9, 10)
 ARM_JOINTS = tuple(range(7))
+#: pybullet's physics step (its default, set explicitly).
+TIME_STEP = 1.0 / 240.0
+
+#: Physics failures of an arm that did not lift its object, most upstream first (a trial's cause is
+#: the first of its arms' causes in this order): the IK did not reach the pre-grasp or the grasp;
+#: the approach stopped short of the grasp (the hand met the object, the table or the other arm) and
+#: the grasp then failed; the hand itself did not rise; the object did not come up with the hand
+#: (no finger contact after closing, or it rose less than the minimum); it came up and was lost
+#: during the hold; it was held but turned more than the tilt limit. ``no_arms``: the plan has no arm.
+CAUSES = ("unreached", "approach_blocked", "lift_blocked", "slipped", "dropped", "tilted")
 
 
-@dataclass
+@dataclass(frozen=True)
+class HoldCriteria:
+    """When an arm has lifted its object (the thresholds of :func:`classify_arm`).
+
+    Attributes:
+        lift_m: The object must be at least this far above where it rested at the end of the lift
+            and at the end of the hold (the hand rises ``execute_plan``'s ``lift``, 10 cm).
+        hold_s: How long the lifted object is held, seconds.
+        tilt_deg: Largest tilt of the object (its z axis against its z axis at rest) after the hold.
+        approach_m: An approach that ends farther than this from the grasp stopped short.
+    """
+
+    lift_m: float = 0.05
+    hold_s: float = 2.0
+    tilt_deg: float = 30.0
+    approach_m: float = 0.01
+
+
+@dataclass(frozen=True)
 class ArmOutcome:
     """What happened to one arm.
 
@@ -41,9 +81,16 @@ class ArmOutcome:
         ik_error_m: Largest TCP position error at the pre-grasp and the grasp, metres.
         approach_error_m: TCP distance from the grasp at the end of the approach, before closing
             (large when the hand was stopped on the way: by the object, the table or the other arm).
-        lifted: The object rose at least half the lift with the hand and the fingers touch it.
-        lift_m: How far the object rose, metres.
-        touched_parts: Parts of any object the fingers touch after lifting.
+        lifted: The object was at least ``HoldCriteria.lift_m`` up at the end of the lift and after
+            the hold, the fingers touch it, and it is tilted at most ``HoldCriteria.tilt_deg``.
+        lift_m: How far the object rose by the end of the lift, metres.
+        touched_parts: Parts of any object the fingers touch after the hold.
+        contact_closed: The fingers touch the object after closing.
+        hand_rise_m: How far the TCP rose during the lift, metres.
+        held_m: How far above its rest the object is after the hold, metres.
+        contact_held: The fingers touch the object after the hold.
+        tilt_deg: The object's tilt after the hold, degrees.
+        cause: Why it was not lifted (one of :data:`CAUSES`), None when it was.
     """
 
     object: str
@@ -53,6 +100,43 @@ class ArmOutcome:
     lifted: bool = False
     lift_m: float = 0.0
     touched_parts: list[str] = field(default_factory=list)
+    contact_closed: bool = False
+    hand_rise_m: float = 0.0
+    held_m: float = 0.0
+    contact_held: bool = False
+    tilt_deg: float = 0.0
+    cause: str | None = None
+
+
+def classify_arm(*, reached: bool, approach_error_m: float, contact_closed: bool, hand_rise_m: float,
+                 lift_m: float, held_m: float, contact_held: bool, tilt_deg: float,
+                 criteria: HoldCriteria = HoldCriteria()) -> str | None:
+    """The physics failure of one arm from what the execution measured (:data:`CAUSES`), or None
+    when it lifted its object and held it (a blocked approach that still held is not a failure)."""
+    held = (contact_closed and lift_m >= criteria.lift_m and held_m >= criteria.lift_m and contact_held
+            and tilt_deg <= criteria.tilt_deg)
+    if held:
+        return None
+    if not reached:
+        return "unreached"
+    if not approach_error_m <= criteria.approach_m:  # NaN (never measured) counts as short
+        return "approach_blocked"
+    if hand_rise_m < criteria.lift_m:
+        return "lift_blocked"
+    if not contact_closed or lift_m < criteria.lift_m:
+        return "slipped"
+    if held_m < criteria.lift_m or not contact_held:
+        return "dropped"
+    return "tilted"
+
+
+def classify_trial(arms: dict) -> str | None:
+    """A trial's physics failure: the first of its arms' causes in :data:`CAUSES` order (arms as
+    :class:`ArmOutcome` or their dicts), ``no_arms`` for a plan without arms, None if every arm lifted."""
+    if not arms:
+        return "no_arms"
+    causes = {(a["cause"] if isinstance(a, dict) else a.cause) for a in arms.values()} - {None}
+    return next((c for c in CAUSES if c in causes), None)
 
 
 @dataclass(frozen=True)
@@ -84,6 +168,9 @@ def _set_joints(p, cid, robot, q: np.ndarray) -> None:
 #: Franka Hand: 70 N continuous grasp force (140 N peak); its fingertips are rubber-like.
 GRIP_FORCE = 70.0
 FINGER_FRICTION = 1.0
+#: Every object link's lateral friction at ``friction_scale`` 1 (pybullet's default, set explicitly).
+#: pybullet multiplies the two bodies' coefficients: 0.5 with the fingers, 0.25 with the table.
+OBJECT_FRICTION = 0.5
 
 
 def _drive(p, cid, robot, q: np.ndarray, fingers: float) -> None:
@@ -93,27 +180,61 @@ def _drive(p, cid, robot, q: np.ndarray, fingers: float) -> None:
                                 forces=[GRIP_FORCE, GRIP_FORCE], physicsClientId=cid)
 
 
+def _touching(p, cid, robot: int, part_names: dict) -> set[str]:
+    """Parts (``object.part``) the robot's fingers touch."""
+    touched = set()
+    for link in FINGER_JOINTS:
+        for c in p.getContactPoints(bodyA=robot, linkIndexA=link, physicsClientId=cid):
+            name = part_names.get((c[2], c[4]))
+            if name:
+                touched.add(name)
+    return touched
+
+
+def _tilt_deg(T0: np.ndarray, T: np.ndarray) -> float:
+    """Angle between an object's z axis now and at rest, degrees."""
+    return float(math.degrees(math.acos(float(np.clip(T0[:3, 2] @ T[:3, 2], -1.0, 1.0)))))
+
+
 def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = WorldConfig(), lift: float = 0.10,
-                 ik_tolerance: float = 0.01) -> dict[str, ArmOutcome]:
+                 ik_tolerance: float = 0.01, friction_scale: float = 1.0,
+                 criteria: HoldCriteria = HoldCriteria()) -> dict[str, ArmOutcome]:
     """Run a plan (``plan.json`` content) in the world of ``task_id`` at ``seed``.
+
+    Args:
+        lift: How far the hands rise, metres.
+        ik_tolerance: Largest TCP error at the pre-grasp and the grasp for ``reached``.
+        friction_scale: Every object's lateral friction is :data:`OBJECT_FRICTION` times this
+            (``bench --execute`` runs 0.7, 1.0 and 1.3).
+        criteria: When an arm has lifted its object (and how long it holds it).
 
     Returns:
         ``{arm: ArmOutcome}`` for every arm the plan uses.
+
+    Raises:
+        ValueError: ``friction_scale`` not positive.
     """
+    if not friction_scale > 0:
+        raise ValueError(f"friction_scale must be positive, got {friction_scale}")
     task = load_task(task_id)
     rng = np.random.default_rng(seed)
     placed = place_objects(task, rng, seed=seed, randomize=config.randomize, clutter=config.clutter,
                            robot=config.robot)
     arms = {h: a for h, a in plan["arms"].items() if a is not None}
-    out: dict[str, ArmOutcome] = {}
+    m: dict[str, dict] = {}
     with pybullet_client() as (p, cid):
+        p.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=50, physicsClientId=cid)
         bodies, robots = build_world(p, cid, config, placed)
         for robot in robots.values():
             for j in FINGER_JOINTS:
                 p.changeDynamics(robot, j, lateralFriction=FINGER_FRICTION, physicsClientId=cid)
+        for o in bodies:
+            for link in range(-1, len(o.spec.parts) - 1):
+                p.changeDynamics(o.body, link, lateralFriction=OBJECT_FRICTION * friction_scale,
+                                 physicsClientId=cid)
         for _ in range(config.settle_steps):
             p.stepSimulation(physicsClientId=cid)
-        start_z = {o.body: get_object_pose(cid, o.body)[2, 3] for o in bodies}
+        rest = {o.body: get_object_pose(cid, o.body) for o in bodies}
         part_names = {(o.body, i - 1): f"{o.name}.{part.name}" for o in bodies for i, part in enumerate(o.spec.parts)}
         targets: dict[str, _Arm] = {}
         ik_rng = np.random.default_rng(seed)
@@ -136,8 +257,8 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
                 p.resetJointState(robot, j, 0.04, physicsClientId=cid)
             _drive(p, cid, robot, arm.q_pre, 0.04)
             targets[hand] = arm
-            out[hand] = ArmOutcome(object=a["object"], ik_error_m=max(err_pre, err_grasp),
-                                   reached=bool(max(err_pre, err_grasp) <= ik_tolerance))
+            m[hand] = {"object": a["object"], "ik_error_m": max(err_pre, err_grasp),
+                       "reached": bool(max(err_pre, err_grasp) <= ik_tolerance)}
         # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 0.1 m
         # apart, so interpolating the joints moves the hand along (nearly) the straight line.
         for k in range(1, 11):
@@ -146,22 +267,26 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
         for hand, arm in targets.items():
-            out[hand].approach_error_m = float(np.linalg.norm(_tcp_position(p, cid, arm) - arm.grasp_tcp))
+            m[hand]["approach_error_m"] = float(np.linalg.norm(_tcp_position(p, cid, arm) - arm.grasp_tcp))
             contacts = sorted({f"{part_names.get((c[2], c[4])) or p.getBodyInfo(c[2], physicsClientId=cid)[1].decode()}"
                                f"(link {c[4]}, by link {c[3]})"
                                for c in p.getContactPoints(bodyA=arm.robot, physicsClientId=cid) if c[2] != arm.robot})
             log.debug("%s hand after the approach: TCP %.1f mm from the grasp; touching %s", hand,
-                      1000 * out[hand].approach_error_m, ", ".join(contacts) or "nothing")
+                      1000 * m[hand]["approach_error_m"], ", ".join(contacts) or "nothing")
         # Close, then lift together (the lift's waypoints solved from the grasp's configuration).
         for arm in targets.values():
             q = [p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
             _drive(p, cid, arm.robot, np.array(q), 0.0)
         for _ in range(180):
             p.stepSimulation(physicsClientId=cid)
+        tcp_closed = {}
         for hand, arm in targets.items():
             opening = sum(p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in FINGER_JOINTS)
+            tcp_closed[hand] = _tcp_position(p, cid, arm)
+            m[hand]["contact_closed"] = any(t.startswith(f"{arm.object}.")
+                                            for t in _touching(p, cid, arm.robot, part_names))
             log.debug("%s hand closed: fingers %.1f mm apart, TCP %.1f mm from the grasp", hand, 1000 * opening,
-                      1000 * np.linalg.norm(_tcp_position(p, cid, arm) - arm.grasp_tcp))
+                      1000 * np.linalg.norm(tcp_closed[hand] - arm.grasp_tcp))
         lifts = {}
         for hand, arm in targets.items():
             ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
@@ -174,18 +299,28 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
         by_name = {o.name: o.body for o in bodies}
+
+        def rise(body: int | None) -> float:
+            return 0.0 if body is None else float(get_object_pose(cid, body)[2, 3] - rest[body][2, 3])
+
         for hand, arm in targets.items():
-            robot, obj_name = arm.robot, arm.object
-            body = by_name.get(obj_name)
-            touched = set()
-            for link in FINGER_JOINTS:
-                for c in p.getContactPoints(bodyA=robot, linkIndexA=link, physicsClientId=cid):
-                    name = part_names.get((c[2], c[4]))
-                    if name:
-                        touched.add(name)
-            out[hand].touched_parts = sorted(touched)
-            if body is not None:
-                rise = float(get_object_pose(cid, body)[2, 3] - start_z[body])
-                out[hand].lift_m = rise
-                out[hand].lifted = rise >= lift / 2 and any(t.startswith(f"{obj_name}.") for t in touched)
+            m[hand]["hand_rise_m"] = float(_tcp_position(p, cid, arm)[2] - tcp_closed[hand][2])
+            m[hand]["lift_m"] = rise(by_name.get(arm.object))
+        # Hold: the hands stay at the top of the lift.
+        for _ in range(int(round(criteria.hold_s / TIME_STEP))):
+            p.stepSimulation(physicsClientId=cid)
+        for hand, arm in targets.items():
+            body = by_name.get(arm.object)
+            touched = _touching(p, cid, arm.robot, part_names)
+            m[hand]["touched_parts"] = sorted(touched)
+            m[hand]["contact_held"] = any(t.startswith(f"{arm.object}.") for t in touched)
+            m[hand]["held_m"] = rise(body)
+            m[hand]["tilt_deg"] = 0.0 if body is None else _tilt_deg(rest[body], get_object_pose(cid, body))
+    out = {}
+    for hand, d in m.items():
+        cause = classify_arm(reached=d["reached"], approach_error_m=d["approach_error_m"],
+                             contact_closed=d["contact_closed"], hand_rise_m=d["hand_rise_m"], lift_m=d["lift_m"],
+                             held_m=d["held_m"], contact_held=d["contact_held"], tilt_deg=d["tilt_deg"],
+                             criteria=criteria)
+        out[hand] = ArmOutcome(**d, lifted=cause is None, cause=cause)
     return out

@@ -1,7 +1,7 @@
 """Procedural part-labelled objects built from exact primitives.
 
 :func:`build_object` makes one :class:`~dualgrasp.sim.parts.ObjectSpec` of a supported kind
-(:data:`OBJECT_KINDS`) with realistic sizes (metres) and masses (kg). With ``randomize=True``
+(:data:`OBJECT_KINDS`) with realistic sizes (metres) and masses (kg) from their volume and a stated density (:data:`DENSITY`). With ``randomize=True``
 every dimension is drawn uniformly around its nominal value (usually +-12 %, see
 :func:`dimension_ranges`) and every part colour is jittered; with ``randomize=False`` the
 nominal dimensions and default colours are used. Either way the result is a pure function
@@ -73,6 +73,8 @@ __all__ = [
     "shape_aabb",
     "object_aabb",
     "shape_volume",
+    "DENSITY",
+    "part_density",
     "part_inertia",
     "create_multibody",
     "get_object_pose",
@@ -203,29 +205,29 @@ _DIMS: dict[str, dict[str, tuple[float, float]]] = {
     },
 }
 
-# Per kind: part name -> (default rgba, nominal mass in kg), in part order (first = base link).
-_PARTS: dict[str, dict[str, tuple[tuple[float, float, float, float], float]]] = {
-    "bottle": {"body": ((0.25, 0.55, 0.85, 1.0), 0.45), "neck": ((0.30, 0.60, 0.88, 1.0), 0.02),
-               "cap": ((0.90, 0.15, 0.15, 1.0), 0.005)},
-    "cup": {"body": ((0.92, 0.90, 0.85, 1.0), 0.28), "handle": ((0.88, 0.86, 0.80, 1.0), 0.04)},
-    "pot": {"body": ((0.65, 0.66, 0.70, 1.0), 1.3), "left_handle": ((0.12, 0.12, 0.12, 1.0), 0.1),
-            "right_handle": ((0.12, 0.12, 0.12, 1.0), 0.1)},
-    "lid": {"disc": ((0.70, 0.72, 0.75, 1.0), 0.35), "knob": ((0.12, 0.12, 0.12, 1.0), 0.03)},
-    "bowl": {"base": ((0.95, 0.75, 0.30, 1.0), 0.12), "wall": ((0.95, 0.75, 0.30, 1.0), 0.23)},
-    "vegetable": {"vegetable": ((0.85, 0.12, 0.08, 1.0), 0.022)},
-    "fork": {"handle": ((0.80, 0.80, 0.82, 1.0), 0.03), "tines": ((0.80, 0.80, 0.82, 1.0), 0.015)},
-    "broom": {"handle": ((0.20, 0.50, 0.20, 1.0), 0.03), "brush": ((0.55, 0.40, 0.25, 1.0), 0.14)},
-    "drill": {"handle": ((0.15, 0.15, 0.15, 1.0), 0.15), "body": ((0.95, 0.60, 0.10, 1.0), 0.6),
-              "chuck": ((0.30, 0.30, 0.30, 1.0), 0.1), "battery": ((0.15, 0.15, 0.15, 1.0), 0.35)},
-    "tray": {"platform": ((0.60, 0.40, 0.25, 1.0), 0.8), "left_handle": ((0.55, 0.36, 0.22, 1.0), 0.08),
-             "right_handle": ((0.55, 0.36, 0.22, 1.0), 0.08)},
-    "stool": {"seat": ((0.85, 0.85, 0.80, 1.0), 1.0), "legs": ((0.30, 0.30, 0.35, 1.0), 0.6)},
-    "can": {"body": ((0.80, 0.10, 0.15, 1.0), 0.34), "top": ((0.75, 0.75, 0.78, 1.0), 0.01)},
-    "box": {"body": ((0.35, 0.45, 0.80, 1.0), 0.25)},
-    "sponge": {"foam": ((0.95, 0.85, 0.25, 1.0), 0.012), "scrub": ((0.15, 0.55, 0.25, 1.0), 0.006)},
+# Per kind: part name -> default rgba, in part order (first = base link).
+_PARTS: dict[str, dict[str, tuple[float, float, float, float]]] = {
+    "bottle": {"body": (0.25, 0.55, 0.85, 1.0), "neck": (0.30, 0.60, 0.88, 1.0),
+               "cap": (0.90, 0.15, 0.15, 1.0)},
+    "cup": {"body": (0.92, 0.90, 0.85, 1.0), "handle": (0.88, 0.86, 0.80, 1.0)},
+    "pot": {"body": (0.65, 0.66, 0.70, 1.0), "left_handle": (0.12, 0.12, 0.12, 1.0),
+            "right_handle": (0.12, 0.12, 0.12, 1.0)},
+    "lid": {"disc": (0.70, 0.72, 0.75, 1.0), "knob": (0.12, 0.12, 0.12, 1.0)},
+    "bowl": {"base": (0.95, 0.75, 0.30, 1.0), "wall": (0.95, 0.75, 0.30, 1.0)},
+    "vegetable": {"vegetable": (0.85, 0.12, 0.08, 1.0)},
+    "fork": {"handle": (0.80, 0.80, 0.82, 1.0), "tines": (0.80, 0.80, 0.82, 1.0)},
+    "broom": {"handle": (0.20, 0.50, 0.20, 1.0), "brush": (0.55, 0.40, 0.25, 1.0)},
+    "drill": {"handle": (0.15, 0.15, 0.15, 1.0), "body": (0.95, 0.60, 0.10, 1.0),
+              "chuck": (0.30, 0.30, 0.30, 1.0), "battery": (0.15, 0.15, 0.15, 1.0)},
+    "tray": {"platform": (0.60, 0.40, 0.25, 1.0), "left_handle": (0.55, 0.36, 0.22, 1.0),
+             "right_handle": (0.55, 0.36, 0.22, 1.0)},
+    "stool": {"seat": (0.85, 0.85, 0.80, 1.0), "legs": (0.30, 0.30, 0.35, 1.0)},
+    "can": {"body": (0.80, 0.10, 0.15, 1.0), "top": (0.75, 0.75, 0.78, 1.0)},
+    "box": {"body": (0.35, 0.45, 0.80, 1.0)},
+    "sponge": {"foam": (0.95, 0.85, 0.25, 1.0), "scrub": (0.15, 0.55, 0.25, 1.0)},
 }
-# The carrot-shaped vegetable's colour and nominal mass (the sphere uses _PARTS["vegetable"]).
-_CARROT = ((0.95, 0.50, 0.10, 1.0), 0.024)
+# The carrot-shaped vegetable's colour (the sphere uses _PARTS["vegetable"]).
+_CARROT = (0.95, 0.50, 0.10, 1.0)
 
 _BOWL_PANELS = 16
 _FORK_TINES = 4
@@ -237,6 +239,37 @@ _R_Z_TO_X = Rotation.from_euler("y", 90.0, degrees=True).as_matrix()
 def _check_kind(kind: str) -> None:
     if kind not in _DIMS:
         raise ValueError(f"unknown object kind {kind!r}; known kinds: {', '.join(OBJECT_KINDS)}")
+
+
+#: Effective density (kg/m^3) of each kind's parts: a part's mass is this times the volume of its
+#: primitives (overlaps counted twice). The primitives are solid where most real objects are hollow
+#: or filled, so the density is the real object's mass over its solid envelope, from the material and
+#: how much of the envelope it fills; the reasoning per kind is in docs/simulation.md ("Masses").
+#: A kind maps to one density, or to one per part where the parts are of different materials.
+DENSITY: dict[str, float | dict[str, float]] = {
+    "bottle": 800.0,    # a PET bottle of water, ~80 % full (water 1000, PET walls negligible)
+    "cup": 600.0,       # a stoneware mug (2300) whose ~5 mm walls and base fill ~1/4 of its envelope
+    "pot": 300.0,       # a stainless pot (7900) with ~1 mm walls: ~4 % of its envelope
+    "lid": 1000.0,      # a glass lid (2500) about 4 mm thick, modelled as a 10 mm disc
+    "bowl": 1100.0,     # the modelled base and wall are a melamine/PP bowl's own thickness (0.9-1.5)
+    "vegetable": 1000.0,  # a tomato or carrot: mostly water
+    "fork": {"handle": 1000.0, "tines": 7900.0},  # a solid moulded grip (PP/ABS 0.9-1.05); steel tines
+    "broom": 600.0,     # a hand brush: a wooden block (beech 700) with bristles, a wooden handle
+    "drill": 1600.0,    # a cordless drill: motor, gears and battery, 1.2-2 kg in ~0.8 l
+    "tray": 450.0,      # a wooden tray (600-700) whose plate is modelled 15 mm where real ones are ~10 mm
+    "stool": 600.0,     # solid wood: pine 500, beech 700
+    "can": 900.0,       # a full 330 ml drinks can: 0.35 kg in its ~0.39 l envelope
+    "box": 300.0,       # a carton of dry goods (cereal, pasta): 0.2-0.4
+    "sponge": 80.0,     # polyurethane foam (20-100) with a denser scrub pad
+}
+
+
+def part_density(kind: str, part: str) -> float:
+    """The effective density (kg/m^3) :func:`build_object` gives ``kind``'s ``part``."""
+    _check_kind(kind)
+    d = DENSITY[kind]
+    return float(d[part] if isinstance(d, dict) else d)
+
 
 
 def nominal_dimensions(kind: str) -> dict[str, float]:
@@ -573,8 +606,8 @@ def build_object(kind: str, rng: np.random.Generator, *, randomize: bool = True,
             lid's ``disc_radius`` matching a pot. The other draws are unchanged by them.
 
     Returns:
-        The object in its frame (see the module docstring). Part masses scale with the part's
-        volume relative to the nominal object; ``meta`` holds every dimension used, plus a few
+        The object in its frame (see the module docstring). A part's mass is its volume times
+        its kind's effective density (:data:`DENSITY`); ``meta`` holds every dimension used, plus a few
         derived values.
 
     Raises:
@@ -597,19 +630,17 @@ def build_object(kind: str, rng: np.random.Generator, *, randomize: bool = True,
 
     parts, extra = _geometry(kind, dims, veg_shape)
     parts, _ = _recentre(parts)
-    nominal_parts, _ = _geometry(kind, nominal, veg_shape)
 
     specs = []
-    for name, (rgba, mass) in _PARTS[kind].items():
+    for name, rgba in _PARTS[kind].items():
         if veg_shape == "carrot":
-            rgba, mass = _CARROT
+            rgba = _CARROT
         color = np.asarray(rgba, dtype=float)
         if randomize:
             color[:3] = np.clip(color[:3] + rng.uniform(-_COLOR_JITTER, _COLOR_JITTER, 3), 0.0, 1.0)
         volume = sum(shape_volume(s) for s in parts[name])
-        volume0 = sum(shape_volume(s) for s in nominal_parts[name])
         specs.append(PartSpec(name=name, shapes=tuple(parts[name]),
-                              rgba=tuple(float(c) for c in color), mass=float(mass * volume / volume0)))
+                              rgba=tuple(float(c) for c in color), mass=part_density(kind, name) * volume))
 
     if kind == "vegetable":
         meta = dict(extra)
