@@ -247,15 +247,23 @@ def _check_kind(kind: str) -> None:
 #: how much of the envelope it fills; the reasoning per kind is in docs/simulation.md ("Masses").
 #: A kind maps to one density, or to one per part where the parts are of different materials.
 DENSITY: dict[str, float | dict[str, float]] = {
-    "bottle": 800.0,    # a PET bottle of water, ~80 % full (water 1000, PET walls negligible)
-    "cup": 600.0,       # a stoneware mug (2300) whose ~5 mm walls and base fill ~1/4 of its envelope
-    "pot": 300.0,       # a stainless pot (7900) with ~1 mm walls: ~4 % of its envelope
-    "lid": 1000.0,      # a glass lid (2500) about 4 mm thick, modelled as a 10 mm disc
+    # a PET bottle of water, ~80 % full (water 1000, PET walls negligible); a hollow 2-3 g PP cap
+    "bottle": {"body": 800.0, "neck": 800.0, "cap": 150.0},
+    # a stoneware mug (2300) whose ~5 mm walls and base fill ~1/4 of its envelope; a solid handle
+    "cup": {"body": 600.0, "handle": 2300.0},
+    # a stainless pot (7900) with ~1 mm walls: ~4 % of its envelope; solid phenolic handles (1300)
+    "pot": {"body": 300.0, "left_handle": 1300.0, "right_handle": 1300.0},
+    # a glass lid (2500) about 4 mm thick, modelled as a 10 mm disc; a solid phenolic knob
+    "lid": {"disc": 1000.0, "knob": 1300.0},
     "bowl": 1100.0,     # the modelled base and wall are a melamine/PP bowl's own thickness (0.9-1.5)
     "vegetable": 1000.0,  # a tomato or carrot: mostly water
     "fork": {"handle": 1000.0, "tines": 7900.0},  # a solid moulded grip (PP/ABS 0.9-1.05); steel tines
-    "broom": 600.0,     # a hand brush: a wooden block (beech 700) with bristles, a wooden handle
-    "drill": 1600.0,    # a cordless drill: motor, gears and battery, 1.2-2 kg in ~0.8 l
+    # a hand brush: a wooden block (beech 700) with bristles; a hollow moulded PP handle (900) with
+    # ~2 mm walls, a third of its section
+    "broom": {"handle": 300.0, "brush": 600.0},
+    # a cordless drill: motor, gears and battery, 1.2-2 kg in ~0.8 l; a keyless chuck (steel jaws in
+    # a plastic sleeve, 0.1-0.15 kg)
+    "drill": {"handle": 1600.0, "body": 1600.0, "chuck": 6000.0, "battery": 1600.0},
     "tray": 450.0,      # a wooden tray (600-700) whose plate is modelled 15 mm where real ones are ~10 mm
     "stool": 600.0,     # solid wood: pine 500, beech 700
     "can": 900.0,       # a full 330 ml drinks can: 0.35 kg in its ~0.39 l envelope

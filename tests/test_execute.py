@@ -1,0 +1,203 @@
+"""Physics execution: the failure causes from what the execution measures, a lift that holds in
+pybullet, the same plan slipping when the friction is scaled down, and the task-success table."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dualgrasp.evaluation.bench import BenchConfig, BenchRun, _execution_fields
+from dualgrasp.evaluation.table import physics_outcome, table_markdown
+from dualgrasp.sim.execute import CAUSES, HoldCriteria, classify_arm, classify_trial
+
+#: Measurements of an arm that lifted its object and held it.
+HELD = dict(reached=True, approach_error_m=0.002, contact_closed=True, hand_rise_m=0.099, lift_m=0.095,
+            held_m=0.094, contact_held=True, tilt_deg=3.0)
+
+
+def measured(**changes) -> dict:
+    return {**HELD, **changes}
+
+
+@pytest.mark.parametrize("changes,cause", [
+    ({}, None),
+    # A blocked approach whose grasp still holds is not a failure (it is counted apart).
+    ({"approach_error_m": 0.03}, None),
+    ({"reached": False, "lift_m": 0.0, "held_m": 0.0}, "unreached"),
+    ({"approach_error_m": 0.03, "lift_m": 0.0, "held_m": 0.0}, "approach_blocked"),
+    ({"approach_error_m": math.nan, "lift_m": 0.0, "held_m": 0.0}, "approach_blocked"),
+    ({"hand_rise_m": 0.01, "lift_m": 0.01, "held_m": 0.01}, "lift_blocked"),
+    ({"lift_m": 0.004, "held_m": 0.0, "contact_held": False}, "slipped"),
+    ({"contact_closed": False, "lift_m": 0.0, "held_m": 0.0}, "slipped"),
+    # Up at the end of the lift (rising with the hand), then lost during the hold.
+    ({"held_m": 0.01, "contact_held": False}, "dropped"),
+    ({"held_m": 0.09, "contact_held": False}, "dropped"),  # resting on something else, not in the fingers
+    ({"tilt_deg": 55.0}, "tilted"),
+    ({"tilt_deg": 29.0}, None),
+])
+def test_cause_from_measurements(changes, cause):
+    assert classify_arm(**measured(**changes)) == cause
+
+
+def test_thresholds_are_the_criteria():
+    strict = HoldCriteria(lift_m=0.097, tilt_deg=2.0)
+    assert classify_arm(**HELD) is None
+    assert classify_arm(**HELD, criteria=strict) == "slipped"  # rose 9.5 cm < 9.7
+    assert classify_arm(**measured(lift_m=0.099, held_m=0.099), criteria=strict) == "tilted"
+
+
+def test_trial_cause_is_the_most_upstream_arm_cause():
+    assert classify_trial({}) == "no_arms"
+    assert classify_trial({"left": {"cause": None}, "right": {"cause": None}}) is None
+    assert classify_trial({"left": {"cause": "tilted"}, "right": {"cause": "approach_blocked"}}) == "approach_blocked"
+    assert classify_trial({"left": {"cause": "dropped"}, "right": {"cause": "slipped"}}) == "slipped"
+    assert list(CAUSES) == ["unreached", "approach_blocked", "lift_blocked", "slipped", "dropped", "tilted"]
+
+
+# ----------------------------------------------------------------------------------------------
+# In pybullet
+
+
+@pytest.fixture(scope="module")
+def pour_plan():
+    """Our plan for pour at seed 0 (exact depth, no distractors): a bottle and a cup, one per hand."""
+    pytest.importorskip("pybullet")
+    from dualgrasp.planning.document import plan_document
+    from dualgrasp.planning.plan import plan_task
+    from dualgrasp.reasoning.rules import RulesReasoner
+    from dualgrasp.sim.sensor import EXACT
+    from dualgrasp.sim.world import CameraRig, WorldConfig, simulate
+
+    sc = simulate("pour", 0, WorldConfig(rig=CameraRig(sensor=EXACT)))
+    plan = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0))
+    return plan_document(plan)
+
+
+def test_a_grasp_lifts_and_holds_at_the_documented_friction(pour_plan):
+    from dualgrasp.sim.execute import execute_plan
+
+    outcome = execute_plan("pour", 0, pour_plan)
+    assert set(outcome) == {"left", "right"}
+    for hand, o in outcome.items():
+        assert o.lifted and o.cause is None, (hand, o)
+        assert o.contact_closed and o.contact_held, (hand, o)
+        assert o.hand_rise_m > 0.09 and o.lift_m >= 0.05 and o.held_m >= 0.05, (hand, o)
+        assert o.tilt_deg <= 30.0, (hand, o)
+
+
+def test_the_same_plan_slips_when_the_friction_is_scaled_down(pour_plan):
+    """At 2 % of the friction (finger-object coefficient 0.01) 70 N per finger hold 1.4 N: less than
+    the weight of the cup (~0.3 kg) or the bottle (~0.45 kg). The hands rise; the objects stay."""
+    from dualgrasp.sim.execute import execute_plan
+
+    outcome = execute_plan("pour", 0, pour_plan, friction_scale=0.02)
+    for hand, o in outcome.items():
+        assert not o.lifted and o.cause == "slipped", (hand, o)
+        assert o.hand_rise_m > 0.09 and o.lift_m < 0.05, (hand, o)
+    with pytest.raises(ValueError, match="friction_scale"):
+        execute_plan("pour", 0, pour_plan, friction_scale=0.0)
+
+
+def test_bench_fields_run_the_same_plan_at_every_friction(pour_plan):
+    from dualgrasp.sim.world import WorldConfig
+
+    fields = _execution_fields("pour", 0, pour_plan, WorldConfig(), (0.02, 1.0), aligned=True)
+    assert fields["aligned"] and fields["lifted"] and fields["task_success"]
+    ex = fields["execution"]
+    assert ex["success"] is True and ex["cause"] is None and set(ex["arms"]) == {"left", "right"}
+    assert ex["friction"]["1"] == {"lifted": True, "task_success": True, "cause": None}
+    low = ex["friction"]["0.02"]
+    assert low["lifted"] is False and low["task_success"] is False and low["cause"] == "slipped"
+    assert {a["cause"] for a in low["arms"].values()} == {"slipped"}
+    none = _execution_fields("pour", 0, None, WorldConfig(), (1.0,), aligned=False)
+    assert none["lifted"] is False and none["execution"]["cause"] == "no_plan"
+
+
+# ----------------------------------------------------------------------------------------------
+# table.md
+
+
+def _record(task, seed, *, aligned, by_friction, old=False):
+    """A results.jsonl line with physics: by_friction {"0.7": (lifted, cause), "1": ..., "1.3": ...}."""
+    rec = {"task": task, "seed": seed, "method": "ours", "group": "affordance", "success": aligned,
+           "criteria": {"arms": True, "hands": True, "regions": aligned}, "cause": None if aligned else "regions.part"}
+    lifted, cause = by_friction["1"]
+    arms = {"right": {"object": "x", "approach_error_m": 0.03 if cause == "approach_blocked" else 0.001}}
+    if old:  # before task success: only execution.success
+        rec["execution"] = {"success": lifted, "arms": arms}
+        return rec
+    rec.update(aligned=aligned, lifted=lifted, task_success=aligned and lifted)
+    rec["execution"] = {"success": lifted, "cause": cause, "arms": arms,
+                        "friction": {f: {"lifted": li, "task_success": aligned and li, "cause": c}
+                                     for f, (li, c) in by_friction.items()}}
+    return rec
+
+
+def _run(records, tasks=("pour", "sweep")):
+    cfg = BenchConfig(tasks=tasks, trials=2, methods=("ours",), execute=True).resolved()
+    return BenchRun(out=None, config=cfg, records=records, resumed=0, seconds=1.0)
+
+
+def _table_rows(md: str, heading: str) -> list[str]:
+    """The table rows after ``heading``'s line, up to the first blank line after them."""
+    lines = md.split("\n")
+    i = next(k for k, line in enumerate(lines) if line.startswith(heading))
+    rows = []
+    for line in lines[i + 1:]:
+        if line.startswith("|"):
+            rows.append(line)
+        elif rows:
+            break
+    return rows
+
+
+def test_table_puts_task_success_first_with_alignment_lifted_and_causes():
+    ok, slip, drop = (True, None), (False, "slipped"), (False, "dropped")
+    records = [
+        _record("pour", 0, aligned=True, by_friction={"0.7": slip, "1": ok, "1.3": ok}),
+        _record("pour", 1, aligned=False, by_friction={"0.7": ok, "1": ok, "1.3": ok}),
+        _record("sweep", 0, aligned=True, by_friction={"0.7": drop, "1": (False, "approach_blocked"), "1.3": ok}),
+        _record("sweep", 1, aligned=True, by_friction={"0.7": ok, "1": ok, "1.3": ok}),
+    ]
+    md = table_markdown(_run(records))
+    assert md.startswith("# Task success in physics (%)")
+    assert md.index("# Task success") < md.index("# Strategy alignment (%)")
+    success = _table_rows(md, "# Task success in physics")
+    # pour: 1 of 2 (the other is not aligned); sweep: 1 of 2 (the other not lifted); mean 50.
+    assert success[2] == "| ours | 50 | 50 | 50 | **50** |"
+    beside = {r.split("|")[1].strip(): r for r in _table_rows(md, "Beside it")[2:]}
+    assert beside["ours: aligned"].endswith("| 50 | 100 | 75 | **75** |")
+    assert beside["ours: lifted"].endswith("| 100 | 50 | 75 | **75** |")
+    assert beside["ours: lifted (friction x0.7)"].endswith("| 50 | 50 | 50 | **50** |")
+    assert beside["ours: task success (friction x0.7)"].endswith("| 0 | 50 | 25 | **25** |")
+    assert beside["ours: task success (friction x1.3)"].endswith("| 50 | 100 | 75 | **75** |")
+    causes = _table_rows(md, "## Physics failures by cause")
+    assert causes[0] == "| method | friction | executed | not lifted | `approach_blocked` | `slipped` | `dropped` " \
+                        "| approaches short |"
+    assert causes[2:] == ["| ours | x0.7 | 4 | 2 | 0 | 1 | 1 | - |", "| ours | x1 | 4 | 1 | 1 | 0 | 0 | 1 |",
+                          "| ours | x1.3 | 4 | 0 | 0 | 0 | 0 | - |"]
+
+
+def test_old_records_without_task_success_still_read():
+    old = [_record("pour", 0, aligned=True, by_friction={"1": (True, None)}, old=True),
+           _record("pour", 1, aligned=False, by_friction={"1": (True, None)}, old=True),
+           _record("sweep", 0, aligned=True, by_friction={"1": (False, None)}, old=True)]
+    assert physics_outcome(old[0]) == {"lifted": True, "task_success": True, "cause": None}
+    assert physics_outcome(old[1])["task_success"] is False
+    assert physics_outcome(old[0], "0.7") is None
+    md = table_markdown(_run(old))
+    assert _table_rows(md, "# Task success in physics")[2] == "| ours | 50 | 0 | 25 | **25** |"
+    beside = {r.split("|")[1].strip(): r for r in _table_rows(md, "Beside it")[2:]}
+    assert beside["ours: lifted (friction x0.7)"].endswith("| - | - | - | **-** |")
+
+
+def test_without_execute_the_table_is_the_alignment_table():
+    cfg = BenchConfig(tasks=("pour",), trials=1, methods=("ours",)).resolved()
+    rec = {"task": "pour", "seed": 0, "method": "ours", "success": True, "cause": None,
+           "criteria": {"arms": True, "hands": True, "regions": True}, "execution": None}
+    md = table_markdown(BenchRun(out=None, config=cfg, records=[rec], resumed=0, seconds=1.0))
+    assert md.startswith("# Strategy alignment (%)") and "Task success" not in md
+    assert "frictions" not in cfg.settings()
+    assert BenchConfig(tasks=("pour",), execute=True).resolved().settings()["frictions"] == [0.7, 1.0, 1.3]
