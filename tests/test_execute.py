@@ -201,3 +201,19 @@ def test_without_execute_the_table_is_the_alignment_table():
     assert md.startswith("# Strategy alignment (%)") and "Task success" not in md
     assert "frictions" not in cfg.settings()
     assert BenchConfig(tasks=("pour",), execute=True).resolved().settings()["frictions"] == [0.7, 1.0, 1.3]
+
+
+def test_bench_execute_records_task_success_and_resumes(tmp_path):
+    """One trial through run_bench with --execute at two frictions: the fields are in the line and in
+    table.md, and a rerun resumes it instead of running it again."""
+    pytest.importorskip("pybullet")
+    from dualgrasp.evaluation.bench import read_results, run_bench
+
+    cfg = BenchConfig(tasks=("drill",), trials=1, methods=("ours",), execute=True, frictions=(0.7, 1.0))
+    run = run_bench(cfg, tmp_path / "b")
+    (rec,) = read_results(tmp_path / "b" / "results.jsonl")
+    assert rec["aligned"] == rec["success"] and rec["task_success"] == (rec["aligned"] and rec["lifted"])
+    assert set(rec["execution"]["friction"]) == {"0.7", "1"} and "execute" in rec["timings_s"]
+    assert (tmp_path / "b" / "table.md").read_text().startswith("# Task success in physics (%)")
+    again = run_bench(cfg, tmp_path / "b")
+    assert again.resumed == 1 and again.records == run.records

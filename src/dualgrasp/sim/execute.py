@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from dualgrasp.geometry.primitives import scene_sdf
 from dualgrasp.robot.kinematics import PandaArm, pose_matrices, reachable_grasps, solve_ik
 from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
@@ -76,7 +77,10 @@ class ArmOutcome:
     """What happened to one arm.
 
     Attributes:
-        object: The object the plan had it grasp.
+        object: The object the plan had it grasp (the plan's name for it).
+        sim_object: The world's object at the planned grasp: the one whose surface is nearest to
+            the grasp's contact centre, at rest (the plan's names are the reasoner's words, "hand
+            broom" for the broom). The measurements are of this object.
         reached: IK put the TCP within ``ik_tolerance`` of the pre-grasp and the grasp.
         ik_error_m: Largest TCP position error at the pre-grasp and the grasp, metres.
         approach_error_m: TCP distance from the grasp at the end of the approach, before closing
@@ -94,6 +98,7 @@ class ArmOutcome:
     """
 
     object: str
+    sim_object: str | None = None
     reached: bool = False
     ik_error_m: float = float("nan")
     approach_error_m: float = float("nan")
@@ -151,7 +156,7 @@ class _Arm:
     kinematics: PandaArm
     quat: np.ndarray
     grasp_tcp: np.ndarray
-    object: str
+    object: str | None
 
 
 def _tcp_position(p, cid, arm: _Arm) -> np.ndarray:
@@ -189,6 +194,15 @@ def _touching(p, cid, robot: int, part_names: dict) -> set[str]:
             if name:
                 touched.add(name)
     return touched
+
+
+def _object_at(bodies, rest: dict, point: np.ndarray):
+    """The placed object whose exact surface (at rest) is nearest to ``point`` (base frame)."""
+    def distance(o) -> float:
+        shapes = [sh for part in o.spec.primitives(rest[o.body]).values() for sh in part]
+        return float(scene_sdf(shapes, point[None])[0])
+
+    return min(bodies, key=distance) if bodies else None
 
 
 def _tilt_deg(T0: np.ndarray, T: np.ndarray) -> float:
@@ -248,7 +262,9 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             # checked in pybullet: the error is where pybullet puts the TCP.
             _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], mount.T_base_robot, ik_rng,
                                          model=mount.kinematics)
-            arm = _Arm(robot, pre.q[0], g.q[0], mount.T_base_robot, mount.kinematics, quat, grasp_tcp, a["object"])
+            held = _object_at(bodies, rest, grasp_tcp)
+            arm = _Arm(robot, pre.q[0], g.q[0], mount.T_base_robot, mount.kinematics, quat, grasp_tcp,
+                       None if held is None else held.name)
             _set_joints(p, cid, robot, arm.q_grasp)
             err_grasp = float(np.linalg.norm(_tcp_position(p, cid, arm) - grasp_tcp))
             _set_joints(p, cid, robot, arm.q_pre)
@@ -257,7 +273,7 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
                 p.resetJointState(robot, j, 0.04, physicsClientId=cid)
             _drive(p, cid, robot, arm.q_pre, 0.04)
             targets[hand] = arm
-            m[hand] = {"object": a["object"], "ik_error_m": max(err_pre, err_grasp),
+            m[hand] = {"object": a["object"], "sim_object": arm.object, "ik_error_m": max(err_pre, err_grasp),
                        "reached": bool(max(err_pre, err_grasp) <= ik_tolerance)}
         # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 0.1 m
         # apart, so interpolating the joints moves the hand along (nearly) the straight line.
