@@ -87,6 +87,23 @@ def test_a_grasp_lifts_and_holds_at_the_documented_friction(pour_plan):
         assert o.tilt_deg <= 30.0, (hand, o)
 
 
+def test_the_object_measured_is_the_one_at_the_grasp_whatever_the_plan_calls_it(pour_plan):
+    """The plan's names are the reasoner's words: a "water bottle" and a "mug" are still the world's
+    bottle and cup (before, a name that did not match, the sweep's "hand broom", was never lifted)."""
+    import copy
+
+    from dualgrasp.sim.execute import execute_plan
+
+    doc = copy.deepcopy(pour_plan)
+    renamed = {"bottle": "water bottle", "cup": "mug"}
+    for a in doc["arms"].values():
+        if a is not None:
+            a["object"] = renamed[a["object"]]
+    outcome = execute_plan("pour", 0, doc)
+    assert {o.object: o.sim_object for o in outcome.values()} == {"water bottle": "bottle", "mug": "cup"}
+    assert all(o.lifted for o in outcome.values()), outcome
+
+
 def test_the_same_plan_slips_when_the_friction_is_scaled_down(pour_plan):
     """At 2 % of the friction (finger-object coefficient 0.01) 70 N per finger hold 1.4 N: less than
     the weight of the cup (~0.3 kg) or the bottle (~0.45 kg). The hands rise; the objects stay."""
