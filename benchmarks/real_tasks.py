@@ -14,7 +14,7 @@ A plan is *right* when it has at least one grasp and every planned hand's grasp 
 one of the truth objects' masks (dilated by ``tolerance_px``) in a view that has that mask. It says
 whether the hands are on the right objects, not whether the grasps hold.
 
-    .venv/bin/python benchmarks/real_tasks.py [--write] [--json PATH] [--split regions]
+    .venv/bin/python benchmarks/real_tasks.py [--write] [--json PATH] [--split none]
 
 Writes benchmarks/results/real.md with --write.
 """
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     p = make_parser(__doc__)
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
     p.add_argument("--write", action="store_true", help=f"write {RESULTS.relative_to(REPO)}")
-    p.add_argument("--split", default="none", help="proposal split: none or regions (docs/fusion.md)")
+    p.add_argument("--split", default="regions", help="proposal split: regions (the default of ProposalConfig) or none (docs/fusion.md)")
     argv, args = start(argv, p.parse_args)
     import numpy as np
 
