@@ -37,7 +37,6 @@ Steps (see docs/fusion.md, "Separating touching objects"):
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import cv2
@@ -45,8 +44,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from dualgrasp.scene import CameraView, Observation
-
-log = logging.getLogger(__name__)
 
 __all__ = ["SegmentationConfig", "view_regions", "split_clusters"]
 
