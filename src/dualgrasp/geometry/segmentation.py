@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from dualgrasp.scene import CameraView, Observation
@@ -343,6 +344,26 @@ def _merge_views(seen: np.ndarray, groups: _Groups, counts: list[int], config: S
     return ambiguous
 
 
+def _plane_grid(points: np.ndarray, up: np.ndarray, cell: float) -> tuple[np.ndarray, tuple[int, int]]:
+    """(N, 2) int32 cells of ``points`` on the plane with normal ``up`` (``cell`` wide, from the
+    lowest corner), and the (rows, cols) shape of the grid holding them."""
+    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(up, ref)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    flat = np.stack([points @ e1, points @ e2], axis=1)
+    cells = np.floor((flat - flat.min(axis=0)) / cell).astype(np.int32)
+    return cells, (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
+
+
+def _footprint(cells: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The filled convex hull of plane ``cells`` (a (rows, cols) uint8 mask), and the hull."""
+    hull = cv2.convexHull(cells.astype(np.int32))
+    foot = np.zeros(shape, np.uint8)
+    cv2.fillConvexPoly(foot, hull, 1)
+    return foot, hull
+
+
 def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
                        region_share: float = 0.2, seen_share: float = 0.5) -> np.ndarray:
     """Join touching segments of a cluster that no view tells apart.
@@ -387,26 +408,18 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
                 return True
         return False
 
-    trees = {k: cKDTree(points[seg == k]) for k in ids}
-    parent = {k: k for k in ids}
-
-    def root(k):
-        while parent[k] != k:
-            k = parent[k]
-        return k
-
-    for i, a in enumerate(ids):
+    trees = [cKDTree(points[seg == k]) for k in ids]
+    join = np.eye(len(ids), dtype=bool)
+    for i in range(len(ids)):
         for j in range(i + 1, len(ids)):
-            b = ids[j]
-            if apart(i, j):
-                continue
-            d, _ = trees[a].query(points[seg == b], distance_upper_bound=contact)
-            if np.isfinite(d).any():
-                parent[root(b)] = root(a)
-    out = seg.copy()
-    for k in ids:
-        out[seg == k] = root(k)
-    return out
+            if not apart(i, j):
+                d, _ = trees[i].query(points[seg == ids[j]], distance_upper_bound=contact)
+                join[i, j] = np.isfinite(d).any()
+    _, comp = connected_components(join, directed=False)
+    # Each joined group keeps the smallest of its segment ids.
+    first = np.full(comp.max() + 1, ids.max() + 1)
+    np.minimum.at(first, comp, ids)
+    return first[comp][np.searchsorted(ids, seg)]
 
 
 def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None, cell: float,
@@ -416,23 +429,16 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
     A mug's or a bowl's inside is cut from its outside by the rim (a depth jump, a crease),
     but in a top view it lies within the outside's footprint and below its top. A segment
     with ``inside`` of its points within the footprint (convex hull on the plane) of a larger
-    one (larger footprints first), and whose top rises less than ``rise`` above that one's, joins it; an object
-    standing on another one rises above it and stays apart.
+    one (larger footprints first), and whose top rises less than ``rise`` above that one's,
+    joins it; an object standing on another one rises above it and stays apart.
     """
     ids, cnt = np.unique(seg, return_counts=True)
     if len(ids) < 2:
         return seg
     up = np.array([0.0, 0.0, 1.0]) if normal is None else np.asarray(normal, dtype=np.float64)
-    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(up, ref)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
     p = points.astype(np.float64)
-    flat = np.stack([p @ e1, p @ e2], axis=1)
     height = p @ up
-    origin = flat.min(axis=0)
-    cells = np.floor((flat - origin) / cell).astype(np.int32)
-    shape = (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
+    cells, shape = _plane_grid(p, up, cell)
     seg = seg.copy()
     # Larger footprint first (not more points: a tray's flat inside outnumbers its rim).
     area = [cv2.contourArea(cv2.convexHull(cells[seg == k].astype(np.int32))) if c >= 3 else 0.0
@@ -442,10 +448,7 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
         mb = seg == big
         if mb.sum() < 3:
             continue
-        hull = cv2.convexHull(cells[mb].astype(np.int32))
-        foot = np.zeros(shape, np.uint8)
-        cv2.fillConvexPoly(foot, hull, 1)
-        foot = cv2.erode(foot, np.ones((3, 3), np.uint8))
+        foot = cv2.erode(_footprint(cells[mb], shape)[0], np.ones((3, 3), np.uint8))
         top = np.percentile(height[mb], 98)
         for small in order[i + 1:]:
             ms = seg == small
@@ -458,8 +461,8 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
 
 
 def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset: float, cell: float,
-                min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01, rest: float = 0.85, cap: float = 0.35,
-                contact: float = 0.01) -> np.ndarray:
+                min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01,
+                rest: float = 0.85, cap: float = 0.35, contact: float = 0.01) -> np.ndarray:
     """Join each segment that nothing supports to the segment of its cluster it touches most.
 
     A thing on a table stands on the table or lies on another thing; a part that does neither
@@ -494,13 +497,7 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
         cut = np.any(p[:, :2] < lo[:2] + contact, axis=1) | np.any(p > hi - contact, axis=1)
     up = np.asarray(normal, dtype=np.float64)
     height = p @ up + offset
-    ref = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(up, ref)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(up, e1)
-    flat = np.stack([p @ e1, p @ e2], axis=1)
-    cells = np.floor((flat - flat.min(axis=0)) / (2.0 * cell)).astype(np.int32)
-    shape = (int(cells[:, 1].max()) + 1, int(cells[:, 0].max()) + 1)
+    cells, shape = _plane_grid(p, up, 2.0 * cell)
     for _ in range(4):  # a chain of parts (a drill's body over its grip over its battery)
         ids = np.unique(seg)
         if len(ids) < 2:
@@ -508,12 +505,13 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
         changed = False
         for k in ids:
             mine = seg == k
-            bottom = np.percentile(height[mine], 2) if mine.sum() >= 3 else 0.0
-            if mine.sum() < 3 or bottom <= min_height + reach:
+            if mine.sum() < 3:
+                continue
+            bottom = np.percentile(height[mine], 2)
+            if bottom <= min_height + reach:
                 continue
             if cut is not None and cut[mine].any():
                 continue  # it leaves the workspace: what holds it (a shelf, a wall) may lie outside
-
             others = ~mine
             # Resting on another segment: most of it over that one's footprint (the convex hull
             # of its plane cells), which starts lower. Hulls, not the points under it: the
@@ -523,9 +521,7 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
                 mt = seg == t
                 if t == k or mt.sum() < 3 or np.percentile(height[mt], 2) >= bottom - contact / 2:
                     continue
-                foot = np.zeros(shape, np.uint8)
-                hull = cv2.convexHull(cells[mt].astype(np.int32))
-                cv2.fillConvexPoly(foot, hull, 1)
+                foot, hull = _footprint(cells[mt], shape)
                 if foot[cells[mine, 1], cells[mine, 0]].mean() >= rest:
                     # A part much smaller than what it stands on (a cap, a knob) belongs to it.
                     small = cv2.contourArea(cv2.convexHull(cells[mine].astype(np.int32))) < cap * cv2.contourArea(hull)
@@ -547,8 +543,7 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
                     # the other's footprint, seen (the space below its lowest points there
                     # crossed by a camera's ray). An object whose foot another one hides is
                     # not floating.
-                    foot = np.zeros(shape, np.uint8)
-                    cv2.fillConvexPoly(foot, cv2.convexHull(cells[seg == target].astype(np.int32)), 1)
+                    foot, _ = _footprint(cells[seg == target], shape)
                     over = mine & (foot[cells[:, 1], cells[:, 0]] == 0)
                     if over.sum() < 3:
                         continue
@@ -716,7 +711,7 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             tree = cKDTree(points[members[lab]])
             _, j = tree.query(points[members[~lab]])
             s[~lab] = s[lab][j]
-        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], max(2.0 * voxel, 0.01))
+        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol)
         s = _merge_inner(points[members], s, plane_normal, voxel)
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
