@@ -72,7 +72,12 @@ def test_single_objects_stay_whole(shapes):
 
 
 def test_default_is_regions_and_names_are_checked():
+    from dualgrasp.cli import DEFAULT_SPLIT_NAME
+    from dualgrasp.evaluation.bench import BenchConfig
+
     assert ProposalConfig().split == "regions"
+    # The command line and the benchmark spell the default out; they must say the same.
+    assert DEFAULT_SPLIT_NAME == BenchConfig().split == ProposalConfig().split
     with pytest.raises(ValueError, match="split"):
         ProposalConfig(split="watershed")
 

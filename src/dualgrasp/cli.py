@@ -88,6 +88,14 @@ RobotOption = Annotated[Optional[Path], typer.Option(
 #: ``dualgrasp.sim.sensor.DEFAULT_SENSOR``, spelled out: importing the module (numpy) would slow every command.
 DEFAULT_SENSOR_NAME = "kinect-v1"
 
+#: ``dualgrasp.geometry.proposals.ProposalConfig().split``, spelled out for the same reason.
+DEFAULT_SPLIT_NAME = "regions"
+
+#: ``--split``: how touching objects are split into proposals (fuse, plan, bench).
+SplitOption = Annotated[str, typer.Option(
+    "--split", help="Split touching objects: regions (depth jumps, creases and colour edges; the default) "
+                    "or none (docs/fusion.md).")]
+
 #: ``--sensor NAME``: the depth sensor model of the simulated cameras (simulate, demo, bench).
 SensorOption = Annotated[str, typer.Option(
     "--sensor", help="Depth sensor model of the simulated cameras: kinect-v1 (structured light, "
@@ -315,7 +323,7 @@ def fuse(
     refine: Annotated[bool, typer.Option(help="Refine extrinsics by ICP against the reference camera.")] = False,
     reference: Annotated[Optional[str], typer.Option(help="Reference camera name (default: the first).")] = None,
     voxel: Annotated[float, typer.Option(help="Voxel size in metres.", min=0.0005, max=0.1)] = 0.005,
-    split: Annotated[str, typer.Option(help="Split touching objects: regions (default), or none (docs/fusion.md).")] = "regions",
+    split: SplitOption = DEFAULT_SPLIT_NAME,
     seed: Annotated[int, typer.Option(help="Seed of the RANSAC plane fit.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
 ) -> None:
@@ -478,7 +486,7 @@ def plan(
     robot: RobotOption = None,
     refine: Annotated[bool, typer.Option(help="Refine the cameras' extrinsics by ICP before fusing.")] = False,
     reference: Annotated[Optional[str], typer.Option(help="Reference camera for --refine (default: the first).")] = None,
-    split: Annotated[str, typer.Option(help="Split touching objects: regions (depth jumps, creases and colour edges; default) or none (docs/fusion.md).")] = "regions",
+    split: SplitOption = DEFAULT_SPLIT_NAME,
     seed: Annotated[int, typer.Option(help="Seed of the plane fit and the grasp sampling.")] = 0,
     no_report: Annotated[bool, typer.Option("--no-report", help="Do not write report.html (its data is written: `dualgrasp report` makes it later).")] = False,
     force: Annotated[bool, typer.Option(help="Replace an existing output directory.")] = False,
@@ -686,7 +694,7 @@ def bench(
     clutter: Annotated[int, typer.Option(help="Distractors per scene: objects the task does not name, some "
                                               "touching its objects; a plan or grasp on one fails the trial.",
                                          min=0, max=MAX_CLUTTER)] = 2,
-    split: Annotated[str, typer.Option(help="Split touching objects: regions (default), or none (docs/fusion.md).")] = "regions",
+    split: SplitOption = DEFAULT_SPLIT_NAME,
     execute: Annotated[bool, typer.Option("--execute", help="Also run every plan in physics: grasp success.")] = False,
     workers: Annotated[int, typer.Option(help="Scenes at a time: worker processes, or Ray tasks with --backend "
                                               "ray (at most 64 processes, 1024 Ray tasks).", min=1, max=1024)] = 2,
