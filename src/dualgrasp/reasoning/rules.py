@@ -857,14 +857,7 @@ def _rule_tool_end(cs: _Cells, kind: Kind) -> _Choice:
     if solid.sum() < 2:
         ch = _rule_centre(cs)
         return _Choice(ch.score, ch.allowed, "one cell on the tool: " + ch.rule)
-    xy = cs.c[:, :2]
-    w = cs.n * solid
-    mean = (xy * w[:, None]).sum(0) / w.sum()
-    d = xy - mean
-    cov = (d * w[:, None]).T @ d / w.sum()
-    evals, evecs = np.linalg.eigh(cov)
-    u = evecs[:, -1]
-    s = d @ u
+    s = _long_axis(cs)
     smin, smax = float(s[solid].min()), float(s[solid].max())
     L = smax - smin
     if L < 0.03:
