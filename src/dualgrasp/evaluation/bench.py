@@ -436,7 +436,7 @@ def _execution_fields(task_id: str, seed: int, doc: dict | None, world, friction
         runs[friction_key(scale)] = {"lifted": lifted, "task_success": aligned and lifted,
                                      "cause": "no_plan" if doc is None else classify_trial(outcome),
                                      "arms": {h: asdict(o) for h, o in outcome.items()}}
-    nominal = runs.get(friction_key(1.0)) or next(iter(runs.values()))
+    nominal = runs[friction_key(1.0)]  # resolved() keeps 1.0 among the frictions
     # "success" (= lifted) is the key records had before task success; tables of old runs read it.
     execution = {"success": nominal["lifted"], "cause": nominal["cause"], "arms": nominal["arms"],
                  "friction": {k: {x: v for x, v in r.items() if x != "arms" or k != friction_key(1.0)}

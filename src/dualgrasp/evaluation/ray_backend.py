@@ -32,6 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from dualgrasp.errors import DualgraspError, InputError
+from dualgrasp.io.trials import TRIALS
 
 __all__ = ["RAY_MISSING", "check_address", "import_ray", "run_scenes"]
 
@@ -41,8 +42,6 @@ RAY_MISSING = "the ray backend needs the ray package: pip install 'dualgrasp[ray
 #: Seconds to wait for a cluster's address to accept a connection before calling it unreachable
 #: (Ray itself waits minutes for a GCS that is not there).
 CONNECT_TIMEOUT_S = 5.0
-#: The directory inside a task's result tar that holds the scene's trials (``trials/<task>-<seed>``).
-_TRIALS = "trials"
 
 
 def import_ray():
@@ -104,9 +103,9 @@ def _unpack(data: bytes, out: Path, methods: list[str]) -> bool:
                             member.isfile() or member.isdir()):
                         raise DualgraspError(f"a Ray task returned an unsafe file name {member.name!r}")
                 tar.extractall(tmp_path)  # noqa: S202 - checked above
-        reports = any(tmp_path.glob(f"{_TRIALS}/*/*/plan/report.html"))
-        for scene in (tmp_path / _TRIALS).iterdir():
-            target = out / _TRIALS / scene.name
+        reports = any(tmp_path.glob(f"{TRIALS}/*/*/plan/report.html"))
+        for scene in (tmp_path / TRIALS).iterdir():
+            target = out / TRIALS / scene.name
             target.mkdir(parents=True, exist_ok=True)
             for item in sorted(scene.iterdir()):
                 dest = target / item.name

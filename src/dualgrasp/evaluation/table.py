@@ -141,7 +141,9 @@ def _rate_row(records, method, tasks, value) -> dict[str, float]:
 
 
 def _frictions(cfg) -> list[str]:
-    return [f"{f:g}" for f in sorted(getattr(cfg, "frictions", (1.0,)))]
+    from dualgrasp.evaluation.bench import friction_key
+
+    return [friction_key(f) for f in sorted(getattr(cfg, "frictions", (1.0,)))]
 
 
 def physics_markdown(records: list[dict], cfg, tasks, groups, header: str, sep: str) -> list[str]:

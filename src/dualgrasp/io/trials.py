@@ -9,7 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["TrialKey", "scene_directory"]
+__all__ = ["TRIALS", "TrialKey", "scene_directory"]
+
+#: The folder of the benchmark directory that holds the scenes' trials.
+TRIALS = "trials"
 
 
 @dataclass(frozen=True)
@@ -25,4 +28,4 @@ class TrialKey:
 
 def scene_directory(out: str | Path, task: str, seed: int) -> Path:
     """Where the trials of (task, seed) keep their truth and scene: ``out/trials/<task>-<seed>``."""
-    return Path(out) / "trials" / f"{task}-{seed}"
+    return Path(out) / TRIALS / f"{task}-{seed}"
