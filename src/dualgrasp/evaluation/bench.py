@@ -417,16 +417,12 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     return records
 
 
-def friction_key(scale: float) -> str:
-    """How a friction scale is written in a record (``"0.7"``, ``"1"``, ``"1.3"``)."""
-    return f"{scale:g}"
-
-
 def _execution_fields(task_id: str, seed: int, doc: dict | None, world, frictions: tuple[float, ...], *,
                       aligned: bool) -> dict:
     """A trial's physics fields: ``aligned``, ``lifted``, ``task_success`` (aligned and lifted, at
     friction 1) and ``execution`` (the arms at friction 1, and per friction scale the same plan run
     again, ``execution["friction"]``). ``doc`` None (no plan): nothing lifted, cause ``no_plan``."""
+    from dualgrasp.evaluation.table import friction_key
     from dualgrasp.sim.execute import classify_trial, execute_plan
 
     runs = {}

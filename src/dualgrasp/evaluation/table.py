@@ -15,7 +15,7 @@ from pathlib import Path
 from dualgrasp.io.atomic import write_bytes, write_text
 
 __all__ = ["PAPER_TABLE", "PAPER_ROW", "TASK_TITLES", "GROUPS", "describe_sensor", "rates", "table_markdown",
-           "physics_markdown", "physics_outcome", "write_tables", "write_chart"]
+           "friction_key", "physics_markdown", "physics_outcome", "write_tables", "write_chart"]
 
 #: Column titles of the seed's table.
 TASK_TITLES = {"stir": "Stir", "pick_pot": "Pick Pot", "open_pot": "Open Pot", "open_bottle": "Open Bottle",
@@ -118,7 +118,7 @@ def _nominal(r: dict) -> dict | None:
 
 def physics_outcome(r: dict, friction: str = "1") -> dict | None:
     """``{"lifted", "task_success", "cause"}`` of a trial at a friction scale (``"0.7"``, ``"1"``,
-    ``"1.3"``: :func:`dualgrasp.evaluation.bench.friction_key`), None if not run at it."""
+    ``"1.3"``: :func:`friction_key`), None if not run at it."""
     if friction == "1":
         return _nominal(r)
     ex = r.get("execution") or {}
@@ -140,9 +140,12 @@ def _rate_row(records, method, tasks, value) -> dict[str, float]:
     return row
 
 
-def _frictions(cfg) -> list[str]:
-    from dualgrasp.evaluation.bench import friction_key
+def friction_key(scale: float) -> str:
+    """How a friction scale is written in a record (``"0.7"``, ``"1"``, ``"1.3"``)."""
+    return f"{scale:g}"
 
+
+def _frictions(cfg) -> list[str]:
     return [friction_key(f) for f in sorted(getattr(cfg, "frictions", (1.0,)))]
 
 
