@@ -46,7 +46,7 @@ from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
-__all__ = ["GraspConfig", "GenerationStats", "generate_grasps", "antipodal_pairs"]
+__all__ = ["GraspConfig", "GenerationStats", "generate_grasps", "antipodal_pairs", "on_real_surface"]
 
 log = logging.getLogger(__name__)
 
@@ -497,9 +497,9 @@ def _pairs(oid, members, pts, normals, config: GraspConfig, max_reach, rng, focu
     return oid, members[i], members[j], mu
 
 
-def _not_stray(pts: np.ndarray, normals: np.ndarray, virtual: np.ndarray, config: GraspConfig,
-               views: Observation | None, voxel: float, plane: SupportPlane | None = None,
-               labels: np.ndarray | None = None) -> np.ndarray | None:
+def on_real_surface(pts: np.ndarray, normals: np.ndarray, virtual: np.ndarray, config: GraspConfig,
+                    views: Observation | None, voxel: float, plane: SupportPlane | None = None,
+                    labels: np.ndarray | None = None) -> np.ndarray | None:
     """(N,) True for points on a real surface; None when every point counts.
 
     Stray: fewer than ``stray_neighbours`` neighbours (isolated flying pixels), or a veil
@@ -708,7 +708,7 @@ def _generate(cloud: SceneCloud, normals: np.ndarray, proposals: SceneProposals,
     else:
         virtual = np.zeros(len(pts), dtype=bool)
     casters = _Casters.build(proposals, views, completed, config.collision_margin) if completed else None
-    obstacle_ok = _not_stray(pts, normals, virtual, config, views, cloud.voxel_size, proposals.plane, labels)
+    obstacle_ok = on_real_surface(pts, normals, virtual, config, views, cloud.voxel_size, proposals.plane, labels)
 
     if not groups or sum(len(g[1]) for g in groups) == 0:
         log.info("no antipodal contact pair at mu=%.2f on any object", config.friction)

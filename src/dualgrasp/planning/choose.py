@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from dualgrasp.grasps.approach import ApproachPaths
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.grasps.objects import nearest_held_point
@@ -161,7 +162,9 @@ class ArmReach:
 
     A grasp is reachable when its TCP pose and its pre-grasp (same orientation, the pre-grasp
     distance back along the approach) both solve (:func:`dualgrasp.robot.kinematics.reachable_grasps`,
-    with the arm's mount and joint limits).
+    with the arm's mount and joint limits). With ``approach``, only grasps whose approach line is
+    clear are tried, and the pre-grasp is the one that line gives (its distance and direction, per
+    grasp: :mod:`dualgrasp.grasps.approach`).
     Each grasp is tried with the wrist folded (:func:`fold_wrist`) and, when that fails, turned
     180 deg about the approach (the same grasp with the fingers swapped). Results are memoised
     by candidate index: the planner only ever appends candidates, so indices stay valid within
@@ -169,8 +172,10 @@ class ArmReach:
     """
 
     def __init__(self, arm: Arm, config: ChoiceConfig, rng: np.random.Generator, hand: PandaHand = PANDA,
-                 valid: Callable[[np.ndarray, np.ndarray, float], bool] | None = None):
+                 valid: Callable[[np.ndarray, np.ndarray, float], bool] | None = None,
+                 approach: ApproachPaths | None = None):
         self.arm, self.config, self.hand, self._rng = arm, config, hand, rng
+        self._approach = approach
         # valid(q_grasp, q_pregrasp, width): e.g. the arm clear of the table in both.
         self._valid = valid
         self._ok: dict[int, bool] = {}
@@ -181,6 +186,8 @@ class ArmReach:
 
     def filter(self, grasps: GraspSet, mask: np.ndarray) -> np.ndarray:
         """``mask`` (N,) with the grasps this arm cannot reach removed."""
+        if self._approach is not None:
+            mask = self._approach.filter(grasps, mask)
         idx = np.flatnonzero(mask)
         new = np.array([i for i in idx if int(i) not in self._ok], dtype=np.int64)
         if len(new):
@@ -188,6 +195,10 @@ class ArmReach:
         out = np.zeros(len(grasps), dtype=bool)
         out[[i for i in idx if self._ok[int(i)]]] = True
         return out
+
+    def pregrasp_position(self, index: int) -> np.ndarray:
+        """(3,) the pre-grasp TCP position of a reachable grasp, base frame."""
+        return self._pre[int(index)]
 
     def solution(self, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(R_hand (3, 3), q_grasp (7,), q_pregrasp (7,))`` of a reachable grasp."""
@@ -246,7 +257,8 @@ class ArmReach:
 
         g = grasps[idx]
         tcp, _ = self.hand.tcp_poses(g)
-        pre = pregrasp(tcp, g.approaches, self.config.pregrasp_distance)
+        pre = pregrasp(tcp, g.approaches, self.config.pregrasp_distance) if self._approach is None \
+            else tcp - self._approach.offsets(idx)
         rotations = self.hand.hand_rotations(g)
         folded = np.stack([fold_wrist(R, self.arm, p) for R, p in zip(rotations, tcp)])
         pending = np.arange(len(idx))

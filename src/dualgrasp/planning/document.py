@@ -28,7 +28,9 @@ def _arm(a: ArmPlan | None) -> dict | None:
         "cells": a.cells,
         "grasp": {"index": a.grasp, "center": _r(a.center), "position": _r(a.position),
                   "quat_xyzw": _r(a.quat_xyzw, 6), "width": round(a.width, 5), "score": round(a.score, 5)},
-        "pregrasp": {"position": _r(a.pre_position), "quat_xyzw": _r(a.pre_quat_xyzw, 6)},
+        "pregrasp": {"position": _r(a.pre_position), "quat_xyzw": _r(a.pre_quat_xyzw, 6),
+                     "distance": round(a.pre_distance, 5), "direction": _r(a.pre_direction, 6),
+                     "tilt_deg": round(a.pre_tilt_deg, 2), "opening": round(a.opening, 5)},
         "joints": {"grasp": _r(a.joints, 6), "pregrasp": _r(a.pre_joints, 6)},
     }
 

@@ -18,13 +18,14 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from dualgrasp.errors import InputError
+from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
 from dualgrasp.planning.choose import ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
-    in_region, pregrasp, reachable
+    in_region, reachable
 from dualgrasp.planning.diagnostics import frame_warnings, out_of_reach, reach_warning
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
@@ -66,6 +67,9 @@ class PlanConfig:
         perception, grasp, choice: Stage options. The cross-view measure (``perception.measure``)
             costs a few hundred milliseconds a plan; the benchmark turns it off (exact simulated
             calibration). ``perception.refine`` refines the extrinsics by ICP first.
+        approach: How each grasp's approach line (pre-grasp distance and direction) is chosen and
+            checked against the scene (:mod:`dualgrasp.grasps.approach`); None: no check, the
+            pre-grasp ``choice.pregrasp_distance`` straight back along the approach.
     """
 
     method: str = "ours"
@@ -81,6 +85,7 @@ class PlanConfig:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
     choice: ChoiceConfig = field(default_factory=ChoiceConfig)
+    approach: ApproachConfig | None = field(default_factory=ApproachConfig)
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,11 @@ class ArmPlan:
         pre_position, pre_quat_xyzw: Pre-grasp TCP pose.
         joints, pre_joints: (7,) the arm's joint angles at the grasp and the pre-grasp (radians,
             within Franka's limits; the pre-grasp on the same branch as the grasp).
+        pre_distance: The pre-grasp's distance from the grasp, metres (chosen per grasp).
+        pre_direction: (3,) unit direction the hand moves in from the pre-grasp to the grasp.
+        pre_tilt_deg: Its angle from the grasp's approach axis, about the closing axis (0: straight).
+        opening: The fingers' opening on the approach, metres (the planned width: what the
+            approach check tested).
     """
 
     object: str
@@ -111,6 +121,10 @@ class ArmPlan:
     pre_quat_xyzw: np.ndarray
     joints: np.ndarray
     pre_joints: np.ndarray
+    pre_distance: float = float("nan")
+    pre_direction: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    pre_tilt_deg: float = 0.0
+    opening: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -361,6 +375,29 @@ def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config:
     return [str(n) for n in names[np.argsort(-counts, kind="stable")]]
 
 
+#: Where, between the pre-grasps (0) and the grasps (1), the two arms are checked clear of each other.
+_APPROACH_STEPS = (0.25, 0.5, 0.75)
+
+
+def _straight_enough(robot: Robot, approach: ApproachConfig | None):
+    """``straight(hand, q_grasp, q_pre)``: the joint interpolation from the pre-grasp to the grasp
+    (what the executor drives) keeps every corner of the hand within the approach check's margin of
+    where the straight line has it (the check tested the straight line with boxes inflated by that
+    margin). Always True without an approach check."""
+    if approach is None:
+        return lambda hand, q_grasp, q_pre: True
+    from dualgrasp.robot.kinematics import joint_path_deviation
+
+    corners = np.array([[x, y, z] for bx in PANDA.boxes(PANDA.max_width) for x in (bx.lo[0], bx.hi[0])
+                        for y in (bx.lo[1], bx.hi[1]) for z in (bx.lo[2], bx.hi[2])])
+    corners_tcp = corners - [0.0, 0.0, PANDA.tcp_offset]  # hand frame (flange origin) -> TCP frame
+
+    def straight(hand: str, q_grasp: np.ndarray, q_pre: np.ndarray) -> bool:
+        return joint_path_deviation(q_pre, q_grasp, corners_tcp, model=robot.arms[hand].kinematics) <= approach.margin
+
+    return straight
+
+
 def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: str, config: PlanConfig,
               reach: dict[str, ArmReach]) -> ArmPlan:
     from scipy.spatial.transform import Rotation
@@ -370,10 +407,15 @@ def _arm_plan(candidates: GraspSet, i: int, obj: str, cells: list[str], hand: st
     # The orientation the IK solved (wrist folded, or the fingers swapped) and its joints.
     R, q_grasp, q_pre = reach[hand].solution(i)
     q = Rotation.from_matrix(R).as_quat()
-    pre = pregrasp(pos[0], g.approaches[0], config.choice.pregrasp_distance)
+    pre = reach[hand].pregrasp_position(i)
+    offset = pos[0] - pre
+    distance = float(np.linalg.norm(offset))
+    direction = offset / max(distance, 1e-12)
+    tilt = float(np.degrees(np.arccos(np.clip(direction @ g.approaches[0], -1.0, 1.0))))
     return ArmPlan(object=obj, cells=list(cells), grasp=int(i), center=PANDA.contact_centers(g)[0], position=pos[0],
                    quat_xyzw=q, width=float(g.widths[0]), score=float(g.scores[0]), pre_position=pre, pre_quat_xyzw=q,
-                   joints=q_grasp, pre_joints=q_pre)
+                   joints=q_grasp, pre_joints=q_pre, pre_distance=distance, pre_direction=direction,
+                   pre_tilt_deg=tilt, opening=float(g.widths[0]))
 
 
 @dataclass(frozen=True)
@@ -502,9 +544,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     plane = perception.proposals.plane
     table = None if plane is None or plane.tilt_deg > 5 else float(-plane.offset / plane.normal[2])
     checker = ArmPairChecker(margin=config.choice.arm_clearance, robot=robot, table_height=table)
+    # Each grasp's approach line, checked against the scene (shared by both arms: it is the hand's).
+    paths = None if config.approach is None else ApproachPaths(
+        obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation), config.approach)
+    straight = _straight_enough(robot, config.approach)
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
                          valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
-                         checker.clear_of_table(h, qp, 0.08))
+                         checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp), approach=paths)
              for k, h in enumerate(HANDS)}
     planned: list[str] = []
     used: set[str] = set()
@@ -538,7 +584,11 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         wl, wr = float(candidates.widths[i_left]), float(candidates.widths[i_right])
 
         def clear(left, right) -> bool:
-            return checker.clear(left[0], right[0], wl, wr) and checker.clear(left[1], right[1], 0.08, 0.08)
+            # The arms approach together, interpolating their joints in step (as the executor does):
+            # clear at the grasps, the pre-grasps, and on the way between.
+            return checker.clear(left[0], right[0], wl, wr) and checker.clear(left[1], right[1], 0.08, 0.08) \
+                and all(checker.clear(left[1] + t * (left[0] - left[1]), right[1] + t * (right[0] - right[1]), wl, wr)
+                        for t in _APPROACH_STEPS)
 
         if clear(reach["left"].solution(i_left)[1:], reach["right"].solution(i_right)[1:]):
             return True

@@ -34,7 +34,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 __all__ = ["FRAME_NAMES", "PANDA_ARM", "IKResult", "PandaArm", "base_transform", "forward", "forward_frames",
-           "in_workspace", "jacobian", "pose_matrices", "reachable_grasps", "reachable_poses", "solve_ik"]
+           "in_workspace", "jacobian", "joint_path_deviation", "pose_matrices", "reachable_grasps", "reachable_poses",
+           "solve_ik"]
 
 log = logging.getLogger(__name__)
 
@@ -494,3 +495,22 @@ def reachable_grasps(positions: np.ndarray, quats_xyzw: np.ndarray, pre_position
         pre_ok[sel], pre_att[sel] = sub.success, sub.attempts
     pre = IKResult(q=pre_q, position_error=pre_p, rotation_error=pre_r, success=pre_ok, attempts=pre_att)
     return grasp.success & pre_ok, grasp, pre
+
+
+def joint_path_deviation(q_from: np.ndarray, q_to: np.ndarray, points_tcp: np.ndarray, *, steps: int = 10,
+                         model: PandaArm = PANDA_ARM) -> float:
+    """How far the joint-space line from ``q_from`` to ``q_to`` (7,) strays from the Cartesian one.
+
+    At ``steps`` points of the joint interpolation ``q_from + t (q_to - q_from)``, the TCP frame is
+    compared with the straight-line frame: its origin moved linearly from the end poses' origins,
+    its orientation the end pose's. Returns the largest distance, metres, between where the two
+    put any of ``points_tcp`` (K, 3) (e.g. the corners of the hand's boxes, in the TCP frame).
+    """
+    t = np.linspace(0.0, 1.0, steps + 1)[:, None]
+    q = np.asarray(q_from, dtype=float) + t * (np.asarray(q_to, dtype=float) - np.asarray(q_from, dtype=float))
+    T = forward(q, model)                                         # (S, 4, 4)
+    origin = T[0, :3, 3] + t * (T[-1, :3, 3] - T[0, :3, 3])        # the straight line
+    pts = np.asarray(points_tcp, dtype=float).reshape(-1, 3)
+    actual = np.einsum("sij,kj->ski", T[:, :3, :3], pts) + T[:, None, :3, 3]
+    ideal = (pts @ T[-1, :3, :3].T)[None] + origin[:, None]
+    return float(np.linalg.norm(actual - ideal, axis=-1).max())

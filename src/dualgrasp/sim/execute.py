@@ -1,9 +1,11 @@
 """Physics execution of a plan in the simulated world (pybullet).
 
 The world is rebuilt from the scene's task, seed and clutter exactly as ``simulate`` built it. For
-each planned arm: inverse kinematics (:mod:`dualgrasp.robot.kinematics`, within Franka's joint
-limits) for the grasp and the pre-grasp, the arm placed at the pre-grasp, the approach to the
-grasp under position control, the fingers close, both arms lift 10 cm together and hold the
+each planned arm: the plan's joint angles at the pre-grasp and the grasp (the configurations the
+planner checked against the other arm and the table; inverse kinematics, :mod:`dualgrasp.robot.kinematics`,
+within Franka's joint limits, for a plan without them), the arm placed at the pre-grasp with the
+fingers open to the plan's approach opening (the planned width, whose approach the planner
+checked), the approach to the grasp under position control, the fingers close, both arms lift 10 cm together and hold the
 object there for 2 s. Reported per arm: whether the IK reached the poses, where the approach
 stopped, whether the fingers touch the object after closing and after the hold, how far the hand
 and the object rose, the object's tilt, and whether the arm *lifted* its object (it is at least
@@ -41,6 +43,8 @@ log = logging.getLogger(__name__)
 GRASP_LINK = 11
 GRASP_LINK_OFFSET = 0.105 - 0.1034
 FINGER_JOINTS = (9, 10)
+#: Each finger's travel (the Panda hand opens 0.08 m).
+FINGER_OPEN = 0.04
 ARM_JOINTS = tuple(range(7))
 #: pybullet's physics step (its default, set explicitly).
 TIME_STEP = 1.0 / 240.0
@@ -146,8 +150,9 @@ def classify_trial(arms: dict) -> str | None:
 
 @dataclass(frozen=True)
 class _Arm:
-    """One planned arm in the world: its body, joints at the pre-grasp and the grasp, base, and
-    the grasp's TCP orientation and position (base frame)."""
+    """One planned arm in the world: its body, joints at the pre-grasp and the grasp, base, the
+    grasp's TCP orientation and position (base frame), the object there, and the fingers' opening
+    on the approach (metres)."""
 
     robot: int
     q_pre: np.ndarray
@@ -157,6 +162,7 @@ class _Arm:
     quat: np.ndarray
     grasp_tcp: np.ndarray
     object: str | None
+    opening: float
 
 
 def _tcp_position(p, cid, arm: _Arm) -> np.ndarray:
@@ -258,28 +264,39 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             grasp_tcp = np.array(a["grasp"]["position"], dtype=float)
             pre_tcp = np.array(a["pregrasp"]["position"], dtype=float)
             quat = np.array(a["grasp"]["quat_xyzw"], dtype=float)
-            # Our own Panda IK (joint limits respected; pre-grasp on the grasp's branch), then
-            # checked in pybullet: the error is where pybullet puts the TCP.
-            _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], mount.T_base_robot, ik_rng,
-                                         model=mount.kinematics)
+            # The plan's joints: the Panda is redundant, and another IK solution for the same poses
+            # may put the elbows into each other (the planner checked these configurations). A plan
+            # without joints gets our own Panda IK (joint limits respected; pre-grasp on the grasp's
+            # branch). Either is checked in pybullet: the error is where pybullet puts the TCP.
+            joints = a.get("joints")
+            if joints:
+                q_pre, q_grasp = np.array(joints["pregrasp"], dtype=float), np.array(joints["grasp"], dtype=float)
+            else:
+                _, g, pre = reachable_grasps(grasp_tcp[None], quat[None], pre_tcp[None], mount.T_base_robot, ik_rng,
+                                             model=mount.kinematics)
+                q_pre, q_grasp = pre.q[0], g.q[0]
             held = _object_at(bodies, rest, grasp_tcp)
-            arm = _Arm(robot, pre.q[0], g.q[0], mount.T_base_robot, mount.kinematics, quat, grasp_tcp,
-                       None if held is None else held.name)
+            # The fingers open to the planned width, not wider: the planner checked the hand at that
+            # opening on the way in (fully open, a finger meets a tray's platform beside its handle).
+            opening = min(float(a["pregrasp"].get("opening", a["grasp"]["width"])), 2 * FINGER_OPEN)
+            arm = _Arm(robot, q_pre, q_grasp, mount.T_base_robot, mount.kinematics, quat, grasp_tcp,
+                       None if held is None else held.name, opening)
             _set_joints(p, cid, robot, arm.q_grasp)
             err_grasp = float(np.linalg.norm(_tcp_position(p, cid, arm) - grasp_tcp))
             _set_joints(p, cid, robot, arm.q_pre)
             err_pre = float(np.linalg.norm(_tcp_position(p, cid, arm) - pre_tcp))
             for j in FINGER_JOINTS:
-                p.resetJointState(robot, j, 0.04, physicsClientId=cid)
-            _drive(p, cid, robot, arm.q_pre, 0.04)
+                p.resetJointState(robot, j, arm.opening / 2, physicsClientId=cid)
+            _drive(p, cid, robot, arm.q_pre, arm.opening / 2)
             targets[hand] = arm
             m[hand] = {"object": a["object"], "sim_object": arm.object, "ik_error_m": max(err_pre, err_grasp),
                        "reached": bool(max(err_pre, err_grasp) <= ik_tolerance)}
-        # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 0.1 m
-        # apart, so interpolating the joints moves the hand along (nearly) the straight line.
+        # Approach, both arms together: pre-grasp and grasp are on one branch of the arm, 5-10 cm
+        # apart, so interpolating the joints moves the hand along (nearly: the planner bounds how
+        # far) the straight line.
         for k in range(1, 11):
             for arm in targets.values():
-                _drive(p, cid, arm.robot, arm.q_pre + (arm.q_grasp - arm.q_pre) * k / 10, 0.04)
+                _drive(p, cid, arm.robot, arm.q_pre + (arm.q_grasp - arm.q_pre) * k / 10, arm.opening / 2)
             for _ in range(24):
                 p.stepSimulation(physicsClientId=cid)
         for hand, arm in targets.items():
