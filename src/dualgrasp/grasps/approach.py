@@ -14,7 +14,7 @@ distance):
   a grasp with no such direction is dropped.
 
 The test is exact for the hand's boxes (:meth:`PandaHand.boxes` at the grasp's width: fingers,
-finger blocks, hand body, its top, the wrist corridor, each inflated by ``margin``): moving back
+finger blocks, hand body, its top, the wrist corridor, inflated by ``finger_margin`` and ``margin``): moving back
 along the line, a point's coordinates in the hand frame move along one ray, and each box is entered
 and left once (a slab test gives the distance back at which it is entered). The obstacles are the
 grasp generator's (:func:`obstacles`): the fused points off the table (the table is the support
@@ -58,10 +58,15 @@ class ApproachConfig:
         standoff: The pre-grasp stays this far short of the first obstacle on the line, metres.
         tilts_deg: Alternative lines when the straight one is blocked: the approach axis turned
             about the closing axis by these angles, each way, smallest first.
-        margin: Every hand box is inflated by this, metres: the generator's collision margin plus
-            what the executed path strays from the straight line (a joint-space interpolation
-            between the two poses; the planner bounds it by this, see
-            :func:`dualgrasp.robot.kinematics.joint_path_deviation`).
+        margin: The hand body, its top and the wrist corridor are inflated by this, metres: the
+            generator's margins plus what the executed path strays from the straight line.
+        finger_margin: The fingers and their blocks are inflated by this (the generator's collision
+            margin): they slide past the grasped object's own sides, which the planned width clears
+            by only ``GraspConfig.clearance`` (8 mm) on each side.
+        max_deviation: How far the executed path may stray from the straight line, metres (a
+            joint-space interpolation between the two poses: the planner drops or re-solves
+            configurations beyond it, :func:`dualgrasp.robot.kinematics.joint_path_deviation`);
+            less than the fingers' clearance, so they stay off the object's sides.
     """
 
     distance: float = 0.10
@@ -69,6 +74,8 @@ class ApproachConfig:
     standoff: float = 0.01
     tilts_deg: tuple[float, ...] = (20.0, 40.0)
     margin: float = 0.01
+    finger_margin: float = 0.0025
+    max_deviation: float = 0.006
 
 
 @dataclass(frozen=True)
@@ -143,21 +150,30 @@ class Approaches:
         return self.distance[:, None] * self.direction
 
 
-def _hand_boxes(widths: np.ndarray, hand: PandaHand, margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """Inflated hand boxes per grasp: ``lo``, ``hi`` (N, B, 3) in the hand frame at each width."""
+def _margins(hand: PandaHand, config: ApproachConfig) -> list[float]:
+    """The inflation of each of ``hand.boxes``: fingers and their blocks, else the body's."""
+    return [config.finger_margin if bx.name.startswith(("finger", "proximal")) else config.margin
+            for bx in hand.boxes(hand.max_width)]
+
+
+def _hand_boxes(widths: np.ndarray, hand: PandaHand, margin: float | list[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Inflated hand boxes per grasp: ``lo``, ``hi`` (N, B, 3) in the hand frame at each width
+    (``margin``: one for all boxes, or one per box)."""
     shift = (np.asarray(widths, dtype=float) - hand.max_width) / 2  # finger boxes move with the opening
+    boxes = hand.boxes(hand.max_width)
+    margins = margin if isinstance(margin, list) else [margin] * len(boxes)
     lo, hi = [], []
-    for bx in hand.boxes(hand.max_width):
+    for bx, m in zip(boxes, margins):
         side = {"left": 1.0, "right": -1.0}.get(bx.name.rsplit("_", 1)[-1], 0.0)
         d = np.zeros((len(shift), 3))
         d[:, 1] = side * shift
-        lo.append(bx.lo[None] + d - margin)
-        hi.append(bx.hi[None] + d + margin)
+        lo.append(bx.lo[None] + d - m)
+        hi.append(bx.hi[None] + d + m)
     return np.stack(lo, axis=1), np.stack(hi, axis=1)
 
 
 def _first_entry(q: np.ndarray, owner: np.ndarray, widths: np.ndarray, u_h: np.ndarray, hand: PandaHand,
-                 margin: float, reach: float) -> np.ndarray:
+                 margins: list[float], reach: float) -> np.ndarray:
     """(M,) distance back along the line at which each point first enters a hand box (inf: none
     within ``(0, reach]``; a box the point is already in at the grasp does not count).
 
@@ -169,7 +185,7 @@ def _first_entry(q: np.ndarray, owner: np.ndarray, widths: np.ndarray, u_h: np.n
     shift = ((np.asarray(widths, dtype=float) - hand.max_width) / 2)[owner]
     qx, qy, qz = q[:, 0], q[:, 1], q[:, 2]
     first = np.full(len(q), np.inf)
-    for bx in hand.boxes(hand.max_width):
+    for bx, margin in zip(hand.boxes(hand.max_width), margins):
         lo, hi = bx.lo - margin, bx.hi + margin
         side = {"left": 1.0, "right": -1.0}.get(bx.name.rsplit("_", 1)[-1], 0.0)
         y = qy - side * shift if side else qy  # finger boxes move with the opening
@@ -196,7 +212,8 @@ def _clear_lengths(grasps: GraspSet, tilt: float, scene: Obstacles, config: Appr
     flange = hand.flange_positions(grasps)
     u_h = np.array([np.sin(tilt), 0.0, np.cos(tilt)])     # the hand's motion, hand frame
     u = R @ u_h                                          # (N, 3) base frame
-    lo, hi = _hand_boxes(grasps.widths, hand, config.margin)
+    margins = _margins(hand, config)
+    lo, hi = _hand_boxes(grasps.widths, hand, margins)
     out = np.full(n, np.inf)
     # The support plane: the box corners move linearly, so the lowest one is the lowest at the
     # pre-grasp end; backing away along -u changes its height by -s (n . u).
@@ -235,7 +252,7 @@ def _clear_lengths(grasps: GraspSet, tilt: float, scene: Obstacles, config: Appr
     if not gs:
         return out
     g, k, q = np.concatenate(gs), np.concatenate(ks), np.concatenate(qs)
-    first = _first_entry(q, g, grasps.widths, u_h, hand, config.margin, reach)
+    first = _first_entry(q, g, grasps.widths, u_h, hand, margins, reach)
     hit = np.isfinite(first)
     g, k, first = g[hit], k[hit], first[hit]
     real = scene.real[k]

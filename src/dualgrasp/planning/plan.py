@@ -381,9 +381,8 @@ _APPROACH_STEPS = (0.25, 0.5, 0.75)
 
 def _straight_enough(robot: Robot, approach: ApproachConfig | None):
     """``straight(hand, q_grasp, q_pre)``: the joint interpolation from the pre-grasp to the grasp
-    (what the executor drives) keeps every corner of the hand within the approach check's margin of
-    where the straight line has it (the check tested the straight line with boxes inflated by that
-    margin). Always True without an approach check."""
+    (what the executor drives) keeps every corner of the hand within ``approach.max_deviation`` of
+    where the straight line the approach check tested has it. Always True without an approach check."""
     if approach is None:
         return lambda hand, q_grasp, q_pre: True
     from dualgrasp.robot.kinematics import joint_path_deviation
@@ -393,7 +392,8 @@ def _straight_enough(robot: Robot, approach: ApproachConfig | None):
     corners_tcp = corners - [0.0, 0.0, PANDA.tcp_offset]  # hand frame (flange origin) -> TCP frame
 
     def straight(hand: str, q_grasp: np.ndarray, q_pre: np.ndarray) -> bool:
-        return joint_path_deviation(q_pre, q_grasp, corners_tcp, model=robot.arms[hand].kinematics) <= approach.margin
+        return joint_path_deviation(q_pre, q_grasp, corners_tcp,
+                                    model=robot.arms[hand].kinematics) <= approach.max_deviation
 
     return straight
 
