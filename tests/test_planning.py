@@ -58,7 +58,13 @@ def test_plans_every_task_with_the_right_arms(plans, task):
         shapes = [s for (name, _), ss in parts.items() for s in ss
                   if any(o["name"] == name and o["target"] for o in sc.truth["objects"])]
         assert min(s.sdf(arm.center[None])[0] for s in shapes) < 0.03
-        assert np.linalg.norm(arm.position - arm.pre_position) == pytest.approx(0.10)
+        # The pre-grasp: chosen per grasp, 5-10 cm back on a line in the plane of the fingers, turned
+        # at most 40 deg from the approach (docs/planning.md, "Approach paths").
+        assert np.linalg.norm(arm.position - arm.pre_position) == pytest.approx(arm.pre_distance)
+        assert 0.05 - 1e-9 <= arm.pre_distance <= 0.10 + 1e-9
+        np.testing.assert_allclose(arm.pre_position + arm.pre_distance * arm.pre_direction, arm.position, atol=1e-9)
+        assert abs(arm.pre_direction @ g.closings[0]) < 1e-6 and arm.pre_tilt_deg <= 40.0 + 1e-6
+        assert arm.opening == pytest.approx(float(g.widths[0]))
         assert abs(np.linalg.norm(arm.quat_xyzw) - 1) < 1e-9
         assert g.approaches[0][2] <= 0.2  # never from below
     if plan.mode == "coordinated":

@@ -481,7 +481,7 @@ def plan(
     grounding: Annotated[Optional[str], typer.Option(help="geometric, vlm, or masks (the scene's per-camera object masks, or --masks); default: masks with --masks, else geometric.")] = None,
     masks: Annotated[Optional[Path], typer.Option(help="Object masks from any segmenter for this plan: <camera>.<object>.png files (nonzero = the object).")] = None,
     cell_size: Annotated[float, typer.Option(help="Grid cell on the object, metres (default: the Panda's opening).", min=0.01, max=0.5)] = 0.08,
-    pregrasp: Annotated[float, typer.Option(help="Pre-grasp distance back along the approach, metres.", min=0.0, max=0.5)] = 0.10,
+    pregrasp: Annotated[float, typer.Option(help="Desired pre-grasp distance back along the approach, metres (shorter, down to 5 cm, where the approach line is blocked).", min=0.0, max=0.5)] = 0.10,
     external: Annotated[Optional[Path], typer.Option("--grasps", help="Candidate grasps (graspnet .npy, base frame).")] = None,
     robot: RobotOption = None,
     refine: Annotated[bool, typer.Option(help="Refine the cameras' extrinsics by ICP before fusing.")] = False,
@@ -524,10 +524,11 @@ def plan(
     if grounding is None:
         grounding = "masks" if masks is not None else "geometric"
     from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.grasps.approach import ApproachConfig
     from dualgrasp.planning.choose import ChoiceConfig
 
     config = PlanConfig(method=method, variant=prompt_variant, grounding=grounding, cell_size=cell_size,
-                        choice=ChoiceConfig(pregrasp_distance=pregrasp),
+                        choice=ChoiceConfig(pregrasp_distance=pregrasp), approach=ApproachConfig(distance=pregrasp),
                         perception=PerceptionConfig(refine=refine, reference=_reference(obs, reference),
                                                     proposals=_proposal_config(split)))
     with err_console.status("planning"):

@@ -35,7 +35,9 @@ class ChoiceConfig:
         hand_clearance: Coordinated mode: the two hands' key points (fingertips, palm,
             wrist) at least this far apart, so the grippers do not collide.
         max_approach_up: Reject approaches whose z component exceeds this (from below the table).
-        pregrasp_distance: The pre-grasp TCP is this far back along the approach, metres.
+        pregrasp_distance: The pre-grasp TCP is this far back along the approach, metres, without an
+            approach check (``PlanConfig.approach`` None; with one, its ``distance``, and the quick
+            reach bound of :func:`reachable`).
         max_back_approach: Reject approaches pointing back towards the arm's base more than
             this (cosine of the horizontal direction): a Panda cannot reach around.
         arm_clearance: The two arms, at their grasps and at their pre-grasps, keep their
