@@ -104,6 +104,32 @@ def test_the_object_measured_is_the_one_at_the_grasp_whatever_the_plan_calls_it(
     assert all(o.lifted for o in outcome.values()), outcome
 
 
+def test_the_executor_drives_the_plans_joints_and_its_approach_opening(pour_plan):
+    """The plan's joints are what runs (another IK solution may put the elbows into each other):
+    joints that miss the plan's poses are reported unreached; without joints the IK solves them."""
+    import copy
+
+    from dualgrasp.sim.execute import execute_plan
+
+    hand = "left"
+    doc = copy.deepcopy(pour_plan)
+    for h in doc["arms"]:
+        if h != hand:
+            doc["arms"][h] = None
+    off = copy.deepcopy(doc)
+    off["arms"][hand]["joints"]["grasp"][0] += 0.2  # the shoulder turned: the TCP lands elsewhere
+    o = execute_plan("pour", 0, off)[hand]
+    assert not o.reached and o.ik_error_m > 0.05 and o.cause == "unreached"
+    del off["arms"][hand]["joints"]
+    o = execute_plan("pour", 0, off)[hand]
+    assert o.reached and o.ik_error_m < 0.01
+    # The fingers open to the plan's opening on the approach: not opened, they cannot take the cup.
+    shut = copy.deepcopy(doc)
+    shut["arms"][hand]["pregrasp"]["opening"] = 0.0
+    assert not execute_plan("pour", 0, shut)[hand].lifted
+    assert execute_plan("pour", 0, doc)[hand].lifted
+
+
 def test_the_same_plan_slips_when_the_friction_is_scaled_down(pour_plan):
     """At 2 % of the friction (finger-object coefficient 0.01) 70 N per finger hold 1.4 N: less than
     the weight of the cup (~0.3 kg) or the bottle (~0.45 kg). The hands rise; the objects stay."""
