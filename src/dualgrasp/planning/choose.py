@@ -79,12 +79,14 @@ def reachable(grasps: GraspSet, arm: Arm, config: ChoiceConfig, hand: PandaHand 
     return ok
 
 
-def choose_single(grasps: GraspSet, mask: np.ndarray) -> int | None:
-    """Index of the best-scoring grasp among ``mask``, or None."""
+def choose_single(grasps: GraspSet, mask: np.ndarray, *, scores: np.ndarray | None = None) -> int | None:
+    """Index of the best-scoring grasp among ``mask``, or None; ``scores`` (N,) rank instead of the
+    grasps' own (e.g. :func:`dualgrasp.grasps.load.load_scores`)."""
     idx = np.flatnonzero(mask)
     if len(idx) == 0:
         return None
-    return int(idx[np.argmax(grasps.scores[idx])])
+    s = grasps.scores if scores is None else np.asarray(scores)
+    return int(idx[np.argmax(s[idx])])
 
 
 def _key_points(grasps: GraspSet, hand: PandaHand) -> np.ndarray:
@@ -98,16 +100,21 @@ def _key_points(grasps: GraspSet, hand: PandaHand) -> np.ndarray:
 
 def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray, config: ChoiceConfig,
                 hand: PandaHand = PANDA, max_candidates: int = 200,
-                compatible: Callable[[int, int], bool] | None = None, max_checks: int = 400) -> tuple[int, int] | None:
+                compatible: Callable[[int, int], bool] | None = None, max_checks: int = 400,
+                scores: np.ndarray | None = None,
+                pair_factor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[int, int] | None:
     """The (left, right) pair maximising the summed score with the contact centres at least
     ``min_hand_distance`` apart and the hands clear of each other; with ``compatible``
     (e.g. the arms clear of each other), the best pair it accepts, tried in
-    score order (at most ``max_checks`` pairs)."""
+    score order (at most ``max_checks`` pairs). ``scores`` (N,) rank instead of the grasps' own;
+    ``pair_factor(left indices (L,), right indices (R,))`` -> (L, R) multiplies the summed score
+    (e.g. how well the pair holds one object's weight, :func:`dualgrasp.grasps.load.pair_load_quality`)."""
     li, ri = np.flatnonzero(left_mask), np.flatnonzero(right_mask)
     if len(li) == 0 or len(ri) == 0:
         return None
-    li = li[np.argsort(-grasps.scores[li])][:max_candidates]
-    ri = ri[np.argsort(-grasps.scores[ri])][:max_candidates]
+    s = grasps.scores if scores is None else np.asarray(scores)
+    li = li[np.argsort(-s[li])][:max_candidates]
+    ri = ri[np.argsort(-s[ri])][:max_candidates]
     cl = hand.contact_centers(grasps[li])
     cr = hand.contact_centers(grasps[ri])
     apart = np.linalg.norm(cl[:, None] - cr[None], axis=-1) > config.min_hand_distance
@@ -116,7 +123,9 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
     ok = apart & (gap > config.hand_clearance)
     if not ok.any():
         return None
-    total = grasps.scores[li][:, None] + grasps.scores[ri][None]
+    total = s[li][:, None] + s[ri][None]
+    if pair_factor is not None:
+        total = total * pair_factor(li, ri)
     total = np.where(ok, total, -np.inf)
     if compatible is None:
         a, b = np.unravel_index(int(np.argmax(total)), total.shape)

@@ -21,6 +21,8 @@ from dualgrasp.errors import InputError
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
+from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, \
+    ranking_factor
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
 from dualgrasp.planning.choose import ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
@@ -63,6 +65,9 @@ class PlanConfig:
         max_reasks: Times the reasoner is asked again, with feedback, when no grasp fits its cells.
         max_disagreement: Warn when a camera's points lie farther than this (median, metres) from
             the reference camera's (objects would be fused twice): refine, or fix the calibration.
+        load: The load-aware ranking inside the chosen regions (:mod:`dualgrasp.grasps.load`:
+            grasps nearer the object's centre of mass, with the weight's torque resisted by the
+            pads, rank higher; a bimanual pair holding the centre of mass between its hands).
         perception, grasp, choice: Stage options. The cross-view measure (``perception.measure``)
             costs a few hundred milliseconds a plan; the benchmark turns it off (exact simulated
             calibration). ``perception.refine`` refines the extrinsics by ICP first.
@@ -81,6 +86,7 @@ class PlanConfig:
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
     choice: ChoiceConfig = field(default_factory=ChoiceConfig)
+    load: LoadConfig = field(default_factory=LoadConfig)
 
 
 @dataclass(frozen=True)
@@ -550,9 +556,19 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                     return True
         return False
 
+    # The load-aware ranking: only a re-ranking of the grasps already in the hands' regions.
+    ranking = load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned}, plane=plane,
+                          mask=np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)]),
+                          config=config.load)
     if len(by_hand) == 2:
+        pair_factor = None
+        if by_hand["left"] == by_hand["right"]:
+            # One object in both hands: the pair shares its weight (the plain scores, times how
+            # well the pair holds the centre of mass between its hands).
+            ranking = None
+            pair_factor = _pair_load(candidates, ground[by_hand["left"]].points, plane, config.load)
         pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
-                           config.choice, compatible=compatible)
+                           config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
@@ -570,11 +586,11 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         others = [a for a in arms.values() if a is not None]
         for other in others:
             pool = pool & clear_of(candidates, other.grasp, config.choice)
-        i = choose_single(candidates, pool)
+        i = choose_single(candidates, pool, scores=ranking)
         while i is not None and others and not all(
                 compatible(*((i, o.grasp) if hand == "left" else (o.grasp, i))) for o in others):
             pool[i] = False  # its arm would hit the other arm: the next best
-            i = choose_single(candidates, pool)
+            i = choose_single(candidates, pool, scores=ranking)
         if i is None:
             if (name, hand) not in unreachable:
                 warnings.append(f"{name}: no reachable grasp for the {hand} hand in the chosen region")
@@ -590,6 +606,22 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
                 robot=robot, outcome=outcome)
+
+
+def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConfig):
+    """``pair_factor`` for :func:`choose_pair` on one object held by both hands (None when the
+    load term is off): :func:`~dualgrasp.grasps.load.pair_load_quality` as a ranking factor."""
+    if config.weight <= 0 or not len(points):
+        return None
+    load = estimate_load(points, plane=plane, config=config)
+
+    def factor(li: np.ndarray, ri: np.ndarray) -> np.ndarray:
+        left, right = candidates[li], candidates[ri]
+        q = pair_load_quality(left, right, load, patch_radii(left, points, config=config),
+                              patch_radii(right, points, config=config), config=config)
+        return ranking_factor(q, config)
+
+    return factor
 
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,

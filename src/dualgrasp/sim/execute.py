@@ -95,6 +95,14 @@ class ArmOutcome:
         contact_held: The fingers touch the object after the hold.
         tilt_deg: The object's tilt after the hold, degrees.
         cause: Why it was not lifted (one of :data:`CAUSES`), None when it was.
+        max_tilt_deg: The object's largest tilt from the end of the closing to the end of the hold
+            (sampled every 0.1 s), degrees.
+        contact_kept: The fingers touched the object at every sample from the end of the closing to
+            the end of the hold (a hand that only steadies its object, the pot held while the other
+            hand lifts its lid, shows here whether it kept hold).
+        coordinated: Both arms held this object and lifted it as one motion (:func:`execute_plan`).
+        rise_gap_m: Coordinated lifts: the largest difference between the two hands' rise during
+            the lift, metres (0 for one arm).
     """
 
     object: str
@@ -111,6 +119,10 @@ class ArmOutcome:
     contact_held: bool = False
     tilt_deg: float = 0.0
     cause: str | None = None
+    max_tilt_deg: float = 0.0
+    contact_kept: bool = False
+    coordinated: bool = False
+    rise_gap_m: float = 0.0
 
 
 def classify_arm(*, reached: bool, approach_error_m: float, contact_closed: bool, hand_rise_m: float,
@@ -210,6 +222,63 @@ def _tilt_deg(T0: np.ndarray, T: np.ndarray) -> float:
     return float(math.degrees(math.acos(float(np.clip(T0[:3, 2] @ T[:3, 2], -1.0, 1.0)))))
 
 
+#: Sampling period of the tilt and the contacts during the lift and the hold, steps (0.1 s).
+SAMPLE_STEPS = 24
+#: A coordinated plan waits at most this many steps (1 s) beyond the 0.75 s closing for both hands
+#: to stop closing.
+CLOSE_WAIT_STEPS = 240
+#: Coordinated lift: waypoints (1 cm each for the 10 cm lift) and steps per waypoint (2 s in all, half
+#: the single arms' speed), and how far a hand may trail the common height before the other waits.
+LIFT_WAYPOINTS = 20
+LIFT_STEPS = 24
+LOCKSTEP_TOLERANCE = 0.003
+LOCKSTEP_WAIT_STEPS = 48
+
+
+def _fingers_still(p, cid, arm: _Arm, speed: float = 1e-3) -> bool:
+    """Whether both fingers of the arm have stopped moving (m/s)."""
+    return all(abs(p.getJointState(arm.robot, j, physicsClientId=cid)[1]) < speed for j in FINGER_JOINTS)
+
+
+def _lift_together(p, cid, targets: dict[str, _Arm], tcp_closed: dict[str, np.ndarray], lift: float,
+                   rng: np.random.Generator, sample, m: dict[str, dict]) -> None:
+    """Both hands lift one object as one motion: at every waypoint both TCPs are commanded to the
+    same rise above where they closed (their orientations kept), solved by IK from the arms'
+    joints after closing; the next waypoint waits (up to :data:`LOCKSTEP_WAIT_STEPS`) until neither
+    hand trails the common height by more than :data:`LOCKSTEP_TOLERANCE`, so the object stays
+    level. ``sample()`` measures after every waypoint; the largest difference between the hands'
+    rises goes to ``m[hand]["rise_gap_m"]``."""
+    rises = np.arange(1, LIFT_WAYPOINTS + 1) / LIFT_WAYPOINTS * lift
+    lifts = {}
+    for hand, arm in targets.items():
+        q_now = np.array([p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS])
+        ups = tcp_closed[hand] + np.outer(rises, [0.0, 0.0, 1.0])
+        T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], len(rises), axis=0))
+        lifts[hand] = solve_ik(T_up, rng=rng, q_seed=np.repeat(q_now[None], len(rises), axis=0),
+                               model=arm.kinematics).q
+    gap = 0.0
+
+    def risen() -> dict[str, float]:
+        return {h: float(_tcp_position(p, cid, a)[2] - tcp_closed[h][2]) for h, a in targets.items()}
+
+    for k, target in enumerate(rises):
+        for hand, arm in targets.items():
+            _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
+        for _ in range(LIFT_STEPS):
+            p.stepSimulation(physicsClientId=cid)
+        up = risen()
+        waited = 0
+        while min(up.values()) < target - LOCKSTEP_TOLERANCE and waited < LOCKSTEP_WAIT_STEPS:
+            for _ in range(4):
+                p.stepSimulation(physicsClientId=cid)
+            waited += 4
+            up = risen()
+        gap = max(gap, max(up.values()) - min(up.values()))
+        sample()
+    for hand in targets:
+        m[hand]["rise_gap_m"] = gap
+
+
 def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = WorldConfig(), lift: float = 0.10,
                  ik_tolerance: float = 0.01, friction_scale: float = 1.0,
                  criteria: HoldCriteria = HoldCriteria()) -> dict[str, ArmOutcome]:
@@ -289,32 +358,59 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
                                for c in p.getContactPoints(bodyA=arm.robot, physicsClientId=cid) if c[2] != arm.robot})
             log.debug("%s hand after the approach: TCP %.1f mm from the grasp; touching %s", hand,
                       1000 * m[hand]["approach_error_m"], ", ".join(contacts) or "nothing")
-        # Close, then lift together (the lift's waypoints solved from the grasp's configuration).
+        # Close. A coordinated plan (both hands on one object) waits until both hands have closed
+        # before anything rises: a hand still closing while the other lifts tilts the object.
+        by_name = {o.name: o.body for o in bodies}
+        held = {t.object for t in targets.values()}
+        coordinated = len(targets) == 2 and len(held) == 1 and None not in held
         for arm in targets.values():
             q = [p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS]
             _drive(p, cid, arm.robot, np.array(q), 0.0)
         for _ in range(180):
             p.stepSimulation(physicsClientId=cid)
+        if coordinated:
+            for _ in range(CLOSE_WAIT_STEPS):
+                if all(_fingers_still(p, cid, arm) for arm in targets.values()):
+                    break
+                p.stepSimulation(physicsClientId=cid)
         tcp_closed = {}
         for hand, arm in targets.items():
             opening = sum(p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in FINGER_JOINTS)
             tcp_closed[hand] = _tcp_position(p, cid, arm)
             m[hand]["contact_closed"] = any(t.startswith(f"{arm.object}.")
                                             for t in _touching(p, cid, arm.robot, part_names))
+            m[hand].update(max_tilt_deg=0.0, contact_kept=m[hand]["contact_closed"], coordinated=coordinated,
+                           rise_gap_m=0.0)
             log.debug("%s hand closed: fingers %.1f mm apart, TCP %.1f mm from the grasp", hand, 1000 * opening,
                       1000 * np.linalg.norm(tcp_closed[hand] - arm.grasp_tcp))
-        lifts = {}
-        for hand, arm in targets.items():
-            ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
-            T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
-            lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0),
-                                   model=arm.kinematics).q
-        for k in range(10):
+
+        def sample() -> None:
+            """The objects' tilt and the fingers' contact now, into the running measures."""
             for hand, arm in targets.items():
-                _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
-            for _ in range(24):
-                p.stepSimulation(physicsClientId=cid)
-        by_name = {o.name: o.body for o in bodies}
+                body = by_name.get(arm.object)
+                if body is not None:
+                    tilt = _tilt_deg(rest[body], get_object_pose(cid, body))
+                    m[hand]["max_tilt_deg"] = max(m[hand]["max_tilt_deg"], tilt)
+                touching = any(t.startswith(f"{arm.object}.") for t in _touching(p, cid, arm.robot, part_names))
+                m[hand]["contact_kept"] = m[hand]["contact_kept"] and touching
+
+        sample()
+        if coordinated:
+            _lift_together(p, cid, targets, tcp_closed, lift, ik_rng, sample, m)
+        else:
+            # Each arm on its own object: the lift's waypoints solved from the grasp's configuration.
+            lifts = {}
+            for hand, arm in targets.items():
+                ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
+                T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
+                lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0),
+                                       model=arm.kinematics).q
+            for k in range(10):
+                for hand, arm in targets.items():
+                    _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
+                for _ in range(24):
+                    p.stepSimulation(physicsClientId=cid)
+                sample()
 
         def rise(body: int | None) -> float:
             return 0.0 if body is None else float(get_object_pose(cid, body)[2, 3] - rest[body][2, 3])
@@ -323,8 +419,10 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             m[hand]["hand_rise_m"] = float(_tcp_position(p, cid, arm)[2] - tcp_closed[hand][2])
             m[hand]["lift_m"] = rise(by_name.get(arm.object))
         # Hold: the hands stay at the top of the lift.
-        for _ in range(int(round(criteria.hold_s / TIME_STEP))):
+        for step in range(1, int(round(criteria.hold_s / TIME_STEP)) + 1):
             p.stepSimulation(physicsClientId=cid)
+            if step % SAMPLE_STEPS == 0:
+                sample()
         for hand, arm in targets.items():
             body = by_name.get(arm.object)
             touched = _touching(p, cid, arm.robot, part_names)
@@ -332,6 +430,8 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             m[hand]["contact_held"] = any(t.startswith(f"{arm.object}.") for t in touched)
             m[hand]["held_m"] = rise(body)
             m[hand]["tilt_deg"] = 0.0 if body is None else _tilt_deg(rest[body], get_object_pose(cid, body))
+            m[hand]["max_tilt_deg"] = max(m[hand]["max_tilt_deg"], m[hand]["tilt_deg"])
+            m[hand]["contact_kept"] = m[hand]["contact_kept"] and m[hand]["contact_held"]
     out = {}
     for hand, d in m.items():
         cause = classify_arm(reached=d["reached"], approach_error_m=d["approach_error_m"],

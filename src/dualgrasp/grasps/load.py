@@ -1,0 +1,262 @@
+"""Grasps that resist the load: the object's weight about each grasp, against what its pads hold.
+
+A parallel-jaw grasp holds an object's weight ``m g`` at a lever ``r`` (from the contact centre to
+the centre of mass). The torque ``tau = r x (-m g z)`` splits into the part about the closing axis
+``b`` (normal to the pads), which only friction inside the contact patches resists (the object
+turns in the fingers: a hand brush held far out on its handle), and the part about an axis in the
+pads' plane, which the pads' normal pressure resists (the object would have to push a pad away).
+
+The bounds (a soft-finger model, two pads of a contact patch of radius ``a`` each, grip force
+``F`` per finger, friction ``mu``)::
+
+    tau_b_max = 2 * k * mu * F * a        (torsional friction; k = 2/3 for uniform pressure on a disc)
+    tau_p_max = 2 * F * a                 (the centre of pressure shifts at most ``a`` across a pad)
+
+and the grasp's *load ratio* is ``rho = |tau . b| / tau_b_max + |tau - (tau . b) b| / tau_p_max``
+(the share of its torque capacity the static load uses, 1 at the limit: a linear, conservative
+combination of the two). Its *load quality* is ``q = max(0, 1 - rho)``, the capacity left for
+what the model leaves out (accelerations, a misjudged mass or friction).
+
+Two hands on one object (:func:`pair_load_quality`) share the weight: the torque left is the
+weight times how far the centre of mass lies (horizontally) from the segment between the two
+contact centres; with it between the hands, nothing is left but the split of the weight.
+
+The centre of mass and the mass (:func:`estimate_load`) come from the fused points: a point cloud
+samples the surface, one-sided (the cameras' side and the top), and its density follows the
+cameras, not the mass. So the points are voxelised (each voxel counts once whatever its number of
+points) and each occupied column of voxels is filled down to the support plane (the object rests
+on it; a *height-field completion*): a block seen only on its top and front counts as solid. Mass
+= filled volume x an assumed effective density; uniform density. Biases, stated: overhangs
+(a cantilevered handle, a pot's handles, a stool's seat, a drill's body over its grip) are filled
+down to the table and so weigh more than they do, which pulls the estimate towards them; a part
+denser than the rest (a brush's head, a hammer's head) pulls the true centre further towards
+itself than the estimate. Along an elongated object both leave the order of grasps along a handle
+as it is (the centre stays beyond the handle's root), which is what the ranking uses.
+
+Everything is vectorised over the grasps; the patch radius is measured from the object's points
+between the pads (:func:`patch_radii`).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from dualgrasp.geometry.proposals import SupportPlane
+from dualgrasp.grasps.graspset import GraspSet
+from dualgrasp.grasps.gripper import PANDA, PandaHand
+
+__all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "load_ratios", "load_quality",
+           "ranking_factor", "load_scores", "pair_load_quality"]
+
+log = logging.getLogger(__name__)
+
+GRAVITY = 9.81
+
+
+@dataclass(frozen=True)
+class LoadConfig:
+    """Options of the load-aware ranking.
+
+    Attributes:
+        weight: How much the load quality ``q`` (0-1) counts: a grasp's ranking score is
+            ``score * (1 - weight + weight * q)``; 0 turns the term off. At 0.8 a grasp that would
+            use its whole torque capacity keeps a fifth of its score, so among grasps that all
+            exceed it the geometric quality still orders them.
+        voxel: Voxel edge of the occupancy the centre of mass is estimated from, metres (a
+            column of voxels covers up to one more voxel than the object: the volume is
+            overestimated by about ``voxel`` per side, 10-20 % on a hand-sized object at 5 mm).
+        density: Assumed effective density of the filled occupancy, kg/m^3 (solid envelopes of
+            household objects: 80-1600, docs/simulation.md "Masses"; 500 is their middle, a
+            wooden or hollow plastic object).
+        friction: Finger-object friction coefficient (rubber pads on plastic, wood, metal: 0.3-1.0).
+        grip_force: Grip force per finger, N (the Franka Hand's continuous 70 N).
+        torsion_factor: ``k`` of the torsional bound (2/3: uniform pressure over a disc).
+        min_patch: Smallest contact-patch radius, metres (an edge or a point contact still has
+            some area: about a voxel of the fused cloud).
+    """
+
+    weight: float = 0.8
+    voxel: float = 0.005
+    density: float = 500.0
+    friction: float = 0.5
+    grip_force: float = 70.0
+    torsion_factor: float = 2.0 / 3.0
+    min_patch: float = 0.002
+
+
+@dataclass(frozen=True)
+class ObjectLoad:
+    """An object's estimated load.
+
+    Attributes:
+        com: (3,) estimated centre of mass, base frame.
+        mass: Estimated mass, kg (filled volume x ``LoadConfig.density``).
+        volume: Filled volume, m^3.
+    """
+
+    com: np.ndarray
+    mass: float
+    volume: float
+
+
+def estimate_load(points: np.ndarray, *, plane: SupportPlane | None = None,
+                  config: LoadConfig = LoadConfig()) -> ObjectLoad:
+    """Centre of mass and mass of an object from its fused points (N, 3), base frame.
+
+    The points are voxelised (``config.voxel``); every occupied column of voxels (along the
+    plane's normal, or z without a plane) is filled from its top voxel down to the support plane,
+    or to its own lowest voxel without a plane; the centre of mass is the mean of the filled
+    voxels' centres, the mass their volume times ``config.density``. See the module docstring
+    for the biases.
+
+    Raises:
+        ValueError: no points.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if not len(pts):
+        raise ValueError("estimate_load needs at least one point")
+    s = float(config.voxel)
+    up = np.array([0.0, 0.0, 1.0]) if plane is None else np.asarray(plane.normal, dtype=float)
+    up = up / np.linalg.norm(up)
+    # A frame with its third axis up: columns are along it.
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    height = pts @ up if plane is None else plane.height(pts)
+    local = np.c_[pts @ e1, pts @ e2]
+    ij = np.floor(local / s).astype(np.int64)
+    k = np.floor(height / s).astype(np.int64)
+    cols, inverse = np.unique(ij, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    top = np.full(len(cols), np.iinfo(np.int64).min)
+    np.maximum.at(top, inverse, k)
+    if plane is None:
+        bottom = np.full(len(cols), np.iinfo(np.int64).max)
+        np.minimum.at(bottom, inverse, k)
+    else:
+        bottom = np.zeros(len(cols), dtype=np.int64)  # the voxel layer on the plane
+        bottom = np.minimum(bottom, top)  # points below the plane (noise): their own layer
+    counts = (top - bottom + 1).astype(float)
+    # Column centres in (e1, e2); heights: the filled voxels' mean, (top + bottom) / 2 + 1/2 voxel.
+    centre_local = (cols + 0.5) * s
+    centre_h = ((top + bottom) / 2 + 0.5) * s
+    w = counts / counts.sum()
+    c1, c2, ch = w @ centre_local[:, 0], w @ centre_local[:, 1], w @ centre_h
+    if plane is None:
+        com = c1 * e1 + c2 * e2 + ch * up
+    else:
+        # A point at height ch above the plane: the plane's point under (c1, c2) plus ch along up.
+        foot = c1 * e1 + c2 * e2
+        foot = foot - (plane.height(foot[None])[0]) * up
+        com = foot + ch * up
+    volume = float(counts.sum()) * s**3
+    return ObjectLoad(com=com, mass=volume * config.density, volume=volume)
+
+
+def patch_radii(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA,
+                config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) radius of each grasp's contact patch, metres: the object's points between the pads
+    (within the pad's length along the approach and the finger's width across, anywhere across
+    the opening) span a region of the pads' plane; the patch is the disc of the same area as
+    that region's bounding rectangle (at most the whole pad), at least ``config.min_patch``."""
+    n = len(grasps)
+    out = np.full(n, config.min_patch)
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if n == 0 or not len(pts):
+        return out
+    centre = hand.contact_centers(grasps)
+    half = np.stack([np.full(n, hand.pad_length / 2), grasps.widths / 2 + config.voxel / 2,
+                     np.full(n, hand.finger_width / 2)], axis=1)  # (approach, closing, height)
+    lists = cKDTree(pts).query_ball_point(centre, np.linalg.norm(half, axis=1))
+    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
+    if not sizes.sum():
+        return out
+    owner = np.repeat(np.arange(n), sizes)
+    idx = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(sizes.sum()))
+    local = np.einsum("mij,mi->mj", grasps.rotations[owner], pts[idx] - centre[owner])  # (M, 3) grasp frame
+    inside = np.all(np.abs(local) <= half[owner], axis=1)
+    owner, local = owner[inside], local[inside]
+    if not len(owner):
+        return out
+    lo = np.full((n, 2), np.inf)
+    hi = np.full((n, 2), -np.inf)
+    np.minimum.at(lo, owner, local[:, [0, 2]])
+    np.maximum.at(hi, owner, local[:, [0, 2]])
+    has = np.isfinite(lo[:, 0])
+    span = np.clip(hi[has] - lo[has], 0.0, None)
+    span = np.minimum(span, [hand.pad_length, hand.finger_width])
+    out[has] = np.maximum(np.sqrt(span[:, 0] * span[:, 1] / np.pi), config.min_patch)
+    return out
+
+
+def load_ratios(grasps: GraspSet, load: ObjectLoad, patch: np.ndarray, *, hand: PandaHand = PANDA,
+                config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) load ratio ``rho`` of each grasp (module docstring): the share of its torque capacity
+    the object's weight about its contact centre uses; ``patch`` (N,) the patch radii."""
+    if len(grasps) == 0:
+        return np.zeros(0)
+    r = load.com - hand.contact_centers(grasps)
+    tau = np.cross(r, [0.0, 0.0, -load.mass * GRAVITY])  # (N, 3)
+    b = grasps.closings
+    along = np.einsum("ij,ij->i", tau, b)
+    about_b = np.abs(along)
+    across = np.linalg.norm(tau - along[:, None] * b, axis=1)
+    force = config.grip_force
+    tau_b_max = 2 * config.torsion_factor * config.friction * force * patch
+    tau_p_max = 2 * force * patch
+    return about_b / tau_b_max + across / tau_p_max
+
+
+def load_quality(rho: np.ndarray) -> np.ndarray:
+    """(N,) ``max(0, 1 - rho)``: the share of the torque capacity left over."""
+    return np.clip(1.0 - np.asarray(rho, dtype=float), 0.0, 1.0)
+
+
+def ranking_factor(quality: np.ndarray, config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """What a score is multiplied by for a load quality (any shape): ``1 - weight + weight * q``."""
+    return 1.0 - config.weight + config.weight * np.asarray(quality, dtype=float)
+
+
+def load_scores(grasps: GraspSet, objects: dict[int, np.ndarray], *, plane: SupportPlane | None = None,
+                mask: np.ndarray | None = None, hand: PandaHand = PANDA,
+                config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) ranking scores: ``score * (1 - weight + weight * q)`` for the grasps (within ``mask``)
+    on an object of ``objects`` (``{proposal id: (M, 3) its points}``), the plain score elsewhere."""
+    out = np.array(grasps.scores, dtype=float)
+    if config.weight <= 0 or len(grasps) == 0:
+        return out
+    sel = np.ones(len(grasps), dtype=bool) if mask is None else np.asarray(mask, dtype=bool).copy()
+    for oid, points in objects.items():
+        idx = np.flatnonzero(sel & (grasps.object_ids == oid))
+        if not len(idx) or not len(points):
+            continue
+        load = estimate_load(points, plane=plane, config=config)
+        g = grasps[idx]
+        rho = load_ratios(g, load, patch_radii(g, points, hand=hand, config=config), hand=hand, config=config)
+        out[idx] = out[idx] * ranking_factor(load_quality(rho), config)
+        log.debug("object %d: centre of mass %s, %.3f kg; load ratios of %d grasps %.2f-%.2f", oid,
+                  np.round(load.com, 3), load.mass, len(idx), float(rho.min()), float(rho.max()))
+    return out
+
+
+def pair_load_quality(left: GraspSet, right: GraspSet, load: ObjectLoad, patch_left: np.ndarray,
+                      patch_right: np.ndarray, *, hand: PandaHand = PANDA,
+                      config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(L, R) load quality of two hands holding one object: ``max(0, 1 - rho)`` with ``rho`` the
+    weight times the horizontal distance of the centre of mass from the segment between the two
+    contact centres, over the two grasps' torsional bounds together (the conservative bound: the
+    friction alone resists it)."""
+    cl = hand.contact_centers(left)[:, None, :2]
+    cr = hand.contact_centers(right)[None, :, :2]
+    g = load.com[:2]
+    seg = cr - cl
+    length2 = np.maximum(np.einsum("lrk,lrk->lr", seg, seg), 1e-12)
+    t = np.clip(np.einsum("lrk,lrk->lr", g - cl, seg) / length2, 0.0, 1.0)
+    d = np.linalg.norm(cl + t[..., None] * seg - g, axis=-1)
+    bound = 2 * config.torsion_factor * config.friction * config.grip_force
+    capacity = bound * (np.asarray(patch_left)[:, None] + np.asarray(patch_right)[None, :])
+    return load_quality(load.mass * GRAVITY * d / capacity)
