@@ -24,14 +24,18 @@ contact centres; with it between the hands, nothing is left but the split of the
 The centre of mass and the mass (:func:`estimate_load`) come from the fused points: a point cloud
 samples the surface, one-sided (the cameras' side and the top), and its density follows the
 cameras, not the mass. So the points are voxelised (each voxel counts once whatever its number of
-points) and each occupied column of voxels is filled down to the support plane (the object rests
-on it; a *height-field completion*): a block seen only on its top and front counts as solid. Mass
-= filled volume x an assumed effective density; uniform density. Biases, stated: overhangs
-(a cantilevered handle, a pot's handles, a stool's seat, a drill's body over its grip) are filled
-down to the table and so weigh more than they do, which pulls the estimate towards them; a part
-denser than the rest (a brush's head, a hammer's head) pulls the true centre further towards
-itself than the estimate. Along an elongated object both leave the order of grasps along a handle
-as it is (the centre stays beyond the handle's root), which is what the ranking uses.
+points) and each occupied column of voxels over the object's *footprint* (the convex hull of its
+points that touch the support plane: the bottom edges the cameras see) is filled down to the plane
+(a *height-field completion*: a block seen only on its top and front counts as solid); a column
+outside it (an overhang: a cantilevered handle, a pot's handles, a drill's body beyond its battery)
+is filled only between its own lowest and highest points. Mass = filled volume x an assumed
+effective density; uniform density. Biases, stated: an overhang whose underside no camera sees is
+thinner than it is (its seen side faces give its depth, so a bar's is about right); a hollow object
+counts as solid where it stands (a pot, a bowl: symmetric, so its centre stays where it is); the
+space under a stool's seat, inside the legs' footprint, counts as solid; a part denser than the
+rest (a brush's head, a hammer's head) pulls the true centre further towards itself than the
+estimate does. Along an elongated object none of them changes the order of grasps along a handle
+much, which is what the ranking uses.
 
 Everything is vectorised over the grasps; the patch radius is measured from the object's points
 between the pads (:func:`patch_radii`).
@@ -43,7 +47,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.graspset import GraspSet
@@ -75,6 +79,8 @@ class LoadConfig:
         friction: Finger-object friction coefficient (rubber pads on plastic, wood, metal: 0.3-1.0).
         grip_force: Grip force per finger, N (the Franka Hand's continuous 70 N).
         torsion_factor: ``k`` of the torsional bound (2/3: uniform pressure over a disc).
+        rest_band: Points at most this high above the support plane are where the object rests
+            on it (its footprint), metres.
         min_patch: Smallest contact-patch radius, metres (an edge or a point contact still has
             some area: about a voxel of the fused cloud).
     """
@@ -85,6 +91,7 @@ class LoadConfig:
     friction: float = 0.5
     grip_force: float = 70.0
     torsion_factor: float = 2.0 / 3.0
+    rest_band: float = 0.01
     min_patch: float = 0.002
 
 
@@ -108,8 +115,9 @@ def estimate_load(points: np.ndarray, *, plane: SupportPlane | None = None,
     """Centre of mass and mass of an object from its fused points (N, 3), base frame.
 
     The points are voxelised (``config.voxel``); every occupied column of voxels (along the
-    plane's normal, or z without a plane) is filled from its top voxel down to the support plane,
-    or to its own lowest voxel without a plane; the centre of mass is the mean of the filled
+    plane's normal, or z without a plane) is filled from its top voxel down to the support plane
+    where it stands over the object's footprint on the plane (the convex hull of its points within
+    ``config.rest_band`` of the plane), else down to its own lowest voxel; the centre of mass is the mean of the filled
     voxels' centres, the mass their volume times ``config.density``. See the module docstring
     for the biases.
 
@@ -134,12 +142,13 @@ def estimate_load(points: np.ndarray, *, plane: SupportPlane | None = None,
     inverse = inverse.ravel()
     top = np.full(len(cols), np.iinfo(np.int64).min)
     np.maximum.at(top, inverse, k)
-    if plane is None:
-        bottom = np.full(len(cols), np.iinfo(np.int64).max)
-        np.minimum.at(bottom, inverse, k)
-    else:
-        bottom = np.zeros(len(cols), dtype=np.int64)  # the voxel layer on the plane
-        bottom = np.minimum(bottom, top)  # points below the plane (noise): their own layer
+    bottom = np.full(len(cols), np.iinfo(np.int64).max)
+    np.minimum.at(bottom, inverse, k)
+    if plane is not None:
+        # Columns over the footprint the object rests on go down to the plane; overhangs keep
+        # their own lowest point.
+        resting = _over_footprint((cols + 0.5) * s, local[height <= config.rest_band], s)
+        bottom[resting] = np.minimum(0, top[resting])  # (points below the plane, noise: their own layer)
     counts = (top - bottom + 1).astype(float)
     # Column centres in (e1, e2); heights: the filled voxels' mean, (top + bottom) / 2 + 1/2 voxel.
     centre_local = (cols + 0.5) * s
@@ -155,6 +164,19 @@ def estimate_load(points: np.ndarray, *, plane: SupportPlane | None = None,
         com = foot + ch * up
     volume = float(counts.sum()) * s**3
     return ObjectLoad(com=com, mass=volume * config.density, volume=volume)
+
+
+def _over_footprint(centres: np.ndarray, touching: np.ndarray, voxel: float) -> np.ndarray:
+    """(C,) True for column centres (C, 2) within half a voxel of the convex hull of the points
+    (M, 2) that touch the plane; all False when fewer than 3 do or they lie on a line."""
+    if len(touching) < 3:
+        return np.zeros(len(centres), dtype=bool)
+    try:
+        hull = ConvexHull(touching)
+    except QhullError:
+        return np.zeros(len(centres), dtype=bool)
+    # Facets: n . x + d <= 0 inside (unit normals).
+    return np.all(centres @ hull.equations[:, :2].T + hull.equations[:, 2] <= voxel / 2, axis=1)
 
 
 def patch_radii(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA,

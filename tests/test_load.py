@@ -1,0 +1,182 @@
+"""The load-aware choice (grasps/load.py): the centre of mass from one-sided fused points, the
+weight's torque about a grasp against its pads, a brush and a hammer held at their handles as near
+their centres of mass as the handles allow, and a bimanual pair holding the centre between its hands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import synthetic
+from dualgrasp.geometry.primitives import Box
+from dualgrasp.geometry.transforms import make_transform
+from dualgrasp.grasps.generator import generate_grasps
+from dualgrasp.grasps.gripper import PANDA
+from dualgrasp.grasps.load import LoadConfig, estimate_load, load_ratios, load_scores, pair_load_quality, \
+    patch_radii
+from dualgrasp.planning.choose import choose_single
+
+
+def _one_sided(cloud, props):
+    """The object's points a camera in front (x < 0, above) sees: faces turned away from it dropped
+    (a fused cloud is a one-sided sample of the surface)."""
+    p = props.objects[0]
+    n = np.asarray(cloud.normals, dtype=float)[p.indices]
+    return np.asarray(p.points, dtype=float)[n[:, 0] < 0.3]
+
+
+def _true_com(parts: list[tuple[Box, float]]) -> np.ndarray:
+    """Centre of mass of boxes (disjoint) with densities."""
+    masses = np.array([np.prod(b.size) * rho for b, rho in parts])
+    centres = np.array([b.T_base_shape[:3, 3] for b, _ in parts])
+    return masses @ centres / masses.sum()
+
+
+# A hand brush lying on its bristles: a heavy head at +x and a long light handle cantilevered out to
+# -x, its top flush with the head's (proportions the simulator's broom does not have: a longer,
+# thinner handle and a taller head).
+BRUSH_HEAD = Box(make_transform(t=[0.595, 0.0, 0.025]), np.array([0.09, 0.07, 0.05]))
+BRUSH_HANDLE = Box(make_transform(t=[0.45, 0.0, 0.039]), np.array([0.20, 0.022, 0.02]))
+# A claw hammer lying flat: a steel head across the end of a wooden handle that rests on the table.
+HAMMER_HEAD = Box(make_transform(t=[0.62, 0.0, 0.016]), np.array([0.032, 0.12, 0.032]))
+HAMMER_HANDLE = Box(make_transform(t=[0.465, 0.0, 0.014]), np.array([0.278, 0.028, 0.022]))
+
+SHAPES = {
+    # (parts with densities kg/m^3, the handle's x range)
+    "brush": ([(BRUSH_HEAD, 600.0), (BRUSH_HANDLE, 300.0)], (0.35, 0.55)),
+    "hammer": ([(HAMMER_HEAD, 7900.0), (HAMMER_HANDLE, 700.0)], (0.326, 0.604)),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SHAPES))
+def shape(request):
+    parts, handle = SHAPES[request.param]
+    cloud, props = synthetic.exact_cloud([[b for b, _ in parts]], spacing=0.004)
+    grasps, _ = generate_grasps(cloud, props, rng=np.random.default_rng(0))
+    return request.param, parts, handle, cloud, props, grasps
+
+
+def test_centre_of_mass_from_one_sided_points_lies_over_the_heavy_end(shape):
+    """The estimate (uniform density over a height-field completion of one-sided points) is the
+    uniform-density centre within 1.5 cm, and nearer the true centre than the points' own centroid
+    (which the handle's long surface pulls out). Its stated bias: a head denser than the handle
+    (the hammer's steel) pulls the true centre further out than any estimate from the shape can."""
+    name, parts, (x0, x1), cloud, props, _ = shape
+    points = _one_sided(cloud, props)
+    load = estimate_load(points, plane=props.plane)
+    true = _true_com(parts)
+    uniform = _true_com([(b, 1.0) for b, _ in parts])
+    assert abs(load.com[1] - true[1]) < 0.005, (name, load.com, true)
+    assert abs(load.com[0] - uniform[0]) < 0.015, (name, load.com, uniform)
+    assert abs(load.com[0] - true[0]) < abs(points[:, 0].mean() - true[0]), (name, load.com, points.mean(0))
+    # Filling every column down to the table instead (no footprint) would pull it towards the
+    # cantilevered brush handle; the points' centroid pulls it further still.
+    assert load.com[0] > points[:, 0].mean() + 0.01, (name, load.com, points.mean(0))
+    # The mass: the filled volume at the assumed density, within a factor of 2 of the solid volume's.
+    solid = sum(np.prod(b.size) for b, _ in parts) * LoadConfig().density
+    assert 0.5 * solid < load.mass < 2.0 * solid, (name, load.mass, solid)
+
+
+def test_the_load_aware_choice_holds_the_handle_nearest_the_centre_of_mass(shape):
+    """Among the handle's grasps (the region), the plain score picks anywhere along it (the scores
+    of a clean box handle are all about equal); the load-aware ranking picks one nearer the true
+    centre of mass, as near the estimated centre as the handle allows, and never leaves the handle
+    for the head (the region wins)."""
+    name, parts, (x0, x1), cloud, props, grasps = shape
+    points = _one_sided(cloud, props)
+    true = _true_com(parts)
+    c = PANDA.contact_centers(grasps)
+    on_handle = (c[:, 0] > x0) & (c[:, 0] < x1 - 0.01) & (np.abs(c[:, 1]) < 0.02)
+    assert on_handle.sum() >= 10, name
+    ranking = load_scores(grasps, {0: points}, plane=props.plane)
+    plain = choose_single(grasps, on_handle)
+    chosen = choose_single(grasps, on_handle, scores=ranking)
+    assert on_handle[chosen]
+    lever = np.abs(c[:, 0] - true[0])
+    assert lever[chosen] < lever[plain], (name, c[chosen], c[plain])
+    assert lever[chosen] < np.median(lever[on_handle]), (name, c[chosen])
+    # As near as the handle allows: within 2 cm of the handle grasp nearest the estimated centre.
+    est = np.abs(c[:, 0] - estimate_load(points, plane=props.plane).com[0])
+    assert est[chosen] <= est[on_handle].min() + 0.02, (name, c[chosen], est[on_handle].min())
+    # The term off: the plain choice again.
+    assert choose_single(grasps, on_handle, scores=load_scores(grasps, {0: points}, plane=props.plane,
+                                                                 config=LoadConfig(weight=0.0))) == plain
+    # Only a re-ranking: a grasp's score is scaled down by its load, never up.
+    assert np.all(ranking <= grasps.scores + 1e-12) and np.all(ranking >= (1 - LoadConfig().weight) * grasps.scores)
+
+
+def test_the_torque_about_the_closing_axis_is_the_one_friction_alone_resists():
+    """A bar held 10 cm from its centre of mass from above, closing across it: the weight's torque is
+    about the closing axis, bounded by torsional friction (2 k mu F a); pinched top and bottom
+    (closing vertical), the same torque lies in the pads' plane, bounded by the pads' pressure
+    (2 F a), 1 / (k mu) = 3 times larger. A grasp at the centre carries no torque."""
+    from dualgrasp.grasps.graspset import GraspSet
+    from dualgrasp.grasps.load import ObjectLoad
+
+    depth = 0.02
+    centre = np.array([[0.4, 0.0, 0.05], [0.4, 0.0, 0.05], [0.5, 0.0, 0.05]])
+    a = np.array([[0, 0, -1.0], [0, 1.0, 0], [0, 0, -1.0]])
+    b = np.array([[0, 1.0, 0], [0, 0, 1.0], [0, 1.0, 0]])
+    R = np.stack([a, b, np.cross(a, b)], axis=-1)
+    t = centre - (depth - PANDA.pad_length / 2) * a  # contact centre = t + (depth - pad / 2) a
+    grasps = GraspSet(scores=np.ones(3), widths=np.full(3, 0.03), heights=np.full(3, 0.018),
+                      depths=np.full(3, depth), rotations=R, translations=t, object_ids=np.zeros(3, int))
+    assert np.allclose(PANDA.contact_centers(grasps), centre)
+    cfg = LoadConfig()
+    load = ObjectLoad(com=np.array([0.5, 0.0, 0.05]), mass=0.2, volume=0.0)
+    patch = np.full(3, 0.008)
+    rho = load_ratios(grasps, load, patch, config=cfg)
+    torque = 0.1 * 0.2 * 9.81
+    assert rho[0] == pytest.approx(torque / (2 * cfg.torsion_factor * cfg.friction * cfg.grip_force * 0.008))
+    assert rho[1] == pytest.approx(torque / (2 * cfg.grip_force * 0.008))
+    assert rho[0] / rho[1] == pytest.approx(1 / (cfg.torsion_factor * cfg.friction))
+    assert rho[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_patch_radius_follows_what_lies_between_the_pads():
+    """From above, closing across a 3 cm bar 4 cm tall, the pads lie wholly on its sides; across a
+    4 mm plate of the same width, on a strip as thick as the plate: the torsional bound, and with
+    it the load quality, drops."""
+    from dualgrasp.grasps.graspset import GraspSet
+
+    out = []
+    for height in (0.04, 0.004):
+        shape = Box(make_transform(t=[0.5, 0.0, 0.02]), np.array([0.2, 0.03, height]))
+        cloud, props = synthetic.exact_cloud([[shape]], spacing=0.002, table=False)
+        a, b = np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0])
+        R = np.stack([a, b, np.cross(a, b)], axis=-1)[None]
+        centre = np.array([[0.5, 0.0, 0.02]])
+        t = centre - (0.02 - PANDA.pad_length / 2) * a
+        g = GraspSet(scores=np.ones(1), widths=np.array([0.034]), heights=np.full(1, 0.018),
+                     depths=np.full(1, 0.02), rotations=R, translations=t, object_ids=np.zeros(1, int))
+        out.append(patch_radii(g, props.objects[0].points)[0])
+    full = np.sqrt(PANDA.pad_length * PANDA.finger_width / np.pi)  # the whole pad
+    assert out[0] == pytest.approx(full, rel=0.25)
+    strip = np.sqrt(0.004 * PANDA.finger_width / np.pi)
+    assert out[1] == pytest.approx(strip, rel=0.3)
+    assert out[1] < 0.6 * out[0]
+
+
+def test_a_pair_holding_the_centre_of_mass_between_its_hands_is_better():
+    """A tray-like bar held by two hands: with the centre of mass between them nothing is left to
+    resist but the split weight (quality 1); both hands on one side of it leave a lever."""
+    from dualgrasp.grasps.graspset import GraspSet
+    from dualgrasp.grasps.load import ObjectLoad
+
+    def at(xs):
+        n = len(xs)
+        a = np.tile([0.0, 0.0, -1.0], (n, 1))
+        b = np.tile([1.0, 0.0, 0.0], (n, 1))
+        R = np.stack([a, b, np.cross(a, b)], axis=-1)
+        centre = np.c_[np.zeros(n) + 0.5, xs, np.full(n, 0.05)]
+        t = centre - (0.02 - PANDA.pad_length / 2) * a
+        return GraspSet(scores=np.ones(n), widths=np.full(n, 0.03), heights=np.full(n, 0.018),
+                        depths=np.full(n, 0.02), rotations=R, translations=t, object_ids=np.zeros(n, int))
+
+    load = ObjectLoad(com=np.array([0.5, 0.0, 0.05]), mass=1.0, volume=0.0)
+    left, right = at([0.2, 0.05]), at([-0.2, 0.12])
+    q = pair_load_quality(left, right, load, np.full(2, 0.008), np.full(2, 0.008))
+    assert q.shape == (2, 2)
+    assert q[0, 0] == pytest.approx(1.0)  # +0.2 / -0.2: the centre between them
+    assert q[1, 0] == pytest.approx(1.0)  # +0.05 / -0.2: still between
+    assert q[0, 1] < 0.5 and q[1, 1] < q[0, 0]  # +0.2 / +0.12: both on one side, 12 cm out
