@@ -87,6 +87,51 @@ def test_a_grasp_lifts_and_holds_at_the_documented_friction(pour_plan):
         assert o.tilt_deg <= 30.0, (hand, o)
 
 
+def test_one_arm_per_object_is_not_a_coordinated_lift_but_reports_tilt_and_contact(pour_plan):
+    from dualgrasp.sim.execute import execute_plan
+
+    for hand, o in execute_plan("pour", 0, pour_plan).items():
+        assert not o.coordinated and o.rise_gap_m == 0.0, (hand, o)
+        assert o.contact_kept and o.max_tilt_deg >= o.tilt_deg, (hand, o)
+
+
+@pytest.fixture(scope="module")
+def stool_plan():
+    """Our plan for the stool at seed 0 (exact depth, no distractors): both hands under its seat."""
+    pytest.importorskip("pybullet")
+    from dualgrasp.planning.document import plan_document
+    from dualgrasp.planning.plan import plan_task
+    from dualgrasp.reasoning.rules import RulesReasoner
+    from dualgrasp.sim.sensor import EXACT
+    from dualgrasp.sim.world import CameraRig, WorldConfig, simulate
+
+    world = WorldConfig(rig=CameraRig(sensor=EXACT), clutter=0)
+    sc = simulate("stool", 0, world)
+    plan = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0))
+    assert plan.mode == "coordinated"
+    return plan_document(plan), world
+
+
+def test_a_bimanual_plan_lifts_its_object_level_in_lockstep(stool_plan):
+    """Both hands on the stool close, then rise together: the hands' rises never differ by more than
+    a few millimetres, the stool comes up level (a few degrees at most, 30 is the tilt limit) and
+    both hands touch it from closing to the end of the hold."""
+    from dualgrasp.sim.execute import execute_plan
+
+    doc, world = stool_plan
+    outcome = execute_plan("stool", 0, doc, config=world)
+    assert set(outcome) == {"left", "right"}
+    for hand, o in outcome.items():
+        assert o.sim_object == "stool" and o.coordinated, (hand, o)
+        assert o.lifted and o.contact_kept, (hand, o)
+        assert o.rise_gap_m < 0.005 and o.max_tilt_deg < 5.0, (hand, o)
+        assert o.hand_rise_m > 0.09 and o.held_m > 0.08, (hand, o)
+    # One object, one motion: both arms measure the same object, and rose by the same height.
+    left, right = outcome["left"], outcome["right"]
+    assert left.max_tilt_deg == right.max_tilt_deg and left.rise_gap_m == right.rise_gap_m
+    assert abs(left.hand_rise_m - right.hand_rise_m) < 0.005
+
+
 def test_the_object_measured_is_the_one_at_the_grasp_whatever_the_plan_calls_it(pour_plan):
     """The plan's names are the reasoner's words: a "water bottle" and a "mug" are still the world's
     bottle and cup (before, a name that did not match, the sweep's "hand broom", was never lifted)."""
@@ -195,6 +240,28 @@ def test_table_puts_task_success_first_with_alignment_lifted_and_causes():
                         "| approaches short |"
     assert causes[2:] == ["| ours | x0.7 | 4 | 2 | 0 | 1 | 1 | - |", "| ours | x1 | 4 | 1 | 1 | 0 | 0 | 1 |",
                           "| ours | x1.3 | 4 | 0 | 0 | 0 | 0 | - |"]
+
+
+def test_table_reports_two_handed_lifts_and_steadying_arms():
+    """The coordinated lifts (both kept contact, tilt, rise gap) and the arms that kept hold of an
+    object that did not rise; records without these measures leave the section out."""
+    ok = (True, None)
+    coord = _record("stool", 0, aligned=True, by_friction={"0.7": ok, "1": ok, "1.3": ok})
+    arm = dict(object="stool", approach_error_m=0.001, lift_m=0.09, coordinated=True, contact_kept=True, rise_gap_m=0.002)
+    coord["execution"]["arms"] = {"left": {**arm, "max_tilt_deg": 1.0}, "right": {**arm, "max_tilt_deg": 1.0}}
+    tilted = _record("stool", 1, aligned=True, by_friction={"0.7": ok, "1": ok, "1.3": ok})
+    tilted["execution"]["arms"] = {"left": {**arm, "max_tilt_deg": 12.0, "contact_kept": False},
+                                   "right": {**arm, "max_tilt_deg": 12.0, "rise_gap_m": 0.004}}
+    pot = _record("open_pot", 0, aligned=True, by_friction={"0.7": ok, "1": (False, "slipped"), "1.3": ok})
+    pot["execution"]["arms"] = {"left": dict(object="pot", lift_m=0.0, coordinated=False, contact_kept=True,
+                                             max_tilt_deg=0.5, rise_gap_m=0.0),
+                                "right": dict(object="lid", lift_m=0.09, coordinated=False, contact_kept=True,
+                                              max_tilt_deg=2.0, rise_gap_m=0.0)}
+    md = table_markdown(_run([coord, tilted, pot], tasks=("stool", "open_pot")))
+    rows = _table_rows(md, "## Two hands")
+    assert rows[2:] == ["| ours | 2 | 2 | 1 | 6.5 / 12.0 | 4.0 | 1 |"]
+    old = _record("stool", 0, aligned=True, by_friction={"1": ok})
+    assert "## Two hands" not in table_markdown(_run([old], tasks=("stool",)))
 
 
 def test_old_records_without_task_success_still_read():

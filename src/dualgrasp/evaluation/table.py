@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import platform
 from collections import Counter
+from statistics import median
 from pathlib import Path
 
 from dualgrasp.io.atomic import write_bytes, write_text
@@ -203,7 +204,42 @@ def physics_markdown(records: list[dict], cfg, tasks, groups, header: str, sep: 
                 short = str(sum(1 for a in arms if not a.get("approach_error_m", 0.0) <= crit.approach_m))
             lines.append(f"| {m} | x{f} | {len(outs)} | {sum(not o['lifted'] for o in outs)} | "
                          + " | ".join(str(tally.get(c, 0)) for c in names) + f" | {short} |")
-    return lines
+    return lines + _two_hands_markdown(executed, cfg.methods, crit)
+
+
+def _two_hands_markdown(executed: list[dict], methods, crit) -> list[str]:
+    """``## Two hands`` (friction 1): the coordinated lifts (both hands on one object, lifted as one
+    motion) with whether both hands kept contact, the object's largest tilt and the hands' largest
+    rise difference; and the arms that kept hold of an object that did not rise (a hand that
+    steadies: the pot under a lid being lifted; scored as not lifted). Records from before these
+    measures (no ``contact_kept``) are left out; nothing when none has them."""
+    rows = []
+    for m in methods:
+        arms = [(r, a) for r in executed if r["method"] == m for a in r["execution"].get("arms", {}).values()
+                if "contact_kept" in a]
+        if not arms:
+            continue
+        coord = [r for r in executed if r["method"] == m and (a := r["execution"].get("arms", {}))
+                 and len(a) == 2 and all(x.get("coordinated") for x in a.values())]
+        tilts = [max(x["max_tilt_deg"] for x in r["execution"]["arms"].values()) for r in coord]
+        kept = sum(all(x["contact_kept"] for x in r["execution"]["arms"].values()) for r in coord)
+        gaps = [max(x.get("rise_gap_m", 0.0) for x in r["execution"]["arms"].values()) for r in coord]
+        steady = sum(1 for _, a in arms if a["contact_kept"] and a.get("lift_m", 0.0) < crit.lift_m
+                     and not a.get("coordinated"))
+        fmt = (lambda v: f"{median(v):.1f} / {max(v):.1f}") if tilts else (lambda v: "-")
+        rows.append(f"| {m} | {len(coord)} | {sum(bool(r.get('lifted')) for r in coord)} | {kept} | {fmt(tilts)} | "
+                    + (f"{1000 * max(gaps):.1f}" if gaps else "-") + f" | {steady} |")
+    if not rows:
+        return []
+    return ["", "## Two hands", "",
+            "Coordinated lifts (friction x1): both hands on one object, closed, then lifted together in lockstep "
+            "(docs/simulation.md, \"Physics execution\"). Both kept contact: the fingers of both hands touched the "
+            "object at every 0.1 s sample from closing to the end of the hold. Tilt: the object's largest tilt in "
+            "that time (median / max over the trials). Rise gap: the largest difference between the two hands' "
+            "rises during the lift. Steadying: arms, on their own object, that kept hold of it throughout while it "
+            "did not rise (the pot held while the other hand lifts its lid; counted as not lifted).", "",
+            "| method | coordinated lifts | lifted | both kept contact | tilt, deg | rise gap, mm | steadying arms |",
+            "|---|---|---|---|---|---|---|", *rows]
 
 
 def table_markdown(run) -> str:
