@@ -247,7 +247,8 @@ def test_table_reports_two_handed_lifts_and_steadying_arms():
     object that did not rise; records without these measures leave the section out."""
     ok = (True, None)
     coord = _record("stool", 0, aligned=True, by_friction={"0.7": ok, "1": ok, "1.3": ok})
-    arm = dict(object="stool", approach_error_m=0.001, lift_m=0.09, coordinated=True, contact_kept=True, rise_gap_m=0.002)
+    arm = dict(object="stool", approach_error_m=0.001, lift_m=0.09, coordinated=True, contact_kept=True,
+               rise_gap_m=0.002)
     coord["execution"]["arms"] = {"left": {**arm, "max_tilt_deg": 1.0}, "right": {**arm, "max_tilt_deg": 1.0}}
     tilted = _record("stool", 1, aligned=True, by_friction={"0.7": ok, "1": ok, "1.3": ok})
     tilted["execution"]["arms"] = {"left": {**arm, "max_tilt_deg": 12.0, "contact_kept": False},

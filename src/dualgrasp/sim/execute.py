@@ -5,13 +5,14 @@ each planned arm: inverse kinematics (:mod:`dualgrasp.robot.kinematics`, within 
 limits) for the grasp and the pre-grasp, the arm placed at the pre-grasp, the approach to the
 grasp under position control, the fingers close, both arms lift 10 cm together and hold the
 object there for 2 s. When both arms hold one object the lift is one motion: both hands closed
-first, then the same rise for both at every waypoint, in lockstep (:func:`_lift_together`). Reported per arm: whether the IK reached the poses, where the approach
-stopped, whether the fingers touch the object after closing and after the hold, how far the hand
-and the object rose, the object's tilt, and whether the arm *lifted* its object (it is at least
-5 cm up at the end of the lift and after the hold, in the fingers, tilted at most 30 degrees);
-an arm that did not is given the first physics failure that explains it (:func:`classify_arm`). Through
-the lift and the hold: the object's largest tilt, whether the fingers kept contact throughout, and
-for a coordinated lift the largest difference between the two hands' rises.
+first, then the same rise for both at every waypoint, in lockstep (:func:`_lift_together`).
+Reported per arm: whether the IK reached the poses, where the approach stopped, whether the
+fingers touch the object after closing and after the hold, how far the hand and the object rose,
+the object's tilt, and whether the arm *lifted* its object (it is at least 5 cm up at the end of
+the lift and after the hold, in the fingers, tilted at most 30 degrees); an arm that did not is
+given the first physics failure that explains it (:func:`classify_arm`). Through the lift and the
+hold: the object's largest tilt, whether the fingers kept contact throughout, and for a
+coordinated lift the largest difference between the two hands' rises.
 
 The physics parameters (docs/simulation.md, "Physics parameters"): pybullet's 240 Hz step and 50
 solver iterations, objects' lateral friction :data:`OBJECT_FRICTION` times ``friction_scale`` (so
