@@ -556,8 +556,10 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                     return True
         return False
 
-    # The load-aware ranking: only a re-ranking of the grasps already in the hands' regions.
-    ranking = load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned}, plane=plane,
+    # The load-aware ranking: only a re-ranking of the grasps already in the hands' regions (one
+    # object in both hands: the pair's own term below).
+    ranking = load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned
+                                       if allocation[n] != "bimanual"}, plane=plane,
                           mask=np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)]),
                           config=config.load)
     if len(by_hand) == 2:
