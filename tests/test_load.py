@@ -180,3 +180,35 @@ def test_a_pair_holding_the_centre_of_mass_between_its_hands_is_better():
     assert q[0, 0] == pytest.approx(1.0)  # +0.2 / -0.2: the centre between them
     assert q[1, 0] == pytest.approx(1.0)  # +0.05 / -0.2: still between
     assert q[0, 1] < 0.5 and q[1, 1] < q[0, 0]  # +0.2 / +0.12: both on one side, 12 cm out
+
+
+def test_the_planner_holds_the_hand_broom_nearer_its_centre_of_mass():
+    """The sweep task (exact depth, no distractors): the planner's choice among the handle's grasps
+    (the reasoner's cells, the same for both) moves towards the broom's estimated centre of mass
+    with the load term, against the plain-score choice (``LoadConfig(weight=0)``)."""
+    from dataclasses import replace
+
+    from dualgrasp.planning.plan import PlanConfig, plan_task
+    from dualgrasp.reasoning.rules import RulesReasoner
+    from dualgrasp.sim.sensor import EXACT
+    from dualgrasp.sim.world import CameraRig, WorldConfig, simulate
+
+    sc = simulate("sweep", 0, WorldConfig(rig=CameraRig(sensor=EXACT), clutter=0))
+    plans = {w: plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
+                          config=replace(PlanConfig(), load=LoadConfig(weight=w))) for w in (0.0, LoadConfig().weight)}
+    arms = {w: [a for a in p.arms.values() if a is not None] for w, p in plans.items()}
+    assert all(len(a) == 1 for a in arms.values())
+    plain, loaded = arms[0.0][0], arms[LoadConfig().weight][0]
+    assert plain.cells == loaded.cells and plain.object == loaded.object
+    p = plans[LoadConfig().weight]
+    prop = next(o for o in p.perception.proposals.objects if o.id == p.objects[0].proposal)
+    com = estimate_load(prop.points, plane=p.perception.proposals.plane).com
+
+    def lever(arm):
+        return float(np.linalg.norm((arm.center - com)[:2]))
+
+    assert lever(loaded) < lever(plain), (loaded.center, plain.center, com)
+    # As near as the hand's region allows: within 2 cm of its survivor nearest the centre.
+    hand = next(h for h, a in p.arms.items() if a is not None)
+    survivors = PANDA.contact_centers(p.candidates[p.survivors[hand]])
+    assert lever(loaded) <= np.linalg.norm((survivors - com)[:, :2], axis=1).min() + 0.02
