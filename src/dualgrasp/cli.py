@@ -642,6 +642,11 @@ def execute(
                       f"{'LIFTED' if o.lifted else 'not lifted: ' + str(o.cause)} "
                       f"({100 * o.lift_m:.1f} cm up, {100 * o.held_m:.1f} cm after the hold, tilt {o.tilt_deg:.0f} deg), "
                       f"fingers on: {', '.join(o.touched_parts) or 'nothing'}")
+    if outcome and all(o.coordinated for o in outcome.values()):
+        o = next(iter(outcome.values()))
+        console.print(f"  coordinated lift (both hands on {o.sim_object}): largest tilt {o.max_tilt_deg:.1f} deg, "
+                      f"hands' rises {1000 * o.rise_gap_m:.1f} mm apart at most, both hands kept contact: "
+                      f"{'yes' if all(x.contact_kept for x in outcome.values()) else 'no'}")
     if not outcome:
         console.print("the plan uses no arm")
     if out is not None:
