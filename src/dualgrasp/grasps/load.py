@@ -34,8 +34,9 @@ thinner than it is (its seen side faces give its depth, so a bar's is about righ
 counts as solid where it stands (a pot, a bowl: symmetric, so its centre stays where it is); the
 space under a stool's seat, inside the legs' footprint, counts as solid; a part denser than the
 rest (a brush's head, a hammer's head) pulls the true centre further towards itself than the
-estimate does. Along an elongated object none of them changes the order of grasps along a handle
-much, which is what the ranking uses.
+estimate does: on a hammer with a steel head the estimate lies on the handle, 8 cm short of the
+true centre (tests/test_load.py), so grasps from the handle's end up to the estimate are ordered
+right and those between it and the head are not preferred as they should be.
 
 Everything is vectorised over the grasps; the patch radius is measured from the object's points
 between the pads (:func:`patch_radii`).
