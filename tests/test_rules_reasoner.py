@@ -167,7 +167,8 @@ def cell_y(req: CellRequest, label: str) -> float:
 
 
 def grid(rows: int, cols: int, spec: dict[tuple[int, int], dict], obj: ObjectSummary) -> tuple[CellGeometry, ...]:
-    """A hand-made grid: ``spec[(row, col)]`` gives n, y, top, bottom, radial, thickness (x = obj's)."""
+    """A hand-made grid: ``spec[(row, col)]`` gives n, y, top, bottom, radial, thickness and optionally
+    across (x = obj's)."""
     cells = []
     for i in range(rows):
         for j in range(cols):
@@ -177,7 +178,8 @@ def grid(rows: int, cols: int, spec: dict[tuple[int, int], dict], obj: ObjectSum
                 cells.append(CellGeometry(label, i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan))
                 continue
             ctr = np.array([s.get("x", obj.center[0]), s["y"], (s["top"] + s["bottom"]) / 2])
-            cells.append(CellGeometry(label, i, j, s["n"], ctr, s["top"], s["bottom"], s["radial"], s["thick"]))
+            cells.append(CellGeometry(label, i, j, s["n"], ctr, s["top"], s["bottom"], s["radial"], s["thick"],
+                                      s.get("across", np.nan)))
     return tuple(cells)
 
 
@@ -1059,3 +1061,69 @@ def test_lid_on_finds_a_separate_lid_resting_on_the_pot():
     cup = mark("bottle", z0=top - 0.005, proposal=3)  # on the pot, but not lid-shaped
     assert lid_on(pot, {1: on_top, 2: beside, 3: cup}) == 1
     assert lid_on(pot, {2: beside, 3: cup}) is None  # a lid on the table beside it: the pot is open
+
+
+def test_ground_prefers_the_top_its_kind_has():
+    """Of two marks that both fit a bowl's size, the one whose top reads open (its inside below its
+    rim) is the bowl, in either order. An unmeasured
+    top (NaN) says nothing: it beats a top that contradicts the kind."""
+    from dataclasses import replace
+
+    open_top = replace(mark((0.17, 0.16, 0.05)), rim_rise=0.5)
+    closed_top = replace(mark((0.17, 0.16, 0.05)), rim_rise=-0.02)
+    assert ground("stir the bowl", ["bowl"], {0: closed_top, 1: open_top}) == {"bowl": 1}
+    assert ground("stir the bowl", ["bowl"], {0: open_top, 1: closed_top}) == {"bowl": 0}
+    # Not the reverse: a closed kind is not kept off a mark that reads open (closed objects seen
+    # from one side can read open); the size decides, here the first of equals.
+    assert ground("take the lid", ["lid"], {0: replace(mark((0.2, 0.2, 0.04)), rim_rise=0.6),
+                                            1: replace(mark((0.2, 0.2, 0.04)), rim_rise=0.0)}) == {"lid": 0}
+    # The evidence never makes a fitting mark unfit: alone, a closed-looking bowl is still the bowl.
+    assert ground("stir the bowl", ["bowl"], {3: closed_top}) == {"bowl": 3}
+    unmeasured = mark((0.17, 0.16, 0.05))
+    assert np.isnan(unmeasured.rim_rise)
+    assert ground("stir the bowl", ["bowl"], {0: closed_top, 1: unmeasured}) == {"bowl": 1}
+
+
+def test_ground_prefers_the_typical_size_among_fitting_marks():
+    """Both marks fit a cup's prior; the one nearer a cup's typical size is the cup, and a bowl-sized
+    one is the bowl when both are named."""
+    small, big = mark((0.09, 0.065, 0.10)), mark((0.155, 0.115, 0.11))
+    assert ground("fill the cup", ["cup"], {0: big, 1: small}) == {"cup": 1}
+    assert ground("fill the cup", ["cup"], {0: small, 1: big}) == {"cup": 0}
+
+
+def test_ground_stool_seat_apart_from_its_legs():
+    """A stool's seat split from its legs is a raised, thin mark; a pot-sized box on the table also
+    fits a stool's size. The raised seat is the stool (a seat is raised by its legs); a raised cup is
+    still less likely a cup than one on the table."""
+    seat = mark((0.345, 0.266, 0.043), z0=0.158)
+    legs = {i: mark((0.04, 0.03, 0.14), x=0.4 + 0.1 * i, proposal=i) for i in (3, 4)}
+    pot = mark((0.32, 0.21, 0.126), x=0.7)
+    assert ground("carry the stool", ["stool"], {0: seat, 1: pot, **legs}) == {"stool": 0}
+    assert ground("fill the cup", ["cup"], {0: mark("cup", z0=0.1), 1: mark("cup", x=0.7)}) == {"cup": 1}
+
+
+def test_handles_stick_out_on_the_long_axis_corners_do_not():
+    """A 50 x 33 cm tray turned on the table: its corner cells are as far from the centre and as thin
+    as its handles' cells, but off the long axis; only the handles are protrusions, and the carrying
+    rule's message names the handle on each side."""
+    from dualgrasp.reasoning.rules import _Cells
+
+    tray = summary("tray", extent=(0.50, 0.33, 0.06), y=0.0)
+    body = {"n": 2900, "top": 0.045, "bottom": 0.0, "radial": 0.10, "thick": 0.11, "across": 0.05}
+    spec = {(r, c): {**body, "y": 0.12 * (c - 2)} for r in range(3) for c in range(1, 4)}
+    for r in (0, 2):
+        for c in (0, 4):  # corners: far, thin, off the axis
+            spec[r, c] = {"n": 300, "y": 0.15 * (c - 2) / 2 + 0.01 * (r - 1), "top": 0.05, "bottom": 0.0,
+                          "radial": 0.25, "thick": 0.03, "across": 0.14}
+    for c in (0, 4):  # handles: far, thin, on the axis, raised
+        spec[1, c] = {"n": 350, "y": 0.24 * (c - 2) / 2, "top": 0.05, "bottom": 0.025, "radial": 0.24,
+                      "thick": 0.025, "across": 0.01}
+    req = hand_request("Hand the tray over to the person", "bimanual", tray, 3, 5, spec)
+    cs = _Cells(req)
+    prot = {lab for lab, p in zip(cs.labels, cs.protrusions()) if p}
+    assert prot == {"6", "10"}
+    # Unknown `across` (a reasoner's own geometry): the corners are not excluded on it.
+    blind = {k: {kk: vv for kk, vv in v.items() if kk != "across"} for k, v in spec.items()}
+    cs_blind = _Cells(hand_request("Hand the tray over to the person", "bimanual", tray, 3, 5, blind))
+    assert {"1", "5", "6", "10", "11", "15"} <= {lab for lab, p in zip(cs_blind.labels, cs_blind.protrusions()) if p}

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from dualgrasp.errors import InputError
+from dualgrasp.geometry.descriptors import rim_rise
+from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
@@ -153,11 +155,14 @@ class Plan:
     outcome: str = "planned"
 
 
-def _summary(name: str, prop, T_rig_base: np.ndarray) -> ObjectSummary:
+def _summary(name: str, prop, T_rig_base: np.ndarray, plane: SupportPlane | None = None) -> ObjectSummary:
     """What the reasoner is told of a proposal: its box, the centre in the rig frame (so that left
-    and right mean the arms' sides whatever the mount, :attr:`Robot.T_base_rig`)."""
+    and right mean the arms' sides whatever the mount, :attr:`Robot.T_base_rig`), and with the
+    support ``plane`` its rim rise (for grounding)."""
     center = T_rig_base[:3, :3] @ np.asarray(prop.center, dtype=float) + T_rig_base[:3, 3]
-    return ObjectSummary(name=name, proposal=prop.id, center=center, extent=np.asarray(prop.extent))
+    rise = float("nan") if plane is None else rim_rise(prop.points, prop.center, prop.axes, prop.extent,
+                                                         plane.normal, plane.offset)
+    return ObjectSummary(name=name, proposal=prop.id, center=center, extent=np.asarray(prop.extent), rim_rise=rise)
 
 
 def _cell_request(task: str, summary: ObjectSummary, arm: str, grid: ObjectGrid, T_rig_base: np.ndarray,
@@ -209,8 +214,18 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
         ground.update(found)
         return ground, missing
     req = GroundingRequest(task=task, names=tuple(rest), image=marks_image,
-                           marks={pid: _summary(f"#{pid}", p, T_rig_base) for pid, p in free.items()})
+                           marks={pid: _summary(f"#{pid}", p, T_rig_base, perception.proposals.plane)
+                                  for pid, p in free.items()})
     from dualgrasp.reasoning.rules import RulesReasoner
+
+    def by_priors(request: GroundingRequest) -> list:
+        """The size priors' grounding, its exchange kept in the plan's transcript (what was
+        weighed, mark by mark), marked as the planner's own."""
+        priors = RulesReasoner()
+        found = list(priors.ground(request).objects)
+        reasoner.transcript.entries.extend({**e, "by": "size priors (geometric grounding)"}
+                                           for e in priors.transcript.entries)
+        return found
 
     if grounding == "vlm":
         ans = reasoner.ground(req)
@@ -222,9 +237,9 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
         if left_out and spare:
             warnings += [f"{n}: the reasoner's grounding gave it no mark; grounded by the size priors instead "
                          "(the default)" for n in left_out]
-            objects += RulesReasoner().ground(replace(req, names=tuple(left_out), marks=spare)).objects
+            objects += by_priors(replace(req, names=tuple(left_out), marks=spare))
     else:
-        objects = list(RulesReasoner().ground(req).objects)
+        objects = by_priors(req)
     missing = {n: "the reasoner's grounding gave it no mark" for n in rest}
     for o in objects:
         missing.pop(o.name, None)

@@ -34,12 +34,16 @@ class ObjectSummary:
         center: (3,) box centre in the rig frame (x forward, y towards the left arm, z up; origin
             midway between the arms' bases: the base frame for the default rig; docs/robot.md), metres.
         extent: (3,) box side lengths: longest horizontal, shorter horizontal, height, metres.
+        rim_rise: How far the rim of its top stands above its inside, over its height (> 0 open
+            at the top, about 0 flat, < 0 domed; :func:`dualgrasp.geometry.descriptors.rim_rise`);
+            NaN where it was not measured or cannot be.
     """
 
     name: str
     proposal: int
     center: np.ndarray
     extent: np.ndarray
+    rim_rise: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,9 @@ class CellGeometry:
         radial: Horizontal distance of ``center`` from the object's vertical axis, metres.
         thickness: Horizontal spread of the points across the object's shorter side, metres
             (small for thin protrusions such as handles).
+        across: Horizontal distance of ``center`` from the object's long axis (the line through
+            its box centre along its longest horizontal side), metres: a handle sticks out at an
+            end of that axis, a corner of a rectangular body lies off it. NaN if unknown.
     """
 
     label: str
@@ -67,6 +74,7 @@ class CellGeometry:
     bottom_height: float
     radial: float
     thickness: float
+    across: float = float("nan")
 
 
 @dataclass(frozen=True)

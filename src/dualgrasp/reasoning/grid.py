@@ -187,7 +187,7 @@ def make_grid(name: str, proposal: ObjectProposal, obs: Observation, plane: Supp
                 centre = p.mean(axis=0)
                 geom = CellGeometry(label, r, c, int(sel.sum()), centre, float(height[sel].max()),
                                     float(height[sel].min()), float(np.linalg.norm(centre[:2] - axis_xy)),
-                                    float(np.ptp(p @ minor)))
+                                    float(np.ptp(p @ minor)), float(abs((centre - proposal.center) @ minor)))
             else:
                 geom = CellGeometry(label, r, c, 0, np.full(3, np.nan), float("nan"), float("nan"),
                                     float("nan"), float("nan"))

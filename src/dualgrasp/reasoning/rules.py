@@ -68,8 +68,10 @@ Cells (:meth:`RulesReasoner.select_cells`)
     - **body** (a bottle or jar held, poured from or opened): mid-height (cell mid-height near 0.4 H),
       populated and wide, never a cell that is only the top (neck, cap).
     - **handle** (cup, kettle, pan; a single hand on a pot or tray): a thin protrusion: a cell with
-      >= 5 % of the fullest cell's points (a handle fills a small cell only partly), radial >= max(0.6 r_max, 1.15 x the median radial: beyond the body's silhouette) and
-      thickness <= 0.6 x the 75th percentile; on a two-handled object only one on the hand's side
+      >= 5 % of the fullest cell's points (a handle fills a small cell only partly), radial >= max(0.6 r_max, 1.15 x the median radial: beyond the body's silhouette),
+      thickness <= 0.6 x the 75th percentile, and its centre within 0.6 of the half-width from the
+      object's long axis (a side handle is at an end of that axis; a rectangular body's corners,
+      as far and as thin, are off it); on a two-handled object only one on the hand's side
       (left hand: larger y). Falls back to the body (cup) or to the hand's side. A single hand on a
       pot never takes a cell that is only its top (reaching the top 20 % of the height, not the
       lower 35 %) and, when a knob shows a lid on it (the highest cell nearer the axis than the
@@ -122,10 +124,13 @@ Grounding (:meth:`RulesReasoner.ground`)
     partial views) gives a cost per (name, mark): the sum of the log-ratio distances outside the
     ranges (the height taken as the box's, or up to its top above the lowest mark's bottom, whichever
     fits: a raised box may be the visible top of something standing on the table, a stool's seat over
-    its legs), +0.5 for a non-lid whose bottom is raised above the lowest mark's (it sits on something),
+    its legs), +0.5 for a non-lid, non-seat whose bottom is raised above the lowest mark's (it sits on
+    something; a seat is raised by its legs, often proposals of their own),
     +0.3 for a lid on the table. :func:`scipy.optimize.linear_sum_assignment` assigns names to
     distinct marks at the least total cost, among the marks within :data:`GROUNDING_MARGIN` (ln 2: a
-    factor of 2 off the prior in all). A name with no mark within the margin, or whose fitting marks
+    factor of 2 off the prior in all); within the margin the assignment also weighs a top that reads
+    closed for a kind with an open top (:attr:`Kind.open_top`, :data:`TOP_MISMATCH_COST`) and the
+    distance from the kind's typical size (:data:`TYPICAL_SIZE_WEIGHT`). A name with no mark within the margin, or whose fitting marks
     the other names took, is *not found*: its answer has ``mark`` None and a reason naming the closest
     mark and its size, and the planner gives it no arm (a warning says why). A lid/cover whose
     container is also named takes a free mark only if one fits it better than sharing (cost 0.7): a
@@ -196,6 +201,11 @@ class Kind:
         one_hand: One hand suffices even when it is long or wide.
         seat: Carried by the edges of its top (stool, chair).
         wall: Held by its wall or rim (bowl, basket, plate).
+        open_top: Seen from above, its inside lies below its rim (a bowl, a basket): a candidate
+            whose top reads closed (the rim rise, :func:`dualgrasp.geometry.descriptors.rim_rise`)
+            is less likely it. Not the reverse: on the real captures, closed objects seen from one
+            side (books, a tissue box on a shelf) can read open. A cup is not marked: it is often
+            seen from the side, and some have lids.
     """
 
     name: str
@@ -214,6 +224,7 @@ class Kind:
     one_hand: bool = False
     seat: bool = False
     wall: bool = False
+    open_top: bool = False
 
 
 KINDS: tuple[Kind, ...] = (
@@ -226,7 +237,7 @@ KINDS: tuple[Kind, ...] = (
          handles=2),
     Kind("lid", ("lid", "cover", "pot lid"), ((0.10, 0.36), (0.08, 0.36), (0.004, 0.06)), cover=True),
     Kind("bowl", ("bowl", "container", "dish", "mixing bowl", "salad bowl", "basin"),
-         ((0.10, 0.32), (0.07, 0.32), (0.03, 0.12)), container=True, wall=True),
+         ((0.10, 0.32), (0.07, 0.32), (0.03, 0.12)), container=True, wall=True, open_top=True),
     Kind("fork", ("fork",), ((0.12, 0.26), (0.008, 0.05), (0.002, 0.035)),
          tool=True, handle_end="thin", flat_head=True, one_hand=True),
     Kind("spoon", ("spoon", "ladle", "teaspoon", "tablespoon", "wooden spoon"),
@@ -251,7 +262,8 @@ KINDS: tuple[Kind, ...] = (
          two_hands=True, seat=True),
     Kind("box", ("box", "crate", "carton", "cardboard box", "toolbox", "tool box"),
          ((0.10, 0.60), (0.08, 0.50), (0.05, 0.45)), two_hands=True, openable=True, container=True),
-    Kind("basket", ("basket",), ((0.20, 0.60), (0.15, 0.50), (0.10, 0.40)), two_hands=True, wall=True),
+    Kind("basket", ("basket",), ((0.20, 0.60), (0.15, 0.50), (0.10, 0.40)), two_hands=True, wall=True,
+         open_top=True),
     Kind("jar", ("jar", "pickle jar", "jam jar"), ((0.05, 0.15), (0.04, 0.15), (0.06, 0.22)),
          openable=True, container=True),
     Kind("can", ("can", "tin", "soda can"), ((0.04, 0.10), (0.03, 0.10), (0.06, 0.20)), openable=True),
@@ -284,6 +296,21 @@ KINDS: tuple[Kind, ...] = (
 #: cost (the sum of the log-ratios outside the ranges, plus the raised/lid terms): a factor of 2
 #: in all. Beyond it the name is reported as not found, never assigned.
 GROUNDING_MARGIN = math.log(2.0)
+
+#: A handle's cell centre lies within this fraction of the object's half-width (its shorter
+#: horizontal side) from its long axis (:meth:`_Cells.protrusions`).
+HANDLE_AXIS_FRACTION = 0.6
+
+#: Among the candidates within the margin, the assignment also weighs evidence that never makes a
+#: name found or not found (the margin alone does): for a kind with an open top (:attr:`Kind.open_top`),
+#: a candidate whose top reads closed (rim rise below :data:`CLOSED_RIM_RISE`; an unmeasured one says
+#: nothing) costs this much.
+TOP_MISMATCH_COST = 0.4
+CLOSED_RIM_RISE = 0.10
+#: ... and each box side's distance from the kind's typical size (the geometric middle of its
+#: range), as a fraction of the range's half-width in log scale, times this (at most this per side):
+#: of two candidates that both fit, the one of a typical size is taken (a 16 cm bowl over an 11 cm cup).
+TYPICAL_SIZE_WEIGHT = 0.05
 
 _PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
 _VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
@@ -629,6 +656,7 @@ class _Cells:
         self.bottom = np.array([f(c.bottom_height) for c in cells])
         self.radial = np.array([f(c.radial) for c in cells])
         self.thick = np.array([f(c.thickness) for c in cells])
+        self.across = np.array([float(c.across) for c in cells])  # NaN where unknown
         self.count = len(cells)
         if not self.count:
             return
@@ -647,12 +675,16 @@ class _Cells:
         self.zmean = self.c[:, 2] - floor
 
     def protrusions(self) -> np.ndarray:
-        """Thin protrusions (handles): well populated, thin, and further from the axis than the body's
-        cells (a cell with few points, or a silhouette strip of a round body, is thin too)."""
+        """Thin protrusions (handles): well populated, thin, further from the axis than the body's
+        cells (a cell with few points, or a silhouette strip of a round body, is thin too), and near
+        the object's long axis: a side handle sticks out at an end of it (it is what makes that side
+        the longest), while the corners of a rectangular body, as far and as thin, lie off it."""
         body_radius = float(np.median(self.radial[self.solid]))
         far = self.radial >= max(0.6 * self.rmax, 1.15 * body_radius)  # beyond the body's silhouette
+        half_width = float(np.asarray(self.req.obj.extent, dtype=float)[1]) / 2
+        on_axis = ~(self.across > HANDLE_AXIS_FRACTION * half_width)  # NaN (unknown): not excluded
         # A handle fills a small cell only partly: 5 % of the fullest cell's points suffice.
-        return (self.n >= 0.05 * self.nmax) & far & (self.thick <= 0.6 * self.tref)
+        return (self.n >= 0.05 * self.nmax) & far & (self.thick <= 0.6 * self.tref) & on_axis
 
 
 @dataclass
@@ -955,7 +987,8 @@ def _excluded(req: CellRequest) -> dict[str, set[str]]:
 def _summary(o: ObjectSummary) -> dict:
     return {"name": o.name, "proposal": int(o.proposal),
             "center": [round(float(v), 4) for v in np.asarray(o.center, dtype=float)],
-            "extent": [round(float(v), 4) for v in np.asarray(o.extent, dtype=float)]}
+            "extent": [round(float(v), 4) for v in np.asarray(o.extent, dtype=float)],
+            **({"rim_rise": round(float(o.rim_rise), 3)} if math.isfinite(o.rim_rise) else {})}
 
 
 def _side_of(o: ObjectSummary) -> str:
@@ -1308,7 +1341,9 @@ class RulesReasoner:
         missing: dict[int, str] = {}  # name index -> why no mark is it
         if known:
             # Marks beyond the margin are never assigned: a name with no mark within it is not found.
-            feasible = np.where(C[known] <= GROUNDING_MARGIN, C[known], GROUNDING_MARGIN + 1e3)
+            # Within it, the shape evidence and typical sizes also count.
+            prefer = np.array([[self._preference(kinds[i], request.marks[m]) for m in marks] for i in known])
+            feasible = np.where(C[known] <= GROUNDING_MARGIN, C[known] + prefer, GROUNDING_MARGIN + 1e3)
             rows, cols = linear_sum_assignment(feasible)
             for r, c in zip(rows, cols):
                 if C[known[r], c] <= GROUNDING_MARGIN:
@@ -1362,6 +1397,18 @@ class RulesReasoner:
         return ans
 
     @staticmethod
+    def _preference(kind: Kind, s: ObjectSummary) -> float:
+        """What the assignment adds to a fitting candidate's size cost: a contradicting top
+        for an open kind (:data:`TOP_MISMATCH_COST`) and the distance from the typical size (:data:`TYPICAL_SIZE_WEIGHT`)."""
+        cost = 0.0
+        if kind.open_top and float(s.rim_rise) < CLOSED_RIM_RISE:
+            cost += TOP_MISMATCH_COST  # NaN compares False: an unmeasured top says nothing
+        for v, (lo, hi) in zip(np.asarray(s.extent, dtype=float), kind.prior):
+            half = 0.5 * math.log(hi / lo)
+            cost += TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
+        return cost
+
+    @staticmethod
     def _fit_cost(kind: Kind | None, s: ObjectSummary, raised: float) -> float:
         if kind is None:
             return 0.0
@@ -1377,7 +1424,9 @@ class RulesReasoner:
         cost += min(off(ext[2], kind.prior[2]), off(ext[2] + raised, kind.prior[2]))
         if kind.cover:
             cost += 0.3 if raised < 0.02 else 0.0
-        elif raised > 0.05:
+        elif raised > 0.05 and not kind.seat:
+            # Raised: it sits on something. Not a seat: a stool's top is often a proposal apart
+            # from its thin legs, and is raised by them.
             cost += 0.5
         return cost
 
