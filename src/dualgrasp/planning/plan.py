@@ -569,9 +569,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     paths = None if config.approach is None else ApproachPaths(
         obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation), config.approach)
     straight = _straight_enough(robot, config.approach)
+    # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
+    # dip into it between two configurations that each clear it).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
                          valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
-                         checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp), approach=paths)
+                         checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp) and
+                         all(checker.clear_of_table(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS),
+                         approach=paths)
              for k, h in enumerate(HANDS)}
     planned: list[str] = []
     used: set[str] = set()
