@@ -235,3 +235,30 @@ def test_real130_hand_labels_split_the_source_mask():
     for k in range(1, 5):
         n, _ = cv2.connectedComponents((lab == k).astype(np.uint8), connectivity=8)
         assert n == 2 and 5000 < (lab == k).sum() < 30000, k
+
+
+def test_a_flat_object_no_region_holds_is_a_segment_of_its_own():
+    """A fork lying against a bottle: the bottle's points are in a region, the fork's in none (too
+    low for the region pass, mostly edge pixels). The fork becomes its own segment; the bottle's
+    outline (edge points beside its region) and its neck (too small a region, but standing, not
+    flat) join the bottle."""
+    from dualgrasp.geometry.segmentation import _regionless
+
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0, 2 * np.pi, 3000)
+    z = rng.uniform(0.0, 0.18, 3000)
+    body = np.c_[0.035 * np.cos(a), 0.035 * np.sin(a), z]
+    outline = np.c_[0.036 * np.cos(a[:300]), 0.036 * np.sin(a[:300]), z[:300]]
+    neck = np.c_[rng.uniform(-0.012, 0.012, (400, 2)), rng.uniform(0.20, 0.24, 400)]
+    fork = np.c_[rng.uniform(0.036, 0.21, 400), rng.uniform(0.04, 0.06, 400), rng.uniform(0.0, 0.012, 400)]
+    points = np.r_[body, outline, neck, fork]
+    seg = np.r_[np.full(3000, 4), np.full(300 + 400 + 400, -1)]
+    out, new = _regionless(points, seg, tol=0.01, min_points=50, heights=points[:, 2])
+    assert len(new) == 1
+    (fork_id,) = new
+    assert np.all(out[:3700] == 4)  # the body, its outline and its neck: the bottle
+    far_fork = fork[:, 0] > 0.06
+    assert np.all(out[3700:][far_fork] == fork_id)
+    # Without a plane nothing is known to lie flat: everything joins the region.
+    out, new = _regionless(points, seg, tol=0.01, min_points=50, heights=None)
+    assert not new and np.all(out == 4)

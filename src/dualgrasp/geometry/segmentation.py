@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -364,8 +365,57 @@ def _footprint(cells: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, n
     return foot, hull
 
 
+#: An object lying flat reaches at most this high above the plane (a fork, a spatula, a sheet):
+#: the region pass, which starts at the proposals' ``min_height``, sees little of it.
+FLAT_HEIGHT = 0.03
+
+
+def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int,
+                heights: np.ndarray | None) -> tuple[np.ndarray, set[int]]:
+    """Give the points of a cluster that no view's region holds (``seg`` -1) a segment.
+
+    Most are edge pixels on an object's outline, or a small part whose regions were too small to
+    keep (a bottle's neck), next to its own region's points: they join the nearest segment. But an
+    object lying flat (a fork, a sheet, a lid) is too low for the region pass and its few pixels
+    are mostly edges: none of it is in a region, and joining it to its neighbour merges two
+    objects. So the unassigned points farther than ``1.5 tol`` from every region's points,
+    connected within ``tol``, at least ``min_points`` of them and lying flat (95 % of them within
+    :data:`FLAT_HEIGHT` of the plane, ``heights``; None: no plane, no such segment), become a
+    segment of their own; the others then join the nearest segment, these new ones included.
+
+    Returns:
+        ``(seg, new)``: every point's segment, and the ids of the new segments (no view's regions
+        tell them apart from their neighbours, so :func:`_merge_unseparated` must not join them).
+    """
+    seg = seg.copy()
+    free = seg < 0
+    if not free.any():
+        return seg, set()
+    if free.all():
+        return np.zeros_like(seg), set()
+    d, _ = cKDTree(points[~free]).query(points[free])
+    far = np.flatnonzero(free)[d > 1.5 * tol]
+    new: set[int] = set()
+    if len(far) >= min_points and heights is not None:
+        pairs = cKDTree(points[far]).query_pairs(tol, output_type="ndarray")
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(far), len(far)))
+        _, comp = connected_components(graph, directed=False)
+        next_id = int(seg.max()) + 1
+        for c, n in zip(*np.unique(comp, return_counts=True)):
+            if n >= min_points and np.percentile(heights[far[comp == c]], 95) <= FLAT_HEIGHT:
+                seg[far[comp == c]] = next_id
+                new.add(next_id)
+                next_id += 1
+    rest = seg < 0
+    if rest.any():
+        _, j = cKDTree(points[~rest]).query(points[rest])
+        seg[rest] = seg[~rest][j]
+    return seg, new
+
+
 def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
-                       region_share: float = 0.2, seen_share: float = 0.5) -> np.ndarray:
+                       region_share: float = 0.2, seen_share: float = 0.5, keep: set[int] = frozenset()
+                       ) -> np.ndarray:
     """Join touching segments of a cluster that no view tells apart.
 
     When two views' regions of one object are not matched (a round object seen from opposite
@@ -379,7 +429,8 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
       points lie in holds none of the other's (that one is all edges, or a region too small
       to keep: a textured object beside a plain one).
 
-    Two segments within ``contact`` of each other that no view tells apart are joined.
+    Two segments within ``contact`` of each other that no view tells apart are joined; the
+    segments in ``keep`` (set apart by :func:`_regionless`, where no region speaks) never are.
 
     Args:
         points: (M, 3) points of one cluster; seg: (M,) their segments.
@@ -412,7 +463,7 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
     join = np.eye(len(ids), dtype=bool)
     for i in range(len(ids)):
         for j in range(i + 1, len(ids)):
-            if not apart(i, j):
+            if ids[i] not in keep and ids[j] not in keep and not apart(i, j):
                 d, _ = trees[i].query(points[seg == ids[j]], distance_upper_bound=contact)
                 join[i, j] = np.isfinite(d).any()
     _, comp = connected_components(join, directed=False)
@@ -706,12 +757,9 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             out[members] = next_id
             next_id += 1
             continue
-        lab = s >= 0
-        if not np.all(lab):
-            tree = cKDTree(points[members[lab]])
-            _, j = tree.query(points[members[~lab]])
-            s[~lab] = s[lab][j]
-        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol)
+        s, loose = _regionless(points[members], s, tol, min_points,
+                               None if plane_normal is None else points[members] @ plane_normal + plane_offset)
+        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol, keep=loose)
         s = _merge_inner(points[members], s, plane_normal, voxel)
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
