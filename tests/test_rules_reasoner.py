@@ -1127,3 +1127,18 @@ def test_handles_stick_out_on_the_long_axis_corners_do_not():
     blind = {k: {kk: vv for kk, vv in v.items() if kk != "across"} for k, v in spec.items()}
     cs_blind = _Cells(hand_request("Hand the tray over to the person", "bimanual", tray, 3, 5, blind))
     assert {"1", "5", "6", "10", "11", "15"} <= {lab for lab, p in zip(cs_blind.labels, cs_blind.protrusions()) if p}
+
+
+@pytest.mark.parametrize("camera", BOTH)
+def test_cells_feedback_never_gives_the_pot_hand_the_knob(camera):
+    """Opening a pot: when the planner's feedback says reachable grasps exist only in the knob's
+    cell (the one the other hand lifts), the hand that holds the pot still keeps off the lid's top:
+    grasps there would lift the lid, not hold the pot."""
+    req, parts = cell_request("Open the pot", "left", _pot_and_lid(), target=(0, 1), camera=camera, name="pot")
+    (first,) = select(req).cell_robot_left
+    knob = max(parts, key=lambda lab: parts[lab]["knob"])
+    assert parts[knob]["knob"] > 0 and knob != first
+    fb = _planner_feedback("left", [first]) + f"; reachable grasps exist in cell(s) ['{knob}'] for the left hand"
+    (again,) = select(CellRequest(**{**req.__dict__, "feedback": fb})).cell_robot_left
+    assert again != knob and again != first
+    assert parts[again]["knob"] == 0

@@ -117,7 +117,8 @@ Cells (:meth:`RulesReasoner.select_cells`)
     grasps exist in cells (the planner's "reachable grasps exist in cell(s) ['8', '24'] for the left
     hand") offers them instead: the hand's rule is applied among those first. A single hand holding
     a pot under its lid, when the filters relax, prefers a cell that is mostly lid to one that is
-    only lid (the knob the other hand lifts).
+    only lid (the knob the other hand lifts), and never takes one that is only lid, even when the
+    feedback offers nothing else (:attr:`_Choice.required`: grasps there would lift the lid).
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
@@ -692,6 +693,9 @@ class _Choice:
     score: np.ndarray  # per populated cell, higher is better
     allowed: np.ndarray  # bool per populated cell
     rule: str
+    # bool per populated cell, or None: what the filters never relax while any cell meets it, not
+    # even for the planner's feedback (the hand holding a pot must not take the knob the other lifts)
+    required: np.ndarray | None = None
 
 
 def _pick(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str] | None = None) -> int:
@@ -703,6 +707,8 @@ def _pick(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str] | Non
     if prefer:
         offered = np.array([lab in prefer for lab in cs.labels])
         masks = [m & offered for m in masks[:3]] + masks
+    if choice.required is not None:
+        masks = [m & choice.required for m in masks] + masks
     for mask in masks:
         for k in order:
             if mask[k]:
@@ -781,7 +787,7 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
     if prot.any():
         score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
         return _Choice(score, prot, "handle: a thin protrusion far from the axis" +
-                       (" on the hand's side" if sign else ""))
+                       (" on the hand's side" if sign else ""), required=~_lid_cells(cs)[0] if under_lid else None)
     if fallback == "body":
         ch = _rule_body(cs, sign)
         return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
@@ -792,7 +798,8 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
         # still beats one that is only lid (the knob the other hand lifts).
         only_top, crowded = _lid_cells(cs)
         score = score - 2.0 * only_top - 1.0 * crowded
-    return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""))
+    return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""),
+                   required=~_lid_cells(cs)[0] if under_lid else None)
 
 
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
