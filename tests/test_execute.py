@@ -177,13 +177,16 @@ def test_the_executor_drives_the_plans_joints_and_its_approach_opening(pour_plan
 
 def test_the_same_plan_slips_when_the_friction_is_scaled_down(pour_plan):
     """At 2 % of the friction (finger-object coefficient 0.01) 70 N per finger hold 1.4 N: less than
-    the weight of the cup (~0.3 kg) or the bottle (~0.45 kg). The hands rise; the objects stay."""
+    the weight of the bottle (~0.45 kg), held by friction alone: the hand rises, the bottle stays.
+    (The cup's hand closes around its handle, the load-aware choice's grasp: the handle hangs in the
+    fingers whatever the friction, so it is not asserted here.)"""
     from dualgrasp.sim.execute import execute_plan
 
-    outcome = execute_plan("pour", 0, pour_plan, friction_scale=0.02)
-    for hand, o in outcome.items():
-        assert not o.lifted and o.cause == "slipped", (hand, o)
-        assert o.hand_rise_m > 0.09 and o.lift_m < 0.05, (hand, o)
+    assert pour_plan["arms"]["right"]["object"] == "bottle"
+    assert execute_plan("pour", 0, pour_plan)["right"].lifted
+    o = execute_plan("pour", 0, pour_plan, friction_scale=0.02)["right"]
+    assert not o.lifted and o.cause == "slipped", o
+    assert o.hand_rise_m > 0.09 and o.lift_m < 0.05, o
     with pytest.raises(ValueError, match="friction_scale"):
         execute_plan("pour", 0, pour_plan, friction_scale=0.0)
 
@@ -198,7 +201,7 @@ def test_bench_fields_run_the_same_plan_at_every_friction(pour_plan):
     assert ex["friction"]["1"] == {"lifted": True, "task_success": True, "cause": None}
     low = ex["friction"]["0.02"]
     assert low["lifted"] is False and low["task_success"] is False and low["cause"] == "slipped"
-    assert {a["cause"] for a in low["arms"].values()} == {"slipped"}
+    assert low["arms"]["right"]["cause"] == "slipped"  # the bottle, held by friction alone
     none = _execution_fields("pour", 0, None, WorldConfig(), (1.0,), aligned=False)
     assert none["lifted"] is False and none["execution"]["cause"] == "no_plan"
 
