@@ -39,7 +39,7 @@ TARGET = 20
 
 #: Options off = the generator as it was before the real-depth work (where the fields exist).
 OFF = {"completion": False, "adapt_width": False, "collision_min_points": 1, "stray_neighbours": 0,
-       "veil_angle_deg": 0.0, "box_grasp_depth": 1e9}
+       "veil_angle_deg": 0.0, "box_grasp_depth": 1e9, "densify_min_grasps": 0}
 
 
 def captures():

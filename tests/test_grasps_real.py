@@ -21,7 +21,8 @@ from test_grasps import collides_exactly, force_closure_exactly
 DATA = Path(__file__).resolve().parent.parent / "data" / "real"
 
 #: The real-depth options off: the generator as it was before them.
-OFF = GraspConfig(completion=False, adapt_width=False, collision_min_points=1, stray_neighbours=0, veil_angle_deg=0.0)
+OFF = GraspConfig(completion=False, adapt_width=False, collision_min_points=1, stray_neighbours=0, veil_angle_deg=0.0,
+                  densify_min_grasps=0)
 
 
 def one_view(shape):
@@ -123,8 +124,8 @@ def test_flying_pixels_at_depth_edges_do_not_kill_the_grasps():
     grasps, stats = generate_grasps(cloud, props, wide, rng=np.random.default_rng(0), views=noisy)
     default, _ = generate_grasps(cloud, props, rng=np.random.default_rng(0), views=noisy)
     old, old_stats = generate_grasps(cloud, props, OFF, rng=np.random.default_rng(0), views=noisy)
-    # Measured: 423 clean; with the veil 255 with adapt_width, 104 with the defaults, 93 with
-    # the real-depth options off.
+    # Measured: 423 clean; with the veil 302 with adapt_width, 156 with the defaults (255 and 104
+    # before the denser search of objects short of 20), 93 with the real-depth options off.
     assert len(grasps) >= 0.5 * len(clean), (len(grasps), len(clean))
     assert len(grasps) >= 2 * len(old) and len(default) >= len(old)
     assert min(stats.per_object.values()) >= 15, stats.per_object
@@ -148,7 +149,8 @@ def test_real_one_camera_capture_gets_grasps_on_holdable_proposals():
                              views=perception.observation)
     counts = sorted((stats.per_object.get(i, 0) for i in holdable), reverse=True)
     old_counts = [old.per_object.get(i, 0) for i in holdable]
-    # Measured (seed 0): 25, 8, 5, 0 with the defaults; 0, 3, 15, 4 (22 in all) with the options off.
+    # Measured (seed 0): 25, 8, 5, 0 with the defaults (the denser search adds none: 60-350 points
+    # per object at 2-3 m); 0, 3, 15, 4 (22 in all) with the options off.
     assert counts[0] >= 12 and counts[1] >= 6, counts
     assert sum(counts) >= 1.5 * sum(old_counts), (counts, old_counts)
 
@@ -185,3 +187,67 @@ def test_completed_back_never_lies_where_a_camera_saw_through():
     assert behind.sum() > 20 and (~free[behind]).mean() > 0.6, (~free[behind]).mean()  # measured 0.78
     in_view = _in_shadow(kept, obs, 0.01) | ~_seen_free(kept, obs, 0.01)
     assert in_view.all()
+
+
+def _real130_cups(crop=(30, 630, 600, 1280)):
+    """The ClearGrasp real130 opaque capture (four cups, our hand-labelled instances as the
+    segmenter's masks), cropped to the cups (rows, cols: the intrinsics follow the crop),
+    placed in front of the robot: (perception, {cup name: proposal id})."""
+    import sys
+
+    import cv2
+
+    import dualgrasp
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.placement import place_observation
+
+    sys.path.insert(0, str(DATA.parents[1] / "benchmarks"))
+    from segmentation import REAL130_NAMES, read_exr_zip_half
+
+    d = DATA / "cleargrasp_real130"
+    r0, r1, c0, c1 = crop
+    color = cv2.cvtColor(cv2.imread(str(d / "000000130-opaque-rgb-img.jpg")), cv2.COLOR_BGR2RGB)[r0:r1, c0:c1]
+    depth = read_exr_zip_half(d / "000000130-opaque-depth-img.exr")[r0:r1, c0:c1]
+    depth = np.where(np.isfinite(depth), depth, 0).astype(np.float32)
+    lab = cv2.imread(str(d / "000000130-instances.ours.png"), cv2.IMREAD_GRAYSCALE)[r0:r1, c0:c1]
+    K = np.array([[921.0, 0, 642.0 - c0], [0, 921.0, 359.0 - r0], [0, 0, 1]])
+    masks = {REAL130_NAMES[int(k)]: lab == k for k in np.unique(lab[lab > 0])}
+    view = make_view("camera", color=color, depth=depth, K=K, T_base_cam=np.eye(4), masks=masks)
+    obs = place_observation(Observation((view,)), rng=np.random.default_rng(0)).observation
+    perception = dualgrasp.perceive(obs, PerceptionConfig(measure=False))
+    from dualgrasp.planning.plan import _ground_by_masks
+
+    grounded, _ = _ground_by_masks(sorted(masks), perception)
+    return perception, {n: p.id for n, p in grounded.items()}
+
+
+@pytest.mark.skipif(not (DATA / "cleargrasp_real130").is_dir(), reason="real data not in the checkout")
+def test_real_cups_get_20_grasps_each_with_the_denser_search():
+    perception, cups = _real130_cups()
+    assert len(cups) == 4
+    run = {}
+    for label, cfg in (("default", GraspConfig()), ("sparse", replace(GraspConfig(), densify_min_grasps=0))):
+        _, stats = generate_grasps(perception.cloud, perception.proposals, cfg, rng=np.random.default_rng(0),
+                                   views=perception.observation)
+        run[label] = {n: stats.per_object.get(i, 0) for n, i in cups.items()}
+        # Every hand pose searched is either returned collision-free or rejected by one test.
+        assert sum(stats.rejected.values()) + stats.collision_free == stats.hypotheses // len(cfg.insertions)
+    assert min(run["default"].values()) >= 20, run
+    # Only the cups short of 20 are searched again; none loses grasps.
+    for n, k in run["sparse"].items():
+        assert run["default"][n] >= k
+        assert k >= 20 or run["default"][n] > k, (n, run)
+
+
+def test_rejections_are_counted_by_the_test_that_made_them():
+    box, obs, cloud, props = one_view_box()
+    # Without completion the box has no antipodal pair; its box-fallback poses clear the
+    # points (measured 51 of 75) and then reach behind the box, into the camera's shadow.
+    _, seen = generate_grasps(cloud, props, OFF, rng=np.random.default_rng(0), views=obs)
+    _, blind = generate_grasps(cloud, props, OFF, rng=np.random.default_rng(0))
+    assert seen.returned == 0 and seen.rejected["shadow"] > 0
+    assert blind.rejected["shadow"] == 0 and blind.collision_free == seen.rejected["shadow"]
+    assert blind.rejected["fingers"] == seen.rejected["fingers"] > 0
+    for st in (seen, blind):
+        assert set(st.rejected) == {"fingers", "plane", "body", "shadow"}
+        assert sum(st.rejected.values()) + st.collision_free == st.hypotheses // len(OFF.insertions)

@@ -46,9 +46,14 @@ from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
-__all__ = ["GraspConfig", "GenerationStats", "generate_grasps", "antipodal_pairs"]
+__all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasps", "antipodal_pairs"]
 
 log = logging.getLogger(__name__)
+
+#: The hand-search tests in the order they run (:attr:`GenerationStats.rejected`).
+REJECTION_STAGES = ("fingers", "plane", "body", "shadow")
+#: The statistics of a search with nothing to search: (hypotheses, collision-free, pairs, rejected per stage).
+_NO_STATS = (0, 0, 0, np.zeros(len(REJECTION_STAGES), dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,11 @@ class GraspConfig:
         veil_angle_deg: Points whose surface, in every view that measured them, is seen at
             more than this angle from its normal (nearly along the ray: the veil of mixed
             pixels behind depth edges) are stray too (0 disables it; needs the views).
+        densify_min_grasps: Objects with fewer grasps (after NMS) get a second, denser search
+            (0 disables it; not for a ``focus`` call): ``densify_factor`` times the contact
+            samples, enclosure samples and approach orientations, the same tests; the
+            grasps of both searches are kept (NMS merges the repeats).
+        densify_factor: How much denser that search is.
     """
 
     friction: float = 0.5
@@ -172,6 +182,8 @@ class GraspConfig:
     veil_angle_deg: float = 75.0
     adapt_width: bool = False
     adapt_width_max: float = 0.01
+    densify_min_grasps: int = 20
+    densify_factor: int = 2
 
 
 @dataclass(frozen=True)
@@ -184,6 +196,11 @@ class GenerationStats:
         collision_free: Hand poses (pair x orientation) with a collision-free insertion.
         returned: Grasps returned after NMS and the cap.
         per_object: Returned grasps per proposal id.
+        rejected: Hand poses (pair x orientation) left with no free insertion, per test, by
+            the first test that left them none: ``fingers`` (the fingers and the top of the
+            hand against the cloud and completed points), ``plane`` (a box corner below the
+            support plane), ``body`` (hand body and approach corridor), ``shadow`` (space no
+            camera has seen); keys :data:`REJECTION_STAGES`.
         seconds: Wall time.
     """
 
@@ -192,6 +209,7 @@ class GenerationStats:
     collision_free: int = 0
     returned: int = 0
     per_object: dict[int, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=dict)
     seconds: float = 0.0
 
 
@@ -360,7 +378,7 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
     p1s = [x for x in p1s if len(x)]
     p2s = [x for x in p2s if len(x)]
     if not p1s:
-        return GraspSet.empty(), (0, 0, 0)
+        return GraspSet.empty(), _NO_STATS
     p1, p2 = np.concatenate(p1s), np.concatenate(p2s)
     grasps, stats = _hand_search(pts, cloud, proposals.plane, labels, np.concatenate(owners), p1, p2,
                                  np.full(len(p1), config.enclosure_quality), config, hand, views, casters=casters,
@@ -397,7 +415,7 @@ def _box_grasps(pts, cloud, plane: SupportPlane | None, labels, boxes: list, con
         p2s.append(centre + half * minor)
         owners.append(np.full(n, oid))
     if not p1s:
-        return GraspSet.empty(), (0, 0, 0)
+        return GraspSet.empty(), _NO_STATS
     p1, p2, oid = np.concatenate(p1s), np.concatenate(p2s), np.concatenate(owners)
     # Orientations about the closing axis near "from above": the approach basis starts
     # at e1 (closest to +z), so pi is straight down.
@@ -626,19 +644,44 @@ def generate_grasps(
                 keep = ~np.isin(grasps.object_ids, better)
                 grasps = GraspSet.concatenate([grasps[np.flatnonzero(keep)],
                                                extra[np.flatnonzero(np.isin(extra.object_ids, better))]])
+                done = done | set(better)
             stats = tuple(x + y for x, y in zip(stats, extra_stats))
-    if config.nms_translation > 0:
-        grasps = GraspSet.concatenate([grasps.for_object(o).nms(config.nms_translation, config.nms_rotation_deg)
-                                       for o in np.unique(grasps.object_ids)])
+    grasps = _nms(grasps, config)
+    if config.densify_min_grasps > 0 and config.densify_factor > 1 and focus is None:
+        # Objects still short of grasps after NMS (small, cluttered or seen from one side: few
+        # sampled contacts have a free hand pose) get a denser search: more contacts and more
+        # approach directions about each closing axis, with the same tests; the kept variant
+        # of completion (``done``) is kept. Its grasps join the first pass's before the NMS.
+        have = dict(zip(*np.unique(grasps.object_ids, return_counts=True)))
+        short = [o for o in ids if have.get(o, 0) < config.densify_min_grasps]
+        if short:
+            f = config.densify_factor
+            dense = replace(config, samples_per_object=f * config.samples_per_object,
+                            enclosure_samples=f * config.enclosure_samples, orientations=f * config.orientations)
+            extra, extra_stats, _ = _generate(cloud, normals, proposals, short, dense, rng, hand, views, focus,
+                                              done & set(short))
+            log.info("denser search on %d objects short of %d grasps: %d more hand poses", len(short),
+                     config.densify_min_grasps, len(extra))
+            grasps = _nms(GraspSet.concatenate([grasps, extra]), config)
+            stats = tuple(x + y for x, y in zip(stats, extra_stats))
     grasps = grasps.sorted()
     if config.max_grasps is not None:
         grasps = grasps[: config.max_grasps]
     per_object = {int(o): int(c) for o, c in zip(*np.unique(grasps.object_ids, return_counts=True))}
     stats = GenerationStats(hypotheses=stats[0], pairs=stats[2], collision_free=stats[1], returned=len(grasps),
+                            rejected=dict(zip(REJECTION_STAGES, (int(x) for x in stats[3]))),
                             per_object=per_object, seconds=time.perf_counter() - t0)
     log.info("grasps: %d pairs, %d hand poses, %d collision-free, %d returned in %.2f s", stats.pairs,
              stats.hypotheses, stats.collision_free, stats.returned, stats.seconds)
     return grasps, stats
+
+
+def _nms(grasps: GraspSet, config: GraspConfig) -> GraspSet:
+    """Per-object NMS (config.nms_translation 0: unchanged)."""
+    if config.nms_translation <= 0 or not len(grasps):
+        return grasps
+    return GraspSet.concatenate([grasps.for_object(o).nms(config.nms_translation, config.nms_rotation_deg)
+                                 for o in np.unique(grasps.object_ids)])
 
 
 def _generate(cloud: SceneCloud, normals: np.ndarray, proposals: SceneProposals, ids: list[int], config: GraspConfig,
@@ -737,7 +780,7 @@ def _generate(cloud: SceneCloud, normals: np.ndarray, proposals: SceneProposals,
             extra, extra_stats = _box_grasps(pts, cloud, proposals.plane, labels, [(o, *boxes[o]) for o in missing],
                                              config, hand, views, casters=casters, obstacle_ok=obstacle_ok)
             grasps = GraspSet.concatenate([grasps, extra])
-            stats = (stats[0] + extra_stats[0], stats[1] + extra_stats[1], stats[2] + extra_stats[2])
+            stats = tuple(a + b for a, b in zip(stats, extra_stats))
     return grasps, stats, {cb.object_id for cb in completed}
 
 
@@ -874,6 +917,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
+    alive = [int((~blocked).any(axis=2).sum())]  # (pair, orientation) poses left after each stage
 
     # --- the support plane: every box corner above it ----------------------------------
     if plane is not None:
@@ -885,6 +929,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 blocked[:, k, di] |= _lowest_corner(plane, flange, xh, b, a, width, hand) < config.plane_margin
 
     log.debug("hand search: %d blocked after the plane test", int(blocked.sum()))
+    alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- hand body and approach corridor: covering spheres, exact nearest-point distance --
     # Only for the poses that survived the cheaper tests; a sphere is free if the nearest
@@ -904,6 +949,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
         blocked[p_[hit], k_[hit], d_[hit]] = True
 
     log.debug("hand search: %d blocked after the hand body test", int(blocked.sum()))
+    alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- space no camera has seen --------------------------------------------------------
     # Tested deepest insertion first, per (pair, orientation): a pose that passes there needs
@@ -929,6 +975,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
             resolved[p_[~shadow], k_[~shadow]] = True
 
     log.debug("hand search: %d blocked after the shadow test", int(blocked.sum()))
+    alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- the deepest collision-free insertion per (pair, orientation) -------------------
     free = ~blocked
@@ -946,7 +993,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref))
     grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
                       depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
-    return grasps, (P * K * D, len(pi), P)
+    return grasps, (P * K * D, len(pi), P, -np.diff(np.r_[P * K, alive]))
 
 
 def _lowest_corner(plane: SupportPlane, flange, xh, b, a, width, hand: PandaHand) -> np.ndarray:
