@@ -157,24 +157,41 @@ def measure_masked(seeds: list[int]) -> dict[str, Any]:
                                             rng=np.random.default_rng(seed), views=perception.observation)
                 runs.append(on_object(grasps))
             series[label] = {n: min(r[n] for r in runs) for n in names}
+        # Why: the object's proposal alone (seed 0, default): pairs searched, hand poses, and the
+        # poses each test of the hand search rejected (GenerationStats.rejected).
+        from dualgrasp.grasps.generator import generate_grasps
+
+        why = {}
+        for n in names:
+            if n in grounded:
+                _, st = generate_grasps(perception.cloud, perception.proposals, config({}),
+                                        rng=np.random.default_rng(seeds[0]), views=perception.observation,
+                                        objects=[grounded[n].id])
+                why[n] = {"pairs": st.pairs, "poses": st.collision_free + sum(st.rejected.values()),
+                          "collision_free": st.collision_free, "rejected": st.rejected}
         out[name] = {"note": note, "objects": [
             {"name": n, "extent_cm": sizes[n],
-             "holdable": sizes[n] is not None and sizes[n][1] <= 100 * HOLDABLE} for n in names], "series": series}
+             "holdable": sizes[n] is not None and sizes[n][1] <= 100 * HOLDABLE} for n in names], "series": series,
+            "why": why}
         print(f"  measured {name} (masks given)", file=sys.stderr, flush=True)
     return out
 
 
 def masked_table(masked: dict[str, Any], before: dict[str, Any] | None = None) -> list[str]:
     """Markdown rows per ground-truth object; ``before``: the same from the code before the change."""
-    lines = ["| capture | object | its proposal's box (cm) | holdable | before (old code) | options off | default |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| capture | object | its proposal's box (cm) | holdable | before (old code) | options off | default "
+             "| seed 0: pairs, hand poses, free; rejected by fingers / plane / body / shadow |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in masked.items():
         old = ((before or {}).get(name) or {}).get("series", {}).get("default", {})
         for o in r["objects"]:
             box = "no proposal" if o["extent_cm"] is None else " x ".join(f"{e:g}" for e in o["extent_cm"])
+            w = r.get("why", {}).get(o["name"])
+            why = "-" if w is None else (f"{w['pairs']}, {w['poses']}, {w['collision_free']}; " + " / ".join(
+                str(w["rejected"].get(k, 0)) for k in ("fingers", "plane", "body", "shadow")))
             lines.append(f"| {name} | {o['name']} | {box} | {'yes' if o['holdable'] else 'no'} | "
                          f"{old.get(o['name'], '-')} | {r['series']['options_off'][o['name']]} | "
-                         f"{r['series']['default'][o['name']]} |")
+                         f"{r['series']['default'][o['name']]} | {why} |")
     return lines
 
 
@@ -302,7 +319,11 @@ def write_markdown(report, lines, before, sim_before: Path | None, sim_after: Pa
                 "The masked captures as benchmarks/segmentation.py loads them, each ground-truth mask given "
                 "as a segmenter's would be (`--masks`; each mask becomes its own proposal): grasps whose contact "
                 "centre projects into the object's mask (dilated by 3 px). Holdable: the shorter horizontal "
-                "side of the proposal the mask became <= 8 cm.", ""]
+                "side of the proposal the mask became <= 8 cm. The last column runs the generator on that "
+                "proposal alone (default config, seed 0): contact pairs searched, hand poses (pair x "
+                "approach), the collision-free ones, and the rest by the test that rejected them "
+                "(`GenerationStats.rejected`; docs/grasps.md says what each test is and why the short "
+                "objects fail).", ""]
         out += masked_table(report["masked"], (before or {}).get("masked"))
     out += ["", "Median generate_grasps time per capture (s): " + ", ".join(
         f"{k} {v['series']['default']['seconds']:.2f} (options off {v['series']['options_off']['seconds']:.2f}"

@@ -25,6 +25,8 @@ For every object proposal:
    (:mod:`dualgrasp.grasps.completion`; beyond that box, the object's shadow is free); the
    hand opens over the object's own points near the contact line (thick, noisy surfaces);
    isolated and veil points (flying pixels) block the fingers only several together.
+6. **Sparse objects**: an object left with fewer than ``densify_min_grasps`` grasps is searched
+   again with more contacts and approach directions (the same tests); both searches are kept.
 
 Grasps carry the id of their proposal. Everything is vectorised over all hypotheses.
 """
