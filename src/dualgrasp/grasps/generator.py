@@ -25,8 +25,8 @@ For every object proposal:
    (:mod:`dualgrasp.grasps.completion`; beyond that box, the object's shadow is free); the
    hand opens over the object's own points near the contact line (thick, noisy surfaces);
    isolated and veil points (flying pixels) block the fingers only several together.
-6. **Sparse objects**: an object left with fewer than ``densify_min_grasps`` grasps is searched
-   again with more contacts and approach directions (the same tests); both searches are kept.
+6. **Sparse objects**: an object left with some but fewer than ``densify_min_grasps`` grasps is
+   searched again with more contacts and approach directions (the same tests); both searches are kept.
 
 Grasps carry the id of their proposal. Everything is vectorised over all hypotheses.
 """
@@ -137,8 +137,9 @@ class GraspConfig:
         veil_angle_deg: Points whose surface, in every view that measured them, is seen at
             more than this angle from its normal (nearly along the ray: the veil of mixed
             pixels behind depth edges) are stray too (0 disables it; needs the views).
-        densify_min_grasps: Objects with fewer grasps (after NMS) get a second, denser search
-            (0 disables it; not for a ``focus`` call): ``densify_factor`` times the contact
+        densify_min_grasps: Objects with some grasps but fewer than this (after NMS) get a
+            second, denser search (0 disables it; not for a ``focus`` call; an object with none
+            is boxed in, not under-sampled): ``densify_factor`` times the contact
             samples, enclosure samples and approach orientations, the same tests; the
             grasps of both searches are kept (NMS merges the repeats).
         densify_factor: How much denser that search is.
@@ -650,12 +651,16 @@ def generate_grasps(
             stats = tuple(x + y for x, y in zip(stats, extra_stats))
     grasps = _nms(grasps, config)
     if config.densify_min_grasps > 0 and config.densify_factor > 1 and focus is None:
-        # Objects still short of grasps after NMS (small, cluttered or seen from one side: few
-        # sampled contacts have a free hand pose) get a denser search: more contacts and more
-        # approach directions about each closing axis, with the same tests; the kept variant
-        # of completion (``done``) is kept. Its grasps join the first pass's before the NMS.
+        # Objects with some grasps but fewer than asked after NMS (small, cluttered or seen from
+        # one side: few sampled contacts have a free hand pose) get a denser search: more
+        # contacts and more approach directions about each closing axis, with the same tests;
+        # the kept variant of completion (``done``) is kept. Its grasps join the first pass's
+        # before the NMS. An object with no free pose at all is boxed in by its surroundings
+        # (a shelf's walls and ceiling) or too large, not under-sampled: on the real captures
+        # the denser search gave 5 of 27 such proposals 1-6 grasps (of the 16 holdable ones, one
+        # got a single grasp), at about four times the hand poses.
         have = dict(zip(*np.unique(grasps.object_ids, return_counts=True)))
-        short = [o for o in ids if have.get(o, 0) < config.densify_min_grasps]
+        short = [o for o in ids if 0 < have.get(o, 0) < config.densify_min_grasps]
         if short:
             f = config.densify_factor
             dense = replace(config, samples_per_object=f * config.samples_per_object,
