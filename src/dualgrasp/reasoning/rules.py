@@ -117,8 +117,9 @@ Cells (:meth:`RulesReasoner.select_cells`)
     grasps exist in cells (the planner's "reachable grasps exist in cell(s) ['8', '24'] for the left
     hand") offers them instead: the hand's rule is applied among those first. A single hand holding
     a pot under its lid, when the filters relax, prefers a cell that is mostly lid to one that is
-    only lid (the knob the other hand lifts), and never takes one that is only lid, even when the
-    feedback offers nothing else (:attr:`_Choice.required`: grasps there would lift the lid).
+    only lid (the knob the other hand lifts), and never takes the lid's middle (a cell that is only
+    the top, within half the largest radial distance of the axis), even when the feedback offers
+    nothing else (:attr:`_Choice.required`: grasps there would lift the lid).
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
@@ -770,6 +771,13 @@ def _lid_cells(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
     return only_top, crowded
 
 
+def _knob_cells(cs: _Cells) -> np.ndarray:
+    """Cells that are only the object's top and near its axis: the knob (or the middle of the lid)
+    that the other hand lifts. The hand holding the pot never takes them (:attr:`_Choice.required`);
+    an only-top cell at the rim may still hold the pot's wall under the lid's edge."""
+    return _lid_cells(cs)[0] & (cs.radial <= 0.5 * cs.rmax)
+
+
 def _under_lid(cs: _Cells) -> np.ndarray:
     """Cells that are not only the top of the object nor mostly its lid (see :func:`_lid_cells`)."""
     only_top, crowded = _lid_cells(cs)
@@ -787,7 +795,7 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
     if prot.any():
         score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
         return _Choice(score, prot, "handle: a thin protrusion far from the axis" +
-                       (" on the hand's side" if sign else ""), required=~_lid_cells(cs)[0] if under_lid else None)
+                       (" on the hand's side" if sign else ""), required=~_knob_cells(cs) if under_lid else None)
     if fallback == "body":
         ch = _rule_body(cs, sign)
         return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
@@ -799,7 +807,7 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
         only_top, crowded = _lid_cells(cs)
         score = score - 2.0 * only_top - 1.0 * crowded
     return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""),
-                   required=~_lid_cells(cs)[0] if under_lid else None)
+                   required=~_knob_cells(cs) if under_lid else None)
 
 
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
