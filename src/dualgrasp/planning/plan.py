@@ -243,7 +243,8 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
         weighed, mark by mark), marked as the planner's own."""
         priors = RulesReasoner()
         found = list(priors.ground(request).objects)
-        reasoner.transcript.entries.extend({**e, "by": "size priors (geometric grounding)"}
+        reasoner.transcript.entries.extend({"accepted": e.get("error") is None, **e,
+                                            "by": "size priors (geometric grounding)"}
                                            for e in priors.transcript.entries)
         return found
 
