@@ -331,3 +331,25 @@ def test_bench_execute_records_task_success_and_resumes(tmp_path):
     assert (tmp_path / "b" / "table.md").read_text().startswith("# Task success in physics (%)")
     again = run_bench(cfg, tmp_path / "b")
     assert again.resumed == 1 and again.records == run.records
+
+
+def test_a_lift_stops_where_the_ik_would_jump_branches():
+    """Lift waypoints solved one from the next: a reachable straight rise follows the arm's own
+    branch in small steps; a waypoint out of reach (or on another branch only) stops the hand there,
+    every later waypoint keeping the last joints, instead of a swing through the workspace."""
+    from dualgrasp.robot.kinematics import PANDA_ARM, forward
+    from dualgrasp.sim.execute import MAX_LIFT_STEP_RAD, lift_path
+
+    q0 = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.785])
+    T0 = forward(q0, PANDA_ARM)
+    ups = np.repeat(T0[None], 10, axis=0)
+    ups[:, 2, 3] += np.arange(1, 11) * 0.01
+    path = lift_path(ups, q0, model=PANDA_ARM, rng=np.random.default_rng(0))
+    steps = np.abs(np.diff(np.vstack([q0, path]), axis=0)).max(axis=1)
+    assert np.all(steps <= MAX_LIFT_STEP_RAD) and np.all(steps > 0)
+    assert np.allclose([forward(q, PANDA_ARM)[2, 3] for q in path], ups[:, 2, 3], atol=1e-3)
+    far = ups.copy()
+    far[5:, :3, 3] += np.array([2.0, 0.0, 0.0])  # out of reach from the sixth waypoint on
+    path = lift_path(far, q0, model=PANDA_ARM, rng=np.random.default_rng(0))
+    assert np.allclose(path[5:], path[4])
+    assert np.isclose(forward(path[4], PANDA_ARM)[2, 3], ups[4, 2, 3], atol=1e-3)

@@ -38,7 +38,7 @@ from dualgrasp.sim.objects import get_object_pose
 from dualgrasp.sim.tasks import load_task
 from dualgrasp.sim.world import WorldConfig, build_world, place_objects, pybullet_client
 
-__all__ = ["ArmOutcome", "CAUSES", "HoldCriteria", "classify_arm", "classify_trial", "execute_plan",
+__all__ = ["ArmOutcome", "CAUSES", "HoldCriteria", "classify_arm", "classify_trial", "execute_plan", "lift_path",
            "OBJECT_FRICTION"]
 
 log = logging.getLogger(__name__)
@@ -250,6 +250,33 @@ def _fingers_still(p, cid, arm: _Arm, speed: float = 1e-3) -> bool:
     return all(abs(p.getJointState(arm.robot, j, physicsClientId=cid)[1]) < speed for j in FINGER_JOINTS)
 
 
+#: Largest joint change (radians, any joint) between two lift waypoints a centimetre or so apart:
+#: more is the IK landing on another branch of the arm, which position control would reach by
+#: swinging the arm through the workspace.
+MAX_LIFT_STEP_RAD = 0.35
+
+
+def lift_path(T_robot_tcp: np.ndarray, q_start: np.ndarray, *, model, rng: np.random.Generator) -> np.ndarray:
+    """(K, 7) joints for K lift waypoints (K, 4, 4) (robot frame), each solved from the one before
+    (the first from ``q_start``). From the first waypoint the IK misses, or reaches only on another
+    branch (a joint moves more than :data:`MAX_LIFT_STEP_RAD`), the arm keeps its last joints: the
+    hand stops rising, it does not swing (the lift's measures then say it did not rise)."""
+    q_prev = np.asarray(q_start, dtype=float)
+    out = np.empty((len(T_robot_tcp), len(q_prev)))
+    stuck = False
+    for k, T in enumerate(T_robot_tcp):
+        if not stuck:
+            r = solve_ik(T[None], rng=rng, q_seed=q_prev[None], model=model)
+            q = r.q[0]
+            if bool(r.success[0]) and float(np.max(np.abs(q - q_prev))) <= MAX_LIFT_STEP_RAD:
+                q_prev = q
+            else:
+                stuck = True
+                log.debug("lift waypoint %d: no IK solution near the previous joints; the hand stops", k)
+        out[k] = q_prev
+    return out
+
+
 def _lift_together(p, cid, targets: dict[str, _Arm], tcp_closed: dict[str, np.ndarray], lift: float,
                    rng: np.random.Generator, sample, m: dict[str, dict]) -> None:
     """Both hands lift one object as one motion: at every waypoint both TCPs are commanded to the
@@ -264,8 +291,7 @@ def _lift_together(p, cid, targets: dict[str, _Arm], tcp_closed: dict[str, np.nd
         q_now = np.array([p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS])
         ups = tcp_closed[hand] + np.outer(rises, [0.0, 0.0, 1.0])
         T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], len(rises), axis=0))
-        lifts[hand] = solve_ik(T_up, rng=rng, q_seed=np.repeat(q_now[None], len(rises), axis=0),
-                               model=arm.kinematics).q
+        lifts[hand] = lift_path(T_up, q_now, model=arm.kinematics, rng=rng)
     gap = 0.0
 
     def risen() -> dict[str, float]:
@@ -424,8 +450,7 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             for hand, arm in targets.items():
                 ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
                 T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
-                lifts[hand] = solve_ik(T_up, rng=ik_rng, q_seed=np.repeat(arm.q_grasp[None], 10, axis=0),
-                                       model=arm.kinematics).q
+                lifts[hand] = lift_path(T_up, arm.q_grasp, model=arm.kinematics, rng=ik_rng)
             for k in range(10):
                 for hand, arm in targets.items():
                     _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
