@@ -420,8 +420,8 @@ def transform(kind: str, a: float = 0.0, b: float = 0.0, c: float = 0.0) -> list
         T[:3, 2] = T[:3, 0]
     elif kind == "zero":
         T[:3, :3] = 0
-    elif kind == "bad_last_row":
-        T[3] = [0, 0, a or 0.5, 1]
+    elif kind == "bad_last_row":  # off by more than the 1e-3 tolerance (a = 6e-240 once passed as valid)
+        T[3] = [0, 0, a if abs(a) >= 0.01 else 0.5, 1]
     elif kind == "perturbed":  # within or beyond the 1e-3 tolerance
         T[0, 0] += a
     return T.tolist()
