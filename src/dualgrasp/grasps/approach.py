@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from dualgrasp.geometry.fusion import SceneCloud
 from dualgrasp.geometry.proposals import SceneProposals, SupportPlane
-from dualgrasp.grasps.generator import GraspConfig, on_real_surface
+from dualgrasp.grasps.generator import GraspConfig, on_real_surface, possible_obstacles
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.scene import Observation
@@ -113,11 +113,7 @@ def obstacles(cloud: SceneCloud, proposals: SceneProposals, config: GraspConfig 
     pts = cloud.points.astype(np.float64)
     labels = proposals.labels
     plane = proposals.plane
-    if plane is None:
-        keep = np.ones(len(pts), dtype=bool)
-    else:
-        h = plane.height(pts)
-        keep = (h >= config.plane_margin - config.collision_margin) & ~((labels < 0) & (h < config.table_band))
+    keep = possible_obstacles(pts, plane, labels, config)
     ok = on_real_surface(pts, cloud.normals.astype(np.float64), np.zeros(len(pts), dtype=bool), config, views,
                          cloud.voxel_size, plane, labels)
     real = np.ones(len(pts), dtype=bool) if ok is None else ok

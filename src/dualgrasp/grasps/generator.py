@@ -49,7 +49,7 @@ from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
 __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasps", "antipodal_pairs",
-           "on_real_surface"]
+           "on_real_surface", "possible_obstacles"]
 
 log = logging.getLogger(__name__)
 
@@ -519,6 +519,18 @@ def _pairs(oid, members, pts, normals, config: GraspConfig, max_reach, rng, focu
     return oid, members[i], members[j], mu
 
 
+def possible_obstacles(pts: np.ndarray, plane: SupportPlane | None, labels: np.ndarray,
+                       config: GraspConfig) -> np.ndarray:
+    """(N,) True for the points (N, 3) a hand can collide with, beyond the analytic plane test: not
+    within the plane margin (less the collision margin), and not the table (on no object,
+    ``labels`` -1, and within ``table_band`` of the plane: depth noise spreads a real table over
+    several millimetres). All of them without a plane."""
+    if plane is None:
+        return np.ones(len(pts), dtype=bool)
+    h = plane.height(pts)
+    return (h >= config.plane_margin - config.collision_margin) & ~((labels < 0) & (h < config.table_band))
+
+
 def on_real_surface(pts: np.ndarray, normals: np.ndarray, virtual: np.ndarray, config: GraspConfig,
                     views: Observation | None, voxel: float, plane: SupportPlane | None = None,
                     labels: np.ndarray | None = None) -> np.ndarray | None:
@@ -535,8 +547,7 @@ def on_real_surface(pts: np.ndarray, normals: np.ndarray, virtual: np.ndarray, c
     candidate = ~virtual
     if plane is not None and labels is not None:
         # The table is left to the plane test: only the points that can be obstacles.
-        h = plane.height(pts)
-        candidate &= (h >= config.plane_margin - config.collision_margin) & ~((labels < 0) & (h < config.table_band))
+        candidate &= possible_obstacles(pts, plane, labels, config)
     real = np.flatnonzero(candidate)
     ok = np.ones(len(pts), dtype=bool)
     if config.stray_neighbours > 0:
@@ -818,12 +829,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     # the plane margin need not be tested again: that removes the table from the search.
     # Table points (on no object, within ``table_band`` of the plane: depth noise spreads
     # a real table over several millimetres) are left to the analytic plane test too.
-    if plane is None:
-        obstacle_idx = np.arange(len(pts))
-    else:
-        h = plane.height(pts)
-        table = (labels < 0) & (h < config.table_band)
-        obstacle_idx = np.flatnonzero((h >= config.plane_margin - m) & ~table)
+    obstacle_idx = np.flatnonzero(possible_obstacles(pts, plane, labels, config))
     # Stray points (flying pixels, edge noise: few neighbours) block a pose only when at
     # least ``collision_min_points`` of them meet the fingers / the top of the hand.
     stray = np.zeros(len(obstacle_idx), dtype=bool) if obstacle_ok is None else ~obstacle_ok[obstacle_idx]
