@@ -277,6 +277,15 @@ def lift_path(T_robot_tcp: np.ndarray, q_start: np.ndarray, *, model, rng: np.ra
     return out
 
 
+def _lift_joints(arm: _Arm, start: np.ndarray, rises: np.ndarray, q_start: np.ndarray,
+                 rng: np.random.Generator) -> np.ndarray:
+    """(K, 7) the arm's joints for its TCP at ``start`` (3,) plus each of the K ``rises`` (metres,
+    straight up), the grasp's orientation kept (:func:`lift_path`, from ``q_start``)."""
+    ups = np.asarray(start, dtype=float) + np.outer(rises, [0.0, 0.0, 1.0])
+    T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], len(rises), axis=0))
+    return lift_path(T_up, q_start, model=arm.kinematics, rng=rng)
+
+
 def _lift_together(p, cid, targets: dict[str, _Arm], tcp_closed: dict[str, np.ndarray], lift: float,
                    rng: np.random.Generator, sample, m: dict[str, dict]) -> None:
     """Both hands lift one object as one motion: at every waypoint both TCPs are commanded to the
@@ -289,9 +298,7 @@ def _lift_together(p, cid, targets: dict[str, _Arm], tcp_closed: dict[str, np.nd
     lifts = {}
     for hand, arm in targets.items():
         q_now = np.array([p.getJointState(arm.robot, j, physicsClientId=cid)[0] for j in ARM_JOINTS])
-        ups = tcp_closed[hand] + np.outer(rises, [0.0, 0.0, 1.0])
-        T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], len(rises), axis=0))
-        lifts[hand] = lift_path(T_up, q_now, model=arm.kinematics, rng=rng)
+        lifts[hand] = _lift_joints(arm, tcp_closed[hand], rises, q_now, rng)
     gap = 0.0
 
     def risen() -> dict[str, float]:
@@ -446,11 +453,9 @@ def execute_plan(task_id: str, seed: int, plan: dict, *, config: WorldConfig = W
             _lift_together(p, cid, targets, tcp_closed, lift, ik_rng, sample, m)
         else:
             # Each arm on its own object: the lift's waypoints solved from the grasp's configuration.
-            lifts = {}
-            for hand, arm in targets.items():
-                ups = arm.grasp_tcp + np.outer(np.arange(1, 11) / 10, [0.0, 0.0, lift])
-                T_up = np.linalg.inv(arm.T_base_robot) @ pose_matrices(ups, np.repeat(arm.quat[None], 10, axis=0))
-                lifts[hand] = lift_path(T_up, arm.q_grasp, model=arm.kinematics, rng=ik_rng)
+            rises = np.arange(1, 11) / 10 * lift
+            lifts = {hand: _lift_joints(arm, arm.grasp_tcp, rises, arm.q_grasp, ik_rng)
+                     for hand, arm in targets.items()}
             for k in range(10):
                 for hand, arm in targets.items():
                     _drive(p, cid, arm.robot, lifts[hand][k], 0.0)
