@@ -79,20 +79,9 @@ def _clutter(cfg) -> str:
 
 
 def rates(records: list[dict], methods, tasks) -> dict[str, dict[str, float]]:
-    """``{method: {task: %, group: %, "mean": %}}`` of successful trials."""
-    out = {}
-    for m in methods:
-        row = {}
-        for t in tasks:
-            rs = [r for r in records if r["method"] == m and r["task"] == t]
-            row[t] = 100.0 * _mean(r["success"] for r in rs) if rs else float("nan")
-        for g, (_, members) in GROUPS.items():
-            present = [row[t] for t in members if t in row]
-            if present:
-                row[g] = _mean(present)
-        row["mean"] = _mean(row[t] for t in tasks)
-        out[m] = row
-    return out
+    """``{method: {task: %, group: %, "mean": %}}`` of successful trials (a task without trials is
+    NaN, and so are its group and the mean)."""
+    return {m: _rate_row(records, m, tasks, lambda r: bool(r["success"]), skip_missing=False) for m in methods}
 
 
 def _fmt(x: float) -> str:
@@ -126,18 +115,24 @@ def physics_outcome(r: dict, friction: str = "1") -> dict | None:
     return (ex.get("friction") or {}).get(friction)
 
 
-def _rate_row(records, method, tasks, value) -> dict[str, float]:
-    """``{task: %, group: %, "mean": %}`` of ``value(record)`` (True/False, None: not counted)."""
+def _rate_row(records, method, tasks, value, *, skip_missing: bool = True) -> dict[str, float]:
+    """``{task: %, group: %, "mean": %}`` of ``value(record)`` (True/False, None: not counted). A task
+    without a counted trial is NaN; ``skip_missing`` leaves it out of its group and the mean, else
+    they are NaN too."""
     row = {}
     for t in tasks:
         vs = [v for r in records if r["method"] == method and r["task"] == t
               for v in [value(r)] if v is not None]
         row[t] = 100.0 * _mean(vs) if vs else float("nan")
+
+    def counted(t: str) -> bool:
+        return not skip_missing or row[t] == row[t]
+
     for g, (_, members) in GROUPS.items():
-        present = [row[t] for t in members if t in row and row[t] == row[t]]
+        present = [row[t] for t in members if t in row and counted(t)]
         if present:
             row[g] = _mean(present)
-    row["mean"] = _mean(row[t] for t in tasks if row[t] == row[t])
+    row["mean"] = _mean(row[t] for t in tasks if counted(t))
     return row
 
 
