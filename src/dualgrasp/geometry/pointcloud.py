@@ -8,7 +8,8 @@ from functools import cached_property
 import numpy as np
 from scipy import sparse
 
-__all__ = ["VoxelGrid", "voxel_downsample", "voxel_average", "grid_normals", "orient_normals_towards"]
+__all__ = ["VoxelGrid", "voxel_downsample", "voxel_average", "grid_normals", "orient_normals_towards",
+           "radius_components"]
 
 
 @dataclass(frozen=True)
@@ -196,3 +197,15 @@ def orient_normals_towards(points: np.ndarray, normals: np.ndarray, viewpoints: 
     out = normals.copy()
     out[flip] *= -1
     return out
+
+
+def radius_components(points: np.ndarray, radius: float) -> np.ndarray:
+    """(N,) connected-component label of each point (N, 3), two points joined when at most
+    ``radius`` apart (exact: a k-d tree's pairs, then scipy's graph components)."""
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    graph = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(graph, directed=False)[1]

@@ -13,11 +13,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.pointcloud import radius_components
 from dualgrasp.geometry.segmentation import SegmentationConfig, split_clusters
 from dualgrasp.geometry.transforms import apply, invert
 from dualgrasp.scene import CameraView, Observation
@@ -258,9 +256,7 @@ def cluster_points(points: np.ndarray, tolerance: float, min_points: int) -> np.
         lab, _ = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
         raw = lab[cell[:, 0], cell[:, 1], cell[:, 2]] - 1
     else:
-        pairs = cKDTree(points).query_pairs(tolerance, output_type="ndarray")
-        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-        _, raw = connected_components(graph, directed=False)
+        raw = radius_components(points, tolerance)
     return _by_size(raw, min_points)
 
 

@@ -41,10 +41,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from dualgrasp.geometry.pointcloud import radius_components
 from dualgrasp.scene import CameraView, Observation
 
 __all__ = ["SegmentationConfig", "view_regions", "split_clusters"]
@@ -397,9 +397,7 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
     far = np.flatnonzero(free)[d > 1.5 * tol]
     new: set[int] = set()
     if len(far) >= min_points and heights is not None:
-        pairs = cKDTree(points[far]).query_pairs(tol, output_type="ndarray")
-        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(far), len(far)))
-        _, comp = connected_components(graph, directed=False)
+        comp = radius_components(points[far], tol)
         next_id = int(seg.max()) + 1
         for c, n in zip(*np.unique(comp, return_counts=True)):
             if n >= min_points and np.percentile(heights[far[comp == c]], 95) <= FLAT_HEIGHT:
