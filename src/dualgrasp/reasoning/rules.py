@@ -771,23 +771,18 @@ def _lid_cells(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
     return only_top, crowded
 
 
-def _knob_cells(cs: _Cells) -> np.ndarray:
-    """Cells that are only the object's top and near its axis: the knob (or the middle of the lid)
-    that the other hand lifts. The hand holding the pot never takes them (:attr:`_Choice.required`);
-    an only-top cell at the rim may still hold the pot's wall under the lid's edge."""
-    return _lid_cells(cs)[0] & (cs.radial <= 0.5 * cs.rmax)
-
-
-def _under_lid(cs: _Cells) -> np.ndarray:
-    """Cells that are not only the top of the object nor mostly its lid (see :func:`_lid_cells`)."""
-    only_top, crowded = _lid_cells(cs)
-    return ~(only_top | crowded)
-
-
 def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False) -> _Choice:
     """A thin protrusion (handle), on the hand's side; else ``fallback`` (body | side). With
-    ``under_lid`` never a cell that is only the object's top (holding a pot whose lid comes off)."""
-    keep = _under_lid(cs) if under_lid else np.ones(cs.count, bool)
+    ``under_lid`` (holding a pot whose lid comes off) never a cell that is only the object's top
+    nor mostly its lid (:func:`_lid_cells`), and, however the filters relax, never the lid's middle:
+    an only-top cell near the axis, the knob the other hand lifts (:attr:`_Choice.required`; an
+    only-top cell at the rim may still hold the pot's wall under the lid's edge)."""
+    if under_lid:
+        only_top, crowded = _lid_cells(cs)
+        keep = ~(only_top | crowded)
+        required = ~(only_top & (cs.radial <= 0.5 * cs.rmax))
+    else:
+        keep, required = np.ones(cs.count, bool), None
     prot = cs.protrusions() & keep
     side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
     if sign:
@@ -795,7 +790,7 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
     if prot.any():
         score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
         return _Choice(score, prot, "handle: a thin protrusion far from the axis" +
-                       (" on the hand's side" if sign else ""), required=~_knob_cells(cs) if under_lid else None)
+                       (" on the hand's side" if sign else ""), required=required)
     if fallback == "body":
         ch = _rule_body(cs, sign)
         return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
@@ -804,10 +799,9 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
     if under_lid:
         # When the filters relax (feedback: grasps only elsewhere), a cell that is mostly lid
         # still beats one that is only lid (the knob the other hand lifts).
-        only_top, crowded = _lid_cells(cs)
         score = score - 2.0 * only_top - 1.0 * crowded
     return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""),
-                   required=~_knob_cells(cs) if under_lid else None)
+                   required=required)
 
 
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
