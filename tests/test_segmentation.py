@@ -262,3 +262,28 @@ def test_a_flat_object_no_region_holds_is_a_segment_of_its_own():
     # Without a plane nothing is known to lie flat: everything joins the region.
     out, new = _regionless(points, seg, tol=0.01, min_points=50, heights=None)
     assert not new and np.all(out == 4)
+
+
+def test_unseparated_halves_join_unless_their_colours_differ():
+    """Two touching segments, each seen by one camera only (no view tells them apart): the two
+    halves of one object, joined; but a blue bottle against a black drill grip seen the same way
+    are two objects, and their chroma says so (``SegmentationConfig.chroma_apart``)."""
+    from dualgrasp.geometry.segmentation import _merge_unseparated
+
+    rng = np.random.default_rng(0)
+    left = np.c_[rng.uniform(-0.03, 0.0, (400, 1)), rng.uniform(-0.03, 0.03, (400, 2))]
+    right = np.c_[rng.uniform(0.002, 0.03, (400, 1)), rng.uniform(-0.03, 0.03, (400, 2))]
+    points = np.r_[left, right]
+    seg = np.r_[np.full(400, 1), np.full(400, 2)]
+    # View 0 sees only the first segment (region 0), view 1 only the second (region 0 there).
+    seen = np.full((2, 800), -2)
+    seen[0, :400] = 0
+    seen[1, 400:] = 0
+    blue, black, blue_shaded = [-6.0, -34.0], [-5.0, -3.0], [-4.0, -30.0]
+    same = np.r_[np.tile(blue, (400, 1)), np.tile(blue_shaded, (400, 1))] + rng.normal(0, 2, (800, 2))
+    differ = np.r_[np.tile(blue, (400, 1)), np.tile(black, (400, 1))] + rng.normal(0, 2, (800, 2))
+    assert len(np.unique(_merge_unseparated(points, seg, seen, 0.01))) == 1  # no colour: joined
+    assert len(np.unique(_merge_unseparated(points, seg, seen, 0.01, chroma=same, chroma_apart=15.0))) == 1
+    out = _merge_unseparated(points, seg, seen, 0.01, chroma=differ, chroma_apart=15.0)
+    assert np.array_equal(out, seg)
+    assert SegmentationConfig().chroma_apart == 15.0

@@ -71,6 +71,10 @@ class SegmentationConfig:
         fold_share: Each of the two planes must hold this share of the region's pixels
             (and at least twice ``min_region``), and both together ``1 - fold_share`` of them
             (else: a curved surface, or clutter).
+        chroma_apart: Two touching segments whose median colours differ by more than this in
+            chroma (the CIE a*b* plane, CIE76 units, lightness left out: the sides of one object
+            under different light differ mostly in lightness) are different objects even where
+            no view sees both (step 5's "no view tells them apart" join); 0 disables.
     """
 
     depth_jump: float = 0.02
@@ -81,6 +85,7 @@ class SegmentationConfig:
     overlap: float = 0.3
     fold_angle_deg: float = 10.0
     fold_share: float = 0.1
+    chroma_apart: float = 15.0
 
 
 def _camera_xyz(depth: np.ndarray, view: CameraView, u0: int = 0, v0: int = 0
@@ -412,8 +417,8 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
 
 
 def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
-                       region_share: float = 0.2, seen_share: float = 0.5, keep: set[int] = frozenset()
-                       ) -> np.ndarray:
+                       region_share: float = 0.2, seen_share: float = 0.5, keep: set[int] = frozenset(),
+                       chroma: np.ndarray | None = None, chroma_apart: float = 0.0) -> np.ndarray:
     """Join touching segments of a cluster that no view tells apart.
 
     When two views' regions of one object are not matched (a round object seen from opposite
@@ -428,11 +433,16 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
       to keep: a textured object beside a plain one).
 
     Two segments within ``contact`` of each other that no view tells apart are joined; the
-    segments in ``keep`` (set apart by :func:`_regionless`, where no region speaks) never are.
+    segments in ``keep`` (set apart by :func:`_regionless`, where no region speaks) never are,
+    nor two whose median ``chroma`` differs by more than ``chroma_apart`` (when that is > 0):
+    two objects each seen by one camera only (a bottle in front of a drill's grip, a can
+    beside it) look like the two halves of one object to the region test, but the halves of one
+    object have one colour.
 
     Args:
         points: (M, 3) points of one cluster; seg: (M,) their segments.
         seen: (V, M) region of each point in each view (-1: an edge pixel, -2: not seen).
+        chroma: (M, 2) CIE a*, b* of each point's pixel in its own view, or None.
     """
     ids = np.unique(seg)
     if len(ids) < 2:
@@ -446,7 +456,11 @@ def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, co
         vals, n = np.unique(r, return_counts=True)
         return int(vals[np.argmax(n)])
 
+    medians = None if chroma is None or chroma_apart <= 0 else [np.median(chroma[seg == k], axis=0) for k in ids]
+
     def apart(i: int, j: int) -> bool:
+        if medians is not None and float(np.linalg.norm(medians[i] - medians[j])) > chroma_apart:
+            return True
         for v in range(seen.shape[0]):
             a, b = labels[i][v], labels[j][v]
             ma, mb = main(a), main(b)
@@ -723,6 +737,14 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
         seen[vi] = _lookup(points[sel], view, depth, reg, tol)
         mine = view_ids[sel] == vi  # a point's own pixel is authoritative in its own view
         seen[vi, mine] = reg[pixels[sel[mine], 1], pixels[sel[mine], 0]]
+    # Each point's colour (CIE a*, b*) in its own view, for the chroma test of step 5.
+    chroma = np.zeros((n, 2), dtype=np.float32)
+    if config.chroma_apart > 0:
+        for vi, view in enumerate(obs.views):
+            mine = sel[view_ids[sel] == vi]
+            if len(mine):
+                rgb = view.color[pixels[mine, 1], pixels[mine, 0]].astype(np.float32) * np.float32(1 / 255.0)
+                chroma[mine] = cv2.cvtColor(rgb[None], cv2.COLOR_RGB2Lab)[0, :, 1:]
     groups = _Groups(counts)
     ambiguous = _merge_views(seen, groups, counts, config) if V > 1 else np.zeros(int(groups.offsets[-1]), bool)
     # Each point takes its own view's region unless that one is ambiguous, else the next view's.
@@ -757,7 +779,8 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             continue
         s, loose = _regionless(points[members], s, tol, min_points,
                                None if plane_normal is None else points[members] @ plane_normal + plane_offset)
-        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol, keep=loose)
+        s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol, keep=loose,
+                               chroma=chroma[members], chroma_apart=config.chroma_apart)
         s = _merge_inner(points[members], s, plane_normal, voxel)
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
