@@ -79,3 +79,13 @@ def test_import_dualgrasp_and_the_cli_are_lazy():
     assert set(dualgrasp.__all__) <= set(dir(dualgrasp))
     with pytest.raises(AttributeError):
         dualgrasp.no_such_thing  # noqa: B018
+
+
+def test_the_plan_pipeline_loads_no_scipy_optimize_or_ndimage():
+    """What ``dualgrasp plan`` imports to plan with the rules reasoner and write the plan leaves
+    out scipy.optimize and scipy.ndimage (a tenth of a second of every command, issue 16): the
+    grounding's matching and the grid clustering use scipy.sparse, which the k-d trees load anyway."""
+    code = ("import sys; import dualgrasp.planning.plan, dualgrasp.plan_directory, dualgrasp.reasoning.rules, "
+            "dualgrasp.perception; print([m for m in ('scipy.optimize', 'scipy.ndimage') if m in sys.modules])")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == "[]", proc.stdout

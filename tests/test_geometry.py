@@ -97,3 +97,31 @@ def test_raycast_depth_of_a_plane():
     depth, label = raycast_depth([Plane()], K, T, 64, 48)
     assert np.all(label == 0)
     np.testing.assert_allclose(depth, 1.0, rtol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_cell_components_labels_as_ndimage_does(seed):
+    """26-connected components of occupied cells: the same labels, in the same order, as
+    scipy.ndimage.label on the dense grid (what cluster_points used before)."""
+    from scipy import ndimage
+
+    from dualgrasp.geometry.pointcloud import cell_components
+
+    rng = np.random.default_rng(seed)
+    span = rng.integers(2, 30, size=3)
+    cells = rng.integers(0, span, size=(int(rng.integers(1, 2000)), 3)) + rng.integers(-50, 50, size=3)
+    c = cells - cells.min(axis=0)
+    grid = np.zeros(tuple(c.max(axis=0) + 1), dtype=bool)
+    grid[tuple(c.T)] = True
+    lab, count = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
+    got = cell_components(cells)
+    np.testing.assert_array_equal(got, lab[tuple(c.T)] - 1)
+    assert got.max() + 1 == count
+
+
+def test_cell_components_diagonal_touch_and_gap():
+    from dualgrasp.geometry.pointcloud import cell_components
+
+    cells = np.array([[0, 0, 0], [1, 1, 1], [3, 1, 1], [0, 0, 0]])  # corner touch; a one-cell gap; a repeat
+    np.testing.assert_array_equal(cell_components(cells), [0, 0, 1, 0])
+    assert cell_components(np.zeros((0, 3), dtype=int)).shape == (0,)

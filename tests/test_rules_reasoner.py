@@ -1142,3 +1142,22 @@ def test_cells_feedback_never_gives_the_pot_hand_the_knob(camera):
     (again,) = select(CellRequest(**{**req.__dict__, "feedback": fb})).cell_robot_left
     assert again != knob and again != first
     assert parts[again]["knob"] == 0
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 5), (3, 7), (4, 4), (6, 2)])
+def test_grounding_assignment_is_least_cost(shape):
+    """The grounding's matching finds an assignment as cheap as scipy.optimize's, one column per
+    row (or one row per column when names outnumber marks), rows ascending."""
+    from scipy.optimize import linear_sum_assignment
+
+    from dualgrasp.reasoning.rules import _assign
+
+    rng = np.random.default_rng(sum(shape))
+    for _ in range(20):
+        cost = rng.uniform(0, 3, size=shape)
+        cost[rng.random(shape) < 0.3] = 1e3  # the grounding's "beyond the margin"
+        rows, cols = _assign(cost)
+        ref_rows, ref_cols = linear_sum_assignment(cost)
+        assert len(rows) == min(shape) and len(set(cols.tolist())) == len(cols)
+        assert np.all(np.diff(rows) > 0)
+        assert cost[rows, cols].sum() == pytest.approx(cost[ref_rows, ref_cols].sum())

@@ -9,7 +9,7 @@ import numpy as np
 from scipy import sparse
 
 __all__ = ["VoxelGrid", "voxel_downsample", "voxel_average", "grid_normals", "orient_normals_towards",
-           "radius_components"]
+           "radius_components", "cell_components"]
 
 
 @dataclass(frozen=True)
@@ -209,3 +209,37 @@ def radius_components(points: np.ndarray, radius: float) -> np.ndarray:
     pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
     graph = sparse.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     return connected_components(graph, directed=False)[1]
+
+
+def cell_components(cells: np.ndarray) -> np.ndarray:
+    """(N,) connected-component label of each integer grid cell (N, 3), cells joined when they
+    touch by a face, an edge or a corner (26-connectivity); repeated cells share a label.
+
+    Labels are numbered in the C (raster) order of each component's first cell, as
+    ``scipy.ndimage.label`` numbers them (minus one), but the work is proportional to the
+    occupied cells, not the grid's volume, and it needs no ``scipy.ndimage`` (whose import
+    costs the command line a tenth of a second).
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    cells = np.asarray(cells, dtype=np.int64)
+    if len(cells) == 0:
+        return np.zeros(0, dtype=np.int64)
+    cells = cells - cells.min(axis=0) + 1  # a one-cell margin: neighbour keys never wrap
+    dims = cells.max(axis=0) + 2
+    strides = np.array([dims[1] * dims[2], dims[2], 1], dtype=np.int64)
+    keys, inverse = np.unique(cells @ strides, return_inverse=True)  # sorted: raster order
+    m = len(keys)
+    # Half of the 26 offsets (the other half are their negatives: the graph is undirected).
+    offsets = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                        if (i, j, k) > (0, 0, 0)], dtype=np.int64) @ strides
+    rows, cols = [], []
+    for off in offsets:
+        at = np.searchsorted(keys, keys + off)
+        hit = np.flatnonzero(at < m)
+        hit = hit[keys[at[hit]] == keys[hit] + off]
+        rows.append(hit)
+        cols.append(at[hit])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = sparse.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(m, m))
+    return connected_components(graph, directed=False)[1][inverse.reshape(-1)]

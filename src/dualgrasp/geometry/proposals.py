@@ -12,10 +12,9 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from dualgrasp.geometry.fusion import SceneCloud
-from dualgrasp.geometry.pointcloud import radius_components
+from dualgrasp.geometry.pointcloud import cell_components, radius_components
 from dualgrasp.geometry.segmentation import SegmentationConfig, split_clusters
 from dualgrasp.geometry.transforms import apply, invert
 from dualgrasp.scene import CameraView, Observation
@@ -251,10 +250,7 @@ def cluster_points(points: np.ndarray, tolerance: float, min_points: int) -> np.
     cell = np.floor((points - points.min(axis=0)) / tolerance).astype(np.int64)
     dims = cell.max(axis=0) + 1
     if np.prod(dims) <= 64_000_000:
-        grid = np.zeros(tuple(dims), dtype=bool)
-        grid[cell[:, 0], cell[:, 1], cell[:, 2]] = True
-        lab, _ = ndimage.label(grid, structure=np.ones((3, 3, 3), dtype=bool))
-        raw = lab[cell[:, 0], cell[:, 1], cell[:, 2]] - 1
+        raw = cell_components(cell)
     else:
         raw = radius_components(points, tolerance)
     return _by_size(raw, min_points)

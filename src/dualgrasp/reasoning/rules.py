@@ -128,7 +128,7 @@ Grounding (:meth:`RulesReasoner.ground`)
     fits: a raised box may be the visible top of something standing on the table, a stool's seat over
     its legs), +0.5 for a non-lid, non-seat whose bottom is raised above the lowest mark's (it sits on
     something; a seat is raised by its legs, often proposals of their own),
-    +0.3 for a lid on the table. :func:`scipy.optimize.linear_sum_assignment` assigns names to
+    +0.3 for a lid on the table. A minimum-weight bipartite matching (:func:`_assign`) assigns names to
     distinct marks at the least total cost, among the marks within :data:`GROUNDING_MARGIN` (ln 2: a
     factor of 2 off the prior in all); within the margin the assignment also weighs a top that reads
     closed for a kind with an open top (:attr:`Kind.open_top`, :data:`TOP_MISMATCH_COST`) and the
@@ -151,7 +151,6 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from dualgrasp.reasoning.base import (
     AllocationRequest,
@@ -1353,7 +1352,7 @@ class RulesReasoner:
             # Within it, the shape evidence and typical sizes also count.
             prefer = np.array([[self._preference(kinds[i], request.marks[m]) for m in marks] for i in known])
             feasible = np.where(C[known] <= GROUNDING_MARGIN, C[known] + prefer, GROUNDING_MARGIN + 1e3)
-            rows, cols = linear_sum_assignment(feasible)
+            rows, cols = _assign(feasible)
             for r, c in zip(rows, cols):
                 if C[known[r], c] <= GROUNDING_MARGIN:
                     got[known[r]], why[known[r]] = int(c), "optimal assignment"
@@ -1508,6 +1507,27 @@ def size_prior_check(name: str, summary: ObjectSummary) -> str | None:
         return None
     return (f"its candidate ({_fmt_cm(summary.extent)}) is off the size of a {kind.name} "
             f"({_fmt_prior(kind.prior)}) by a factor {math.exp(cost):.1f} (at most {math.exp(GROUNDING_MARGIN):.1f})")
+
+
+
+def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of a least-total-cost assignment of the rows of ``cost`` (n, m) to
+    distinct columns (min(n, m) pairs, rows ascending), as ``scipy.optimize.linear_sum_assignment``.
+
+    scipy's sparse-graph matching solves the same problem; it is used because the grounding
+    already loads ``scipy.sparse`` and ``scipy.optimize`` would add a tenth of a second to every
+    ``dualgrasp plan`` (issue 16). Its weights must be positive (a zero is no edge), hence the shift,
+    which changes no assignment's rank: every assignment has min(n, m) pairs.
+    """
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+
+    cost = np.asarray(cost, dtype=float)
+    if cost.size == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    rows, cols = min_weight_full_bipartite_matching(csr_matrix(cost - cost.min() + 1.0))
+    order = np.argsort(rows)
+    return rows[order], cols[order]
 
 
 def _fmt_prior(prior) -> str:
