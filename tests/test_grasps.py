@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from dualgrasp.errors import InputError
 from dualgrasp.geometry.primitives import Box, Cylinder, Sphere, sample_surface
 from dualgrasp.geometry.transforms import apply, invert, make_transform
-from dualgrasp.grasps.generator import generate_grasps
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps
 from dualgrasp.grasps.graspset import GraspSet, load_graspnet_npy
 from dualgrasp.grasps.gripper import PANDA
 
@@ -285,3 +285,58 @@ def test_empty_input_gives_empty_set(caplog):
     empty = replace(props, objects=())
     grasps, stats = generate_grasps(cloud, empty, rng=np.random.default_rng(0))
     assert len(grasps) == 0 and "no object" in caplog.text
+
+
+# --------------------------------------------------------------------------- the pads on the object
+
+
+def pad_profile(g: GraspSet, i: int, shapes, step: float = 0.0005) -> np.ndarray:
+    """(K,) per depth behind the fingertips inside the pads (0 .. pad_length, ``step`` apart): the
+    exact objects' half extent across the closing axis between the fingers (anywhere across the
+    finger's width) on the grasp's two sides, the smaller of the two (NaN where the object is not
+    between the pads at that depth)."""
+    a, b = g.approaches[i], g.closings[i]
+    x = np.cross(b, a)
+    tips = g.fingertip_centers[i]
+    half = g.widths[i] / 2
+    ys = np.linspace(-half, half, 161)
+    xs = np.linspace(-PANDA.finger_width / 2, PANDA.finger_width / 2, 7)
+    out = []
+    for u in np.arange(0.0, PANDA.pad_length + 1e-9, step):
+        grid = (tips - u * a)[None, None] + ys[:, None, None] * b + xs[None, :, None] * x
+        inside = (np.min([s.sdf(grid.reshape(-1, 3)) for s in shapes], axis=0) < 0).reshape(len(ys), len(xs))
+        y_in = ys[inside.any(axis=1)]
+        out.append(min(y_in.max(), -y_in.min()) if len(y_in) else np.nan)
+    return np.array(out)
+
+
+BAR = [Box(synthetic.yaw(0.3, [0.5, 0.0, 0.0085]), np.array([0.13, 0.022, 0.017]))]  # a fork's handle, lying
+
+
+def test_pads_hold_the_object():
+    """Every grasp has the object between its pads over at least ``min_engagement`` along the
+    approach, and it does not widen towards the fingertips more steeply than the friction cone
+    (the squeeze would push it out); without the tests some grasps do not (so they can fail).
+    On a lying bar (a fork's handle) the fingertips' last 3 mm on its top edge were a grasp."""
+    shapes = BAR
+    cloud, props = synthetic.exact_cloud([shapes])
+    cfg = GraspConfig()
+    step = 0.0005
+    half_pad = PANDA.pad_length / 2
+
+    def bad(grasps: GraspSet) -> int:
+        n = 0
+        for i in range(len(grasps)):
+            prof = pad_profile(grasps, i, shapes, step)
+            engaged = np.isfinite(prof).sum() * step
+            tip, back = prof[: len(prof) // 2], prof[len(prof) // 2:]
+            rise = np.nanmax(tip) - np.nanmax(back) if np.isfinite(tip).any() and np.isfinite(back).any() else 0.0
+            # 1.5 mm of slack: the test works on points sampled 4 mm apart
+            n += engaged < cfg.min_engagement - 0.0015 or rise > cfg.friction * half_pad + 0.0015
+        return n
+
+    on, _ = generate_grasps(cloud, props, cfg, rng=np.random.default_rng(0))
+    off, _ = generate_grasps(cloud, props, GraspConfig(min_engagement=0.0), rng=np.random.default_rng(0))
+    assert len(on) >= 5
+    assert bad(on) == 0
+    assert bad(off) > 0

@@ -54,7 +54,7 @@ __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasp
 log = logging.getLogger(__name__)
 
 #: The hand-search tests in the order they run (:attr:`GenerationStats.rejected`).
-REJECTION_STAGES = ("fingers", "plane", "body", "shadow")
+REJECTION_STAGES = ("fingers", "pads", "plane", "body", "shadow")
 #: The statistics of a search with nothing to search: (hypotheses, collision-free, pairs, rejected per stage).
 _NO_STATS = (0, 0, 0, np.zeros(len(REJECTION_STAGES), dtype=np.int64))
 
@@ -144,6 +144,19 @@ class GraspConfig:
             samples, enclosure samples and approach orientations, the same tests; the
             grasps of both searches are kept (NMS merges the repeats).
         densify_factor: How much denser that search is.
+        min_engagement: The grasped object's measured points between the fingers must span at
+            least this far along the approach inside the pads (the last ``pad_length`` of the
+            fingers, the only part of a Panda finger that is flat on its inner side), metres.
+            Half the 18 mm pad: a grasp that holds the object only with its fingertips' last
+            few millimetres, or whose insertion took the object past the pads onto the part
+            of the finger that slopes away, is lost to a few millimetres of depth error or
+            squeezed out on closing. 0 disables it (and the slope test).
+        pad_slope: Closing pads touch the object first where it is widest inside them; on
+            each side, the object's extent across the closing axis (its measured points) in the
+            pads' tip half must not exceed that in their back half by more than ``friction``
+            times the half pad: a surface that widens towards the fingertips more steeply than
+            the friction cone (a pair on the near half of a round body) is squeezed out of the
+            fingers on closing. Needs ``min_engagement`` > 0.
     """
 
     friction: float = 0.5
@@ -188,6 +201,8 @@ class GraspConfig:
     adapt_width_max: float = 0.01
     densify_min_grasps: int = 20
     densify_factor: int = 2
+    min_engagement: float = 0.009
+    pad_slope: bool = True
 
 
 @dataclass(frozen=True)
@@ -884,6 +899,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     reach = tip - hand.palm_top_z[0] + ins.max() + config.palm_margin
     radius = np.sqrt(reach**2 + (hand.palm_half[1] + config.palm_margin) ** 2 + (hand.palm_half[0] + m) ** 2)
     blocked = np.zeros((P, K, D), dtype=bool)
+    shallow = np.zeros((P, K, D), dtype=bool)  # the pads do not hold enough of the object
     fill = np.zeros((P, K, D), dtype=np.int64)
     if len(obstacles):
         tree = cKDTree(obstacles)
@@ -928,10 +944,48 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 inside = grip & (z >= s - hand.finger_length) & (z <= s)
                 if np.any(inside):
                     fill[:, k, di] = np.bincount(owner[inside], minlength=P)
+            if config.min_engagement > 0:
+                # Where along the approach the object lies between the fingers (its measured
+                # points in the closing region): the pads, the last ``pad_length`` up to the
+                # fingertips at z = s, must overlap that span by ``min_engagement``.
+                zlo = np.full(P, np.inf)
+                zhi = np.full(P, -np.inf)
+                np.minimum.at(zlo, owner[grip], z[grip])
+                np.maximum.at(zhi, owner[grip], z[grip])
+                overlap = np.minimum(ins[None, :], zhi[:, None]) - np.maximum(ins[None, :] - hand.pad_length,
+                                                                             zlo[:, None])
+                shallow[:, k, :] = overlap < config.min_engagement
+            if config.min_engagement > 0 and config.pad_slope:
+                # Closing parallel pads touch the object first where it is widest across the
+                # closing axis inside them, not at the sampled contacts. Where the object keeps
+                # widening towards the fingertips (a pair on the near half of a round body),
+                # its surface there slopes along the approach more steeply than the friction
+                # cone, and the squeeze pushes the object out of the fingers. Per side, the
+                # object's extent across the closing axis in the pads' tip half must not exceed
+                # that in their back half by more than ``friction`` times the half pad.
+                yb = np.einsum("ij,ij->i", rel, b[owner])
+                half_pad = hand.pad_length / 2
+                for di, s in enumerate(ins):
+                    back = grip & (z >= s - hand.pad_length) & (z < s - half_pad)
+                    front = grip & (z >= s - half_pad) & (z <= s)
+                    for sign in (1.0, -1.0):
+                        ext = []
+                        for sel in (back & (sign * yb > 0), front & (sign * yb > 0)):
+                            e = np.full(P, -np.inf)
+                            np.maximum.at(e, owner[sel], sign * yb[sel])
+                            ext.append(e)
+                        both = np.isfinite(ext[0]) & np.isfinite(ext[1])
+                        rise = np.where(both, ext[1] - np.where(both, ext[0], 0.0), 0.0)
+                        shallow[:, k, di] |= rise > config.friction * half_pad
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
     alive = [int((~blocked).any(axis=2).sum())]  # (pair, orientation) poses left after each stage
+
+    # --- the pads on the object: enough of it between them (``min_engagement``) ---------
+    blocked |= shallow
+    log.debug("hand search: %d blocked after the pad engagement test", int(blocked.sum()))
+    alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- the support plane: every box corner above it ----------------------------------
     if plane is not None:
