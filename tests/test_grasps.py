@@ -320,7 +320,7 @@ def test_pads_hold_the_object():
     On a lying bar (a fork's handle) the fingertips' last 3 mm on its top edge were a grasp."""
     shapes = BAR
     cloud, props = synthetic.exact_cloud([shapes])
-    cfg = GraspConfig()
+    cfg = GraspConfig(min_engagement=0.009)
     step = 0.0005
     half_pad = PANDA.pad_length / 2
 

@@ -249,5 +249,6 @@ def test_rejections_are_counted_by_the_test_that_made_them():
     assert blind.rejected["shadow"] == 0 and blind.collision_free == seen.rejected["shadow"]
     assert blind.rejected["fingers"] == seen.rejected["fingers"] > 0
     for st in (seen, blind):
-        assert set(st.rejected) == {"fingers", "plane", "body", "shadow"}
+        assert set(st.rejected) == {"fingers", "pads", "plane", "body", "shadow"}
+        assert st.rejected["pads"] == 0  # min_engagement is off by default (and in OFF)
         assert sum(st.rejected.values()) + st.collision_free == st.hypotheses // len(OFF.insertions)

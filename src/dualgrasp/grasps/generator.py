@@ -150,7 +150,9 @@ class GraspConfig:
             Half the 18 mm pad: a grasp that holds the object only with its fingertips' last
             few millimetres, or whose insertion took the object past the pads onto the part
             of the finger that slopes away, is lost to a few millimetres of depth error or
-            squeezed out on closing. 0 disables it (and the slope test).
+            squeezed out on closing. 0 (the default) disables it and the slope test: on
+            the simulated benchmark 0.009 cut the slips but left objects without a grasp in
+            their region (docs/grasps.md, "The pads on the object").
         pad_slope: Closing pads touch the object first where it is widest inside them; on
             each side, the object's extent across the closing axis (its measured points) in the
             pads' tip half must not exceed that in their back half by more than ``friction``
@@ -201,7 +203,7 @@ class GraspConfig:
     adapt_width_max: float = 0.01
     densify_min_grasps: int = 20
     densify_factor: int = 2
-    min_engagement: float = 0.009
+    min_engagement: float = 0.0
     pad_slope: bool = True
 
 
