@@ -11,11 +11,13 @@
    ``--no-report``; wall time of the command against the pipeline time it reports in
    plan.json (``timings_s``, which leaves out untimed steps such as the IK set-up) and against
    the same plan from Python with everything imported (``load_scene`` + ``plan_task``).
-   Target: at most the pipeline plus one second.
+   Target: at most the pipeline plus one second. ``--against OTHER/src`` adds a side-by-side
+   run: ``plan --no-report`` of this tree and of another checkout (e.g. ``git worktree add
+   /tmp/old <commit>``), alternating, so that a change is measured under the same load.
 
 Run from the repository root::
 
-    .venv/bin/python benchmarks/cli_speed.py [--repeats 7] [--plan] [--write]
+    .venv/bin/python benchmarks/cli_speed.py [--repeats 7] [--plan [--against /tmp/old/src]] [--write]
 
 ``--write`` stores the report in benchmarks/results/cli_speed.txt.
 """
@@ -36,16 +38,18 @@ REPO = Path(__file__).resolve().parent.parent
 ENTRY = "from dualgrasp.cli import main; main()"
 
 
-def _env() -> dict[str, str]:
+def _env(src: Path | None = None) -> dict[str, str]:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(REPO / "src") + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    src = REPO / "src" if src is None else src
+    env["PYTHONPATH"] = str(src) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.pop("COLUMNS", None)
     return env
 
 
-def run_cli(args: list[str], *, check: bool = True) -> tuple[float, subprocess.CompletedProcess]:
+def run_cli(args: list[str], *, check: bool = True, src: Path | None = None
+            ) -> tuple[float, subprocess.CompletedProcess]:
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", ENTRY, *args], capture_output=True, text=True, env=_env(),
+    proc = subprocess.run([sys.executable, "-c", ENTRY, *args], capture_output=True, text=True, env=_env(src),
                           cwd=REPO)
     seconds = time.perf_counter() - t0
     if check and proc.returncode not in (0, 3):
@@ -102,6 +106,26 @@ def plan_overhead() -> list[dict]:
     return rows
 
 
+def side_by_side(against: Path, repeats: int) -> dict[str, list[float]]:
+    """``plan --no-report`` overhead (wall minus plan.json timings) of this tree and of another
+    checkout's ``src`` (``--against``), alternating run by run on the same imported scene, so that
+    the load of a shared machine falls on both alike."""
+    out: dict[str, list[float]] = {"this": [], "against": []}
+    with tempfile.TemporaryDirectory(prefix="dg-cli-speed-") as tmp:
+        scene = Path(tmp) / "scene"
+        run_cli(["import", "arc2017", "data/real/arc2017_tote_2cam", str(scene), "--place"])
+        for i in range(repeats):
+            for key, src in (("against", against), ("this", None)):
+                plan = Path(tmp) / f"plan-{key}-{i}"
+                seconds, proc = run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(plan),
+                                         "--no-report"], check=False, src=src)
+                if proc.returncode not in (0, 3):
+                    raise SystemExit(f"plan ({key}) failed ({proc.returncode}):\n{proc.stderr[-500:]}")
+                doc = json.loads((plan / "plan.json").read_text())
+                out[key].append(seconds - sum(doc["timings_s"].values()))
+    return out
+
+
 def _api_seconds(scene: Path) -> float:
     """The same plan from Python with everything imported already: load_scene + plan_task, wall."""
     sys.path.insert(0, str(REPO / "src"))
@@ -123,6 +147,8 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--plan", action="store_true", help="also time `dualgrasp plan` on a real capture")
+    p.add_argument("--against", type=Path, help="with --plan: also time `plan --no-report` of another checkout's "
+                   "src directory, alternating with this one (the overhead of both, side by side)")
     p.add_argument("--write", action="store_true", help="write benchmarks/results/cli_speed.txt")
     a = p.parse_args(argv)
     lines = [f"# cli_speed ({time.strftime('%Y-%m-%d')}, {os.cpu_count()} cores, Python {sys.version.split()[0]})",
@@ -148,6 +174,15 @@ def main(argv: list[str] | None = None) -> None:
                              f"(plan.json timings), overhead {row['overhead_s']:5.2f} s; {row['over_api_s']:5.2f} s over "
                              f"the same plan from Python ({api:.2f} s); {row['written_mb']:.1f} MB written")
             print(lines[-1], flush=True)
+    if a.plan and a.against is not None:
+        both = side_by_side(a.against.resolve(), a.repeats)
+        this, other = statistics.median(both["this"]), statistics.median(both["against"])
+        lines.append(f"side by side, `plan --no-report` overhead (wall minus plan.json timings), median of {a.repeats} "
+                     f"alternating runs: this tree {this:.2f} s, {a.against} {other:.2f} s ({this - other:+.2f} s)")
+        lines.append("  this:    " + " ".join(f"{x:.2f}" for x in both["this"]))
+        lines.append("  against: " + " ".join(f"{x:.2f}" for x in both["against"]))
+        for line in lines[-3:]:
+            print(line, flush=True)
     if a.write:
         path = REPO / "benchmarks" / "results" / "cli_speed.txt"
         path.write_text("\n".join(lines) + "\n")
