@@ -85,20 +85,35 @@ def refused_connection() -> float:
     return time.perf_counter() - t0
 
 
+def _import_scene(tmp: str) -> Path:
+    """The ARC two-camera capture imported (and placed) into ``tmp``: the scene every timing plans on."""
+    scene = Path(tmp) / "scene"
+    run_cli(["import", "arc2017", "data/real/arc2017_tote_2cam", str(scene), "--place"])
+    return scene
+
+
+def _timed_plan(scene: Path, out: Path, extra: list[str], src: Path | None = None
+                ) -> tuple[float, subprocess.CompletedProcess, float | None]:
+    """``dualgrasp plan`` of the box task: (wall seconds, the process, the pipeline seconds that
+    plan.json reports in ``timings_s``, None when the command failed)."""
+    seconds, proc = run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(out), *extra],
+                            check=False, src=src)
+    if proc.returncode not in (0, 3):
+        return seconds, proc, None
+    doc = json.loads((out / "plan.json").read_text())
+    return seconds, proc, sum(doc["timings_s"].values())
+
+
 def plan_overhead() -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="dg-cli-speed-") as tmp:
-        scene = Path(tmp) / "scene"
-        run_cli(["import", "arc2017", "data/real/arc2017_tote_2cam", str(scene), "--place"])
+        scene = _import_scene(tmp)
         for extra in ([], ["--no-report"]):
             out = Path(tmp) / ("plan" + "".join(extra))
-            seconds, proc = run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(out), *extra],
-                                    check=False)
-            if proc.returncode not in (0, 3):
+            seconds, proc, pipeline = _timed_plan(scene, out, extra)
+            if pipeline is None:
                 rows.append({"options": " ".join(extra) or "(default)", "error": proc.stderr.strip()[-300:]})
                 continue
-            doc = json.loads((out / "plan.json").read_text())
-            pipeline = sum(doc["timings_s"].values())
             size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
             rows.append({"options": " ".join(extra) or "(default)", "wall_s": seconds, "pipeline_s": pipeline,
                          "overhead_s": seconds - pipeline, "written_mb": size / 1e6})
@@ -112,17 +127,13 @@ def side_by_side(against: Path, repeats: int) -> dict[str, list[float]]:
     the load of a shared machine falls on both alike."""
     out: dict[str, list[float]] = {"this": [], "against": []}
     with tempfile.TemporaryDirectory(prefix="dg-cli-speed-") as tmp:
-        scene = Path(tmp) / "scene"
-        run_cli(["import", "arc2017", "data/real/arc2017_tote_2cam", str(scene), "--place"])
+        scene = _import_scene(tmp)
         for i in range(repeats):
             for key, src in (("against", against), ("this", None)):
-                plan = Path(tmp) / f"plan-{key}-{i}"
-                seconds, proc = run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(plan),
-                                         "--no-report"], check=False, src=src)
-                if proc.returncode not in (0, 3):
+                seconds, proc, pipeline = _timed_plan(scene, Path(tmp) / f"plan-{key}-{i}", ["--no-report"], src)
+                if pipeline is None:
                     raise SystemExit(f"plan ({key}) failed ({proc.returncode}):\n{proc.stderr[-500:]}")
-                doc = json.loads((plan / "plan.json").read_text())
-                out[key].append(seconds - sum(doc["timings_s"].values()))
+                out[key].append(seconds - pipeline)
     return out
 
 

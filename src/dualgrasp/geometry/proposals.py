@@ -241,7 +241,8 @@ def cluster_points(points: np.ndarray, tolerance: float, min_points: int) -> np.
     Points are binned on a grid of cell ``tolerance`` and occupied cells joined with
     26-connectivity (two points in touching cells are at most ``2 * sqrt(3) * tolerance``
     apart, and points closer than ``tolerance`` always land in touching cells). A
-    k-d tree graph takes over when the grid would be too large.
+    k-d tree graph (exact radius links) takes over past 64 million grid cells, where the
+    dense grid this replaced stopped; the occupied-cell labelling itself has no such limit.
     """
     n = len(points)
     labels = np.full(n, -1, dtype=np.int64)

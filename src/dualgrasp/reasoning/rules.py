@@ -1509,7 +1509,6 @@ def size_prior_check(name: str, summary: ObjectSummary) -> str | None:
             f"({_fmt_prior(kind.prior)}) by a factor {math.exp(cost):.1f} (at most {math.exp(GROUNDING_MARGIN):.1f})")
 
 
-
 def _assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of a least-total-cost assignment of the rows of ``cost`` (n, m) to
     distinct columns (min(n, m) pairs, rows ascending), as ``scipy.optimize.linear_sum_assignment``.
