@@ -523,15 +523,49 @@ def _merge_inner(points: np.ndarray, seg: np.ndarray, normal: np.ndarray | None,
     return seg
 
 
+def _foot_seen_free(points: np.ndarray, height: np.ndarray, cells: np.ndarray, up: np.ndarray, free,
+                    foot: float, margin: float, share: float = 0.5, min_cells: int = 3) -> bool:
+    """Whether cameras saw free space under most of the plane cells where a segment reaches
+    down to within ``foot`` of the plane (its apparent foot).
+
+    What stands on the table hides the table under its foot from every camera: the space
+    below its lowest points is the object itself. Under a part that hangs (a tray's handle,
+    read low by noisy depth at its lower edge: flying pixels between it and the table behind)
+    a camera's ray passes through and ends on the table beyond. Per plane cell, the test point
+    is halfway between the plane and the cell's lowest point; the cell is free when some view's
+    ray passes it and ends more than ``margin`` (above the depth noise) beyond it. The answer
+    is a share of cells (more than ``share`` of them, at least ``min_cells``), not one pixel:
+    the grazing side of a standing object and single noisy pixels read free too.
+
+    Args:
+        points: (M, 3) the segment's points; height: (M,) above the plane; cells: (M, 2) their
+            plane cells; up: (3,) the plane normal.
+        free: ``free(q (K, 3), margin) -> (K,) bool``, seen free (:func:`_seen_free`).
+    """
+    key = cells[:, 1].astype(np.int64) * (int(cells[:, 0].max()) + 1) + cells[:, 0]
+    order = np.lexsort((height, key))
+    lowest = order[np.r_[True, key[order][1:] != key[order][:-1]]]  # each cell's lowest point
+    low = lowest[height[lowest] <= foot]
+    if len(low) < min_cells:
+        return False
+    q = points[low] - 0.5 * height[low, None] * up
+    return bool(free(q, margin).mean() > share)
+
+
 def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset: float, cell: float,
                 min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01,
-                rest: float = 0.85, cap: float = 0.35, contact: float = 0.01) -> np.ndarray:
+                rest: float = 0.85, cap: float = 0.35, contact: float = 0.01, noise: float = 0.005
+                ) -> np.ndarray:
     """Join each segment that nothing supports to the segment of its cluster it touches most.
 
     A thing on a table stands on the table or lies on another thing; a part that does neither
     hangs on the object it belongs to: a mug's or a pot's handle, a tray's handles, a drill's
     body over its grip. A segment whose lowest points (2nd percentile) are more than ``reach``
-    above ``min_height`` over the plane, and with less than ``rest`` of its points above another
+    above ``min_height`` over the plane, or whose apparent foot (its plane cells reaching lower
+    than that) has free space seen under most of it (:func:`_foot_seen_free`, rays ending more
+    than ``noise`` beyond the test points: noisy depth reads a hanging handle's lower edge low)
+    unless it lies flat (95 % within :data:`FLAT_HEIGHT`: what lies flat lies on the table),
+    and with less than ``rest`` of its points above another
     segment of the cluster (within the convex hull of that one's plane cells, when it starts lower
     by more than ``contact`` / 2; a part much smaller than that one, a cap or a knob, does not
     count as resting), joins the neighbour with the most of its points within ``contact`` (at
@@ -547,6 +581,8 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
         normal, offset: The support plane (``normal . p + offset`` is the height above it).
         cell: Fused voxel size (the plane cells are twice it).
         min_height: Points lower than this above the plane were removed with it.
+        free: ``free(q (K, 3), margin) -> (K,) bool``: some camera's ray passes each point and
+            ends more than ``margin`` beyond it (None: the view's tolerance); None: no views.
 
     Returns:
         (N,) segments, merged.
@@ -571,8 +607,10 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
             if mine.sum() < 3:
                 continue
             bottom = np.percentile(height[mine], 2)
-            if bottom <= min_height + reach:
-                continue
+            if bottom <= min_height + reach and (
+                    free is None or np.percentile(height[mine], 95) <= FLAT_HEIGHT
+                    or not _foot_seen_free(p[mine], height[mine], cells[mine], up, free, min_height + reach, noise)):
+                continue  # it stands on the table
             if cut is not None and cut[mine].any():
                 continue  # it leaves the workspace: what holds it (a shelf, a wall) may lie outside
             others = ~mine
@@ -612,7 +650,7 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
                         continue
                     low = over & (height <= height[over].min() + 0.01)
                     drop = min(0.03, 0.5 * (height[low].min() - min_height))
-                    if drop <= 0 or free(p[low] - drop * up).mean() < 0.5:
+                    if drop <= 0 or free(p[low] - drop * up, None).mean() < 0.5:
                         continue
                 seg[mine] = target
                 changed = True
@@ -785,7 +823,7 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
                             workspace=obs.workspace,
-                            free=lambda q: _seen_free(q, obs.views, depths, tol))
+                            free=lambda q, margin: _seen_free(q, obs.views, depths, tol if margin is None else margin))
         ids, inv = np.unique(s, return_inverse=True)
         out[members] = next_id + inv
         next_id += len(ids)
