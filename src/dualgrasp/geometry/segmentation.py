@@ -554,8 +554,8 @@ def _foot_seen_free(points: np.ndarray, height: np.ndarray, cells: np.ndarray, u
 
 def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset: float, cell: float,
                 min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01,
-                rest: float = 0.85, cap: float = 0.35, contact: float = 0.01, noise: float = 0.005
-                ) -> np.ndarray:
+                rest: float = 0.85, cap: float = 0.35, contact: float = 0.01, noise: float = 0.005,
+                chroma: np.ndarray | None = None, chroma_apart: float = 0.0) -> np.ndarray:
     """Join each segment that nothing supports to the segment of its cluster it touches most.
 
     A thing on a table stands on the table or lies on another thing; a part that does neither
@@ -569,7 +569,8 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
     segment of the cluster (within the convex hull of that one's plane cells, when it starts lower
     by more than ``contact`` / 2; a part much smaller than that one, a cap or a knob, does not
     count as resting), joins the neighbour with the most of its points within ``contact`` (at
-    least twice the fused cell). A lid on its pot, a box on a box, rest on the one below and
+    least twice the fused cell; among those whose median ``chroma`` lies within ``chroma_apart``
+    of its own, when it touches several and some do). A lid on its pot, a box on a box, rest on the one below and
     stay apart. A small part (at most ``part`` of the neighbour's points) must not rise above
     the neighbour's top; a larger one joins only where a camera saw free space under the part
     of it beyond the neighbour's footprint (``free``), so an object whose foot another one
@@ -583,6 +584,7 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
         min_height: Points lower than this above the plane were removed with it.
         free: ``free(q (K, 3), margin) -> (K,) bool``: some camera's ray passes each point and
             ends more than ``margin`` beyond it (None: the view's tolerance); None: no views.
+        chroma: (N, 2) CIE a*, b* of each point (:func:`_merge_unseparated`), or None.
 
     Returns:
         (N,) segments, merged.
@@ -635,6 +637,14 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
             touching = seg[others][j[np.isfinite(d)]]
             if len(touching):
                 t, n = np.unique(touching, return_counts=True)
+                if chroma is not None and chroma_apart > 0 and len(t) > 1:
+                    # Touching several: the parts of one object are of one material (a tray's
+                    # handle against a bowl beside it hangs on the tray), when one is.
+                    mc = np.median(chroma[mine], axis=0)
+                    near = np.array([np.linalg.norm(np.median(chroma[seg == c], axis=0) - mc) <= chroma_apart
+                                     for c in t])
+                    if near.any():
+                        t, n = t[near], n[near]
                 target = t[np.argmax(n)]
                 small = mine.sum() <= part * (seg == target).sum()
                 if small and height[mine].max() > height[seg == target].max() + contact:
@@ -823,7 +833,8 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
         if plane_normal is not None:
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
                             workspace=obs.workspace,
-                            free=lambda q, margin: _seen_free(q, obs.views, depths, tol if margin is None else margin))
+                            free=lambda q, margin: _seen_free(q, obs.views, depths, tol if margin is None else margin),
+                            chroma=chroma[members], chroma_apart=config.chroma_apart)
         ids, inv = np.unique(s, return_inverse=True)
         out[members] = next_id + inv
         next_id += len(ids)
