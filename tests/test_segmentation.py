@@ -287,3 +287,40 @@ def test_unseparated_halves_join_unless_their_colours_differ():
     out = _merge_unseparated(points, seg, seen, 0.01, chroma=differ, chroma_apart=15.0)
     assert np.array_equal(out, seg)
     assert SegmentationConfig().chroma_apart == 15.0
+
+
+def test_a_handle_read_low_hangs_where_cameras_see_under_it_a_standing_box_does_not():
+    """A platform standing on the table with a handle on its -y side (2.5 cm above the table) and
+    a low box standing against its +y side. Flying pixels at the handle's lower edge put some of
+    its points 1.1-1.6 cm above the table, so its lowest 2 % read like a foot; but the right
+    camera sees the table under the handle, so it hangs and joins the platform. Nobody sees the
+    table under the box: it stands, and stays apart."""
+    from dualgrasp.geometry.segmentation import _filled_depth, _merge_held, _seen_free
+
+    platform = Box(synthetic.yaw(0, [0.50, 0.0, 0.025]), np.array([0.14, 0.22, 0.05]))
+    handle = Box(synthetic.yaw(0, [0.50, -0.12, 0.035]), np.array([0.10, 0.02, 0.02]))
+    box = Box(synthetic.yaw(0, [0.50, 0.14, 0.02]), np.array([0.06, 0.06, 0.04]))
+    shapes = [platform, handle, box]
+    obs = synthetic.render([Plane()] + shapes)
+    cloud = fuse(obs)
+    p = cloud.points.astype(np.float64)
+    p = p[p[:, 2] > 0.01]
+    seg = np.argmin(np.stack([np.abs(s.sdf(p)) for s in shapes]), axis=0)
+    rng = np.random.default_rng(0)
+    n_fly = max(8, int(0.05 * (seg == 1).sum()))
+    fly = np.c_[rng.uniform(0.46, 0.54, n_fly), rng.uniform(-0.131, -0.127, n_fly), rng.uniform(0.011, 0.016, n_fly)]
+    p = np.r_[p, fly]
+    seg = np.r_[seg, np.ones(n_fly, dtype=seg.dtype)]
+    assert np.percentile(p[seg == 1, 2], 2) < 0.02  # read by its lowest points, the handle stands
+    depths = [_filled_depth(v.depth) for v in obs.views]
+
+    def free(q, margin):
+        return _seen_free(q, obs.views, depths, 0.01 if margin is None else margin)
+
+    plane = np.array([0.0, 0.0, 1.0])
+    out = _merge_held(p, seg, plane, 0.0, cloud.voxel_size, 0.01, free=free)
+    assert np.all(out[seg == 1] == out[seg == 0][0]), "the handle hangs on the platform"
+    assert np.all(out[seg == 2] != out[seg == 0][0]), "the box stands beside it"
+    # Without the views (no free-space evidence) the low handle counts as standing.
+    out = _merge_held(p, seg, plane, 0.0, cloud.voxel_size, 0.01, free=None)
+    assert np.all(out[seg == 1] != out[seg == 0][0])

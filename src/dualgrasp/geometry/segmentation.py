@@ -32,7 +32,9 @@ Steps (see docs/fusion.md, "Separating touching objects"):
    A segment lying inside a larger one's footprint on the plane and not above its top (a mug's
    inside, cut from its outside by the rim) joins it. A segment that neither stands on the
    plane nor rests on another (a handle, a drill's body over its grip) joins the one it
-   touches most (:func:`_merge_held`).
+   touches most (:func:`_merge_held`); a segment whose lowest points look like a foot but under
+   which cameras saw free space (:func:`_foot_seen_free`: noisy depth reads a handle's lower edge
+   low) hangs too.
 """
 
 from __future__ import annotations
