@@ -324,3 +324,31 @@ def test_a_handle_read_low_hangs_where_cameras_see_under_it_a_standing_box_does_
     # Without the views (no free-space evidence) the low handle counts as standing.
     out = _merge_held(p, seg, plane, 0.0, cloud.voxel_size, 0.01, free=None)
     assert np.all(out[seg == 1] != out[seg == 0][0])
+
+
+def test_a_handle_touching_two_objects_hangs_on_the_one_of_its_colour():
+    """A tray's handle (2.5 cm above the table, held by two short arms) with a blue box standing
+    against its whole outer side: it touches the box more than its platform, but it is the
+    platform's colour and hangs on that; without colours it would hang on the box."""
+    from dualgrasp.geometry.segmentation import _merge_held
+
+    rng = np.random.default_rng(0)
+
+    def block(n, lo, hi):
+        return rng.uniform(lo, hi, (n, 3))
+
+    platform = block(4000, [-0.07, -0.11, 0.011], [0.07, 0.11, 0.05])
+    bar = block(300, [-0.05, -0.14, 0.025], [0.05, -0.125, 0.045])
+    arms = np.r_[block(40, [-0.05, -0.125, 0.03], [-0.04, -0.111, 0.04]),
+                 block(40, [0.04, -0.125, 0.03], [0.05, -0.111, 0.04])]
+    box = block(1500, [-0.06, -0.20, 0.011], [0.06, -0.143, 0.06])
+    points = np.r_[platform, bar, arms, box]
+    seg = np.r_[np.zeros(4000, int), np.ones(380, int), np.full(1500, 2)]
+    brown, blue = [12.0, 25.0], [-6.0, -34.0]
+    chroma = np.r_[np.tile(brown, (4380, 1)), np.tile(blue, (1500, 1))] + rng.normal(0, 2, (5880, 2))
+    plane = np.array([0.0, 0.0, 1.0])
+    out = _merge_held(points, seg, plane, 0.0, 0.005, 0.01)
+    assert np.all(out[seg == 1] == out[seg == 2][0])  # no colour: the most touched, the box
+    out = _merge_held(points, seg, plane, 0.0, 0.005, 0.01, chroma=chroma, chroma_apart=15.0)
+    assert np.all(out[seg == 1] == out[seg == 0][0])
+    assert np.all(out[seg == 2] != out[seg == 0][0])
