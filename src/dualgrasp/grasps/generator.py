@@ -203,8 +203,9 @@ class GraspConfig:
     adapt_width_max: float = 0.01
     densify_min_grasps: int = 20
     densify_factor: int = 2
-    min_engagement: float = 0.0
+    min_engagement: float = 0.009
     pad_slope: bool = True
+    shallow_factor: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -985,7 +986,9 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     alive = [int((~blocked).any(axis=2).sum())]  # (pair, orientation) poses left after each stage
 
     # --- the pads on the object: enough of it between them (``min_engagement``) ---------
-    blocked |= shallow
+    # A rejection only with ``shallow_factor`` 0; otherwise a preference, applied below.
+    if config.shallow_factor <= 0:
+        blocked |= shallow
     log.debug("hand search: %d blocked after the pad engagement test", int(blocked.sum()))
     alive.append(int((~blocked).any(axis=2).sum()))
 
@@ -1048,11 +1051,17 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- the deepest collision-free insertion per (pair, orientation) -------------------
+    # Among the free insertions, the deepest whose pads hold the object if there is one (the
+    # pads test as a preference: a pose whose free insertions all fail it keeps its deepest,
+    # at ``shallow_factor`` of its score).
     free = ~blocked
     has = free.any(axis=2)
-    deepest = D - 1 - np.argmax(free[:, :, ::-1], axis=2)
+    held = free & ~shallow
+    pick = np.where(held.any(axis=2, keepdims=True), held, free)
+    deepest = D - 1 - np.argmax(pick[:, :, ::-1], axis=2)
     pi, ki = np.nonzero(has)
     di = deepest[pi, ki]
+    engaged = ~shallow[pi, ki, di]
     a = np.cos(theta[ki])[:, None] * e1[pi] + np.sin(theta[ki])[:, None] * e2[pi]
     bb = b[pi]
     R = np.stack([a, bb, np.cross(a, bb)], axis=-1)
@@ -1060,7 +1069,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     # Object points inside the closing region, against what a fully covered finger would see.
     n_ref = max(1.0, hand.finger_width * hand.finger_length / cloud.voxel_size**2 / 4)
     same = fill[pi, ki, di]
-    score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref))
+    score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref)) * np.where(engaged, 1.0, config.shallow_factor)
     grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
                       depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
     return grasps, (P * K * D, len(pi), P, -np.diff(np.r_[P * K, alive]))
