@@ -320,7 +320,7 @@ def test_pads_hold_the_object():
     On a lying bar (a fork's handle) the fingertips' last 3 mm on its top edge were a grasp."""
     shapes = BAR
     cloud, props = synthetic.exact_cloud([shapes])
-    cfg = GraspConfig(min_engagement=0.009)
+    cfg = GraspConfig(min_engagement=0.009, shallow_factor=0.0)  # a rejection, not a preference
     step = 0.0005
     half_pad = PANDA.pad_length / 2
 
@@ -340,3 +340,10 @@ def test_pads_hold_the_object():
     assert len(on) >= 5
     assert bad(on) == 0
     assert bad(off) > 0
+    # The default makes it a preference: the grasps that fail it stay, each at a quarter of the
+    # score it would have, so every one that passes ranks first on a part where both exist.
+    pref, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
+    failing = np.array([bad(pref[i]) > 0 for i in range(len(pref))])
+    assert failing.any() and (~failing).sum() >= 5
+    assert pref.scores[failing].max() <= GraspConfig().shallow_factor * 1.0 + 1e-9
+    assert pref.scores[failing].max() < np.median(pref.scores[~failing])

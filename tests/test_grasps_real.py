@@ -250,5 +250,5 @@ def test_rejections_are_counted_by_the_test_that_made_them():
     assert blind.rejected["fingers"] == seen.rejected["fingers"] > 0
     for st in (seen, blind):
         assert set(st.rejected) == {"fingers", "pads", "plane", "body", "shadow"}
-        assert st.rejected["pads"] == 0  # min_engagement is off by default (and in OFF)
+        assert st.rejected["pads"] == 0  # by default the pads test ranks, it rejects nothing
         assert sum(st.rejected.values()) + st.collision_free == st.hypotheses // len(OFF.insertions)

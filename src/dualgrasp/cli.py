@@ -422,7 +422,7 @@ def grasps(
 def simulate(
     task: Annotated[str, typer.Argument(help="Task id: stir, pick_pot, open_pot, open_bottle, pour, sweep, drill, tray, stool.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Scene directory to write.")],
-    seed: Annotated[int, typer.Option(help="Placement and dimension seed (the benchmark uses 0-9).")] = 0,
+    seed: Annotated[int, typer.Option(help="Placement and dimension seed (the reported benchmark uses 100-109; develop on others).")] = 0,
     sensor: SensorOption = DEFAULT_SENSOR_NAME,
     clutter: Annotated[int, typer.Option(help="Distractors: objects the task does not name, placed among its "
                                               "objects (truth.json lists them; the scene does not).",

@@ -150,15 +150,18 @@ class GraspConfig:
             Half the 18 mm pad: a grasp that holds the object only with its fingertips' last
             few millimetres, or whose insertion took the object past the pads onto the part
             of the finger that slopes away, is lost to a few millimetres of depth error or
-            squeezed out on closing. 0 (the default) disables it and the slope test: on
-            the simulated benchmark 0.009 cut the slips but left objects without a grasp in
-            their region (docs/grasps.md, "The pads on the object").
+            squeezed out on closing. 0 disables it and the slope test.
         pad_slope: Closing pads touch the object first where it is widest inside them; on
             each side, the object's extent across the closing axis (its measured points) in the
             pads' tip half must not exceed that in their back half by more than ``friction``
             times the half pad: a surface that widens towards the fingertips more steeply than
             the friction cone (a pair on the near half of a round body) is squeezed out of the
             fingers on closing. Needs ``min_engagement`` > 0.
+        shallow_factor: What failing those tests costs: a hand pose whose collision-free
+            insertions all fail them keeps its deepest at this factor of its score, so the
+            grasps that pass rank first (0: it is rejected, stage ``pads``). A preference: as
+            a rejection the tests left regions without a grasp (docs/grasps.md, "The pads on
+            the object").
     """
 
     friction: float = 0.5
