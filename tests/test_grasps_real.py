@@ -252,3 +252,43 @@ def test_rejections_are_counted_by_the_test_that_made_them():
         assert set(st.rejected) == {"fingers", "pads", "plane", "body", "shadow"}
         assert st.rejected["pads"] == 0  # min_engagement is off by default (and in OFF)
         assert sum(st.rejected.values()) + st.collision_free == st.hypotheses // len(OFF.insertions)
+
+
+def test_unseen_space_over_seen_free_space_is_free_only_where_nothing_can_stand():
+    """The space behind a raised bar (a handle 8 cm over the table) is unseen, but the camera
+    sees the table and the space under it: nothing standing on the table can be there. The
+    space behind a standing box is unseen down to the table: something could stand there."""
+    from dualgrasp.geometry.proposals import SupportPlane
+    from dualgrasp.grasps.generator import _in_shadow, _over_seen_free
+
+    bar = Box(synthetic.yaw(np.pi / 2, [0.5, 0.0, 0.08]), np.array([0.2, 0.015, 0.015]))
+    box = Box(synthetic.yaw(np.pi / 2, [0.5, 0.0, 0.05]), np.array([0.2, 0.03, 0.10]))
+    plane = SupportPlane(np.array([0.0, 0.0, 1.0]), 0.0, num_inliers=1)
+    camera = {"front": look_at(np.array([0.05, 0.0, 0.45]), np.array([0.5, 0.0, 0.05]))}
+    # Just behind each, away from the camera (+x), at mid height: both in the shadow.
+    for shape, probe, expect in ((bar, [0.52, 0.0, 0.07], True), (box, [0.54, 0.0, 0.05], False)):
+        obs = synthetic.render([Plane(), shape], camera)
+        p = np.array([probe, [probe[0], 0.05, probe[2]]])
+        assert _in_shadow(p, obs, 0.01).all()
+        assert (_over_seen_free(p, obs, plane, 0.01, (0.01, 0.02, 0.04)) == expect).all()
+
+
+def test_grasps_on_a_raised_bar_are_not_refused_for_its_shadow():
+    """A bar held over the table and seen from one side: poses whose fingers reach into the
+    space behind it (which no camera sees) are kept once that space is known to hold nothing
+    standing, so the fingers go deeper; none of them meets the bar. (Completion off: it would
+    box the bar down to the table. Near the bar's ends some grasps close obliquely and catch
+    its unseen corner with or without the rule: they are left out here.)"""
+    bar = Box(synthetic.yaw(np.pi / 2, [0.5, 0.0, 0.08]), np.array([0.2, 0.02, 0.02]))
+    shape, obs, cloud, props = one_view(bar)
+    base = replace(GraspConfig(), completion=False)
+    deep = {}
+    for drops in ((), base.shadow_support_drops):
+        g, st = generate_grasps(cloud, props, replace(base, shadow_support_drops=drops),
+                                rng=np.random.default_rng(0), views=obs)
+        mid = np.flatnonzero(np.abs(g.translations[:, 1]) < 0.07)
+        assert not set(colliding(g, [shape])) & set(mid.tolist())
+        deep[drops] = (int((g.depths[mid] >= 0.018).sum()), st.rejected["shadow"])
+    (deep_strict, shadow_strict), (deep_rule, shadow_rule) = deep.values()
+    assert shadow_strict > 0 and shadow_rule == 0  # measured 7 and 0
+    assert deep_rule > 2 * deep_strict  # measured 43 and 15

@@ -102,6 +102,11 @@ class GraspConfig:
         shadow_tolerance: A point is in a view's shadow when it is this far (metres)
             behind the depth measured at its pixel.
         shadow_spacing: Spacing of the test points inside the hand boxes for the shadow test.
+        shadow_support_drops: A shadow test point counts as free when some view saw through
+            the space these distances (metres) directly below it, or saw the support plane
+            right under it: an object standing on the table there would fill that column, so
+            only an overhang can hide there (the unseen side of a handle, the space under a
+            lid's rim). Empty: all unseen space is a collision.
         completion: Complete the unseen back of objects on which the visible points give
             fewer than ``completion_min_pairs`` antipodal pairs (one view sees only a front):
             a robust gravity-aligned box is fitted to the visible points and its unseen
@@ -185,6 +190,7 @@ class GraspConfig:
     box_grasp_depth: float = 0.025
     shadow_tolerance: float = 0.01
     shadow_spacing: float = 0.008
+    shadow_support_drops: tuple[float, ...] = (0.01, 0.02, 0.04)
     completion: bool = True
     completion_min_pairs: int = 40
     completion_spacing: float = 0.005
@@ -473,6 +479,40 @@ def _in_shadow(points: np.ndarray, views: Observation, tolerance: float, casters
     """
     seen_free, behind_any = _view_evidence(points, views, tolerance, casters)
     return behind_any & ~seen_free
+
+
+def _over_seen_free(points: np.ndarray, views: Observation, plane: SupportPlane, tolerance: float,
+                    drops: tuple[float, ...]) -> np.ndarray:
+    """(N,) True where some view saw through the space directly below a point: a ray passed
+    more than ``tolerance`` in front of its measured surface at one of ``drops`` (metres) below
+    the point, or reached the support plane right under it (the table seen there).
+
+    Objects stand on the table: a standing object that filled an unseen point would fill the
+    column under it too, so unseen space over seen free space holds no hidden object. Only an
+    overhanging part can hide there (the unseen back of a handle, a lid's rim): a risk this
+    accepts, as every test on measured points does.
+    """
+    h = plane.height(points)
+    out = np.zeros(len(points), dtype=bool)
+    for drop in (*drops, None):
+        sel = np.flatnonzero(~out & ((h - drop > tolerance) if drop is not None else (h > tolerance)))
+        if not len(sel):
+            continue
+        q = points[sel] - np.outer(h[sel] if drop is None else np.full(len(sel), drop), plane.normal)
+        for view in views.views:
+            T = invert(view.T_base_cam)
+            cam = q @ T[:3, :3].T + T[:3, 3]
+            u, v, inside = view.camera.project_to_pixels(cam)
+            d = view.depth[v, u]
+            valid = inside & (d > 0)
+            # Below: a ray passed in front of the measured surface; on the plane: it hit it there.
+            seen = valid & ((cam[:, 2] < d - tolerance) if drop is not None else (np.abs(cam[:, 2] - d) <= tolerance))
+            out[sel[seen]] = True
+            sel = sel[~seen]
+            q = q[~seen]
+            if not len(sel):
+                break
+    return out
 
 
 def _seen_free(points: np.ndarray, views: Observation, tolerance: float) -> np.ndarray:
@@ -1039,8 +1079,13 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 * local[None, :, 3]
             w = (flange[:, None, :] + local[None, :, 0, None] * xh[:, None, :] + ly[..., None] * b[p_][:, None, :]
                  + local[None, :, 2, None] * a[:, None, :])
-            shadow = _in_shadow(w.reshape(-1, 3), views, config.shadow_tolerance, casters
-                                ).reshape(len(pk), -1).any(axis=1)
+            probes = w.reshape(-1, 3)
+            shadow = _in_shadow(probes, views, config.shadow_tolerance, casters)
+            if plane is not None and config.shadow_support_drops and shadow.any():
+                sel = np.flatnonzero(shadow)
+                shadow[sel[_over_seen_free(probes[sel], views, plane, config.shadow_tolerance,
+                                           config.shadow_support_drops)]] = False
+            shadow = shadow.reshape(len(pk), -1).any(axis=1)
             blocked[p_[shadow], k_[shadow], di] = True
             resolved[p_[~shadow], k_[~shadow]] = True
 
