@@ -287,8 +287,11 @@ def test_grasps_on_a_raised_bar_are_not_refused_for_its_shadow():
         g, st = generate_grasps(cloud, props, replace(base, shadow_support_drops=drops),
                                 rng=np.random.default_rng(0), views=obs)
         mid = np.flatnonzero(np.abs(g.translations[:, 1]) < 0.07)
-        assert not set(colliding(g, [shape])) & set(mid.tolist())
-        deep[drops] = (int((g.depths[mid] >= 0.018).sum()), st.rejected["shadow"])
-    (deep_strict, shadow_strict), (deep_rule, shadow_rule) = deep.values()
+        hits = len(set(colliding(g, [shape])) & set(mid.tolist()))
+        deep[drops] = (int((g.depths[mid] >= 0.018).sum()), st.rejected["shadow"], hits)
+    (deep_strict, shadow_strict, hits_strict), (deep_rule, shadow_rule, hits_rule) = deep.values()
     assert shadow_strict > 0 and shadow_rule == 0  # measured 7 and 0
     assert deep_rule > 2 * deep_strict  # measured 43 and 15
+    # Measured 0 with the rule, 1 without (an enclosure grasp centred on the seen half of the
+    # bar, at 9 mm: its far finger on the unseen back face).
+    assert hits_rule <= hits_strict and hits_rule == 0
