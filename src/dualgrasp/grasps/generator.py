@@ -485,6 +485,16 @@ def _in_shadow(points: np.ndarray, views: Observation, tolerance: float, casters
     return behind_any & ~seen_free
 
 
+def _measured_depth(points: np.ndarray, view) -> tuple[np.ndarray, ...]:
+    """Each point (N, 3) in one view: (its depth along the camera's z (N,), the depth measured
+    at its pixel (N,), valid (N,): inside the image with a measurement, its pixel u (N,), v (N,))."""
+    T = invert(view.T_base_cam)
+    cam = points @ T[:3, :3].T + T[:3, 3]
+    u, v, inside = view.camera.project_to_pixels(cam)
+    d = view.depth[v, u]
+    return cam[:, 2], d, inside & (d > 0), u, v
+
+
 def _over_seen_free(points: np.ndarray, views: Observation, plane: SupportPlane, tolerance: float,
                     drops: tuple[float, ...]) -> np.ndarray:
     """(N,) True where some view saw through the space directly below a point: a ray passed
@@ -504,13 +514,9 @@ def _over_seen_free(points: np.ndarray, views: Observation, plane: SupportPlane,
             continue
         q = points[sel] - np.outer(h[sel] if drop is None else np.full(len(sel), drop), plane.normal)
         for view in views.views:
-            T = invert(view.T_base_cam)
-            cam = q @ T[:3, :3].T + T[:3, 3]
-            u, v, inside = view.camera.project_to_pixels(cam)
-            d = view.depth[v, u]
-            valid = inside & (d > 0)
+            z, d, valid, _, _ = _measured_depth(q, view)
             # Below: a ray passed in front of the measured surface; on the plane: it hit it there.
-            seen = valid & ((cam[:, 2] < d - tolerance) if drop is not None else (np.abs(cam[:, 2] - d) <= tolerance))
+            seen = valid & ((z < d - tolerance) if drop is not None else (np.abs(z - d) <= tolerance))
             out[sel[seen]] = True
             sel = sel[~seen]
             q = q[~seen]
@@ -530,12 +536,8 @@ def _view_evidence(points: np.ndarray, views: Observation, tolerance: float, cas
     seen_free = np.zeros(len(points), dtype=bool)
     behind_any = np.zeros(len(points), dtype=bool)
     for vi, view in enumerate(views.views):
-        T = invert(view.T_base_cam)
-        cam = points @ T[:3, :3].T + T[:3, 3]
-        u, v, inside = view.camera.project_to_pixels(cam)
-        d = view.depth[v, u]
-        valid = inside & (d > 0)
-        behind = valid & (cam[:, 2] > d + tolerance)
+        z, d, valid, u, v = _measured_depth(points, view)
+        behind = valid & (z > d + tolerance)
         seen_free |= valid & ~behind
         if casters is not None and np.any(behind):
             # Behind a completed object but outside its box: the box is its back, and the
@@ -620,11 +622,8 @@ def on_real_surface(pts: np.ndarray, normals: np.ndarray, virtual: np.ndarray, c
         square = np.zeros(len(p), dtype=bool)
         cos_max = np.cos(np.radians(config.veil_angle_deg))
         for view in views.views:
-            T = invert(view.T_base_cam)
-            cam = p @ T[:3, :3].T + T[:3, 3]
-            u, v, inside = view.camera.project_to_pixels(cam)
-            d = view.depth[v, u]
-            here = inside & (d > 0) & (np.abs(cam[:, 2] - d) <= max(2 * voxel, 0.01))
+            z, d, valid, _, _ = _measured_depth(p, view)
+            here = valid & (np.abs(z - d) <= max(2 * voxel, 0.01))
             ray = p - view.T_base_cam[:3, 3]
             ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
             facing = np.abs(np.einsum("ij,ij->i", ray, n)) >= cos_max
