@@ -8,6 +8,7 @@ import pytest
 from dualgrasp.geometry.fusion import fuse
 from dualgrasp.geometry.primitives import Box, Plane
 from dualgrasp.geometry.proposals import ProposalConfig, cluster_points, fit_support_plane, oriented_box, \
+    ransac_iterations, \
     propose_objects
 from dualgrasp.geometry.transforms import make_transform
 
@@ -190,3 +191,62 @@ def test_apc_bin_floor_is_level():
                             rng=np.random.default_rng(0)).observation
     plane = perceive(obs, PerceptionConfig(measure=False)).proposals.plane
     assert plane.tilt_deg < 2.0  # measured 1.2 (4.7 before the rule)
+
+
+def test_ransac_iterations_is_the_standard_bound():
+    # N = log(1 - p) / log(1 - w^3): w = 0.5, p = 0.99 gives 34.5 (Hartley and Zisserman, table 4.3: 35).
+    assert abs(ransac_iterations(0.5, 0.99) - 34.5) < 0.1
+    assert ransac_iterations(0.0, 0.99) == float("inf") and ransac_iterations(1.0, 0.99) == 1.0
+    assert ransac_iterations(0.1, 0.999) > 6000  # a floor showing 10 % between objects
+
+
+def _sparse_floor_scene(rng: np.random.Generator) -> np.ndarray:
+    """A level floor (z = 0) that shows only between the objects on it: 10 % of the points, with
+    4 mm noise (several cameras that disagree by millimetres); eight upright cylinders (side and
+    top disc, 1 mm noise) and a back wall."""
+    parts = [np.c_[rng.uniform(0, 0.4, 1000), rng.uniform(0, 0.3, 1000), rng.normal(0, 0.004, 1000)]]
+    for _ in range(8):
+        c, r, h = rng.uniform([0.05, 0.05], [0.35, 0.25]), rng.uniform(0.02, 0.05), rng.uniform(0.05, 0.2)
+        a = rng.uniform(0, 2 * np.pi, 800)
+        side = np.c_[c + r * np.c_[np.cos(a), np.sin(a)], rng.uniform(0, h, 800)]
+        rr, b = r * np.sqrt(rng.uniform(0, 1, 200)), rng.uniform(0, 2 * np.pi, 200)
+        top = np.c_[c + rr[:, None] * np.c_[np.cos(b), np.sin(b)], np.full(200, h)]
+        parts.append(np.r_[side, top] + rng.normal(0, 0.001, (1000, 3)))
+    parts.append(np.c_[rng.normal(0.42, 0.002, 1500), rng.uniform(0, 0.3, 1500), rng.uniform(0, 0.25, 1500)])
+    return np.concatenate(parts)
+
+
+def test_a_sparse_noisy_floor_is_found_for_every_seed():
+    # 256 hypotheses hit a 10 % floor with three points only 23 % of the time; the bound
+    # (ransac_iterations) draws until one is likely, and the robust re-fit of the best few
+    # levels the noisy triple. Measured: tilt <= 0.94 deg and |height| <= 5.3 mm over these
+    # seeds (0.07-28 deg and up to 11 cm with a fixed 256 draws and no re-fit).
+    worst_tilt, worst_h = 0.0, 0.0
+    for seed in range(1000, 1010):
+        pts = _sparse_floor_scene(np.random.default_rng(seed))
+        plane = fit_support_plane(pts, ProposalConfig(), np.random.default_rng(seed))
+        worst_tilt = max(worst_tilt, plane.tilt_deg)
+        worst_h = max(worst_h, abs(plane.offset / plane.normal[2]))
+    assert worst_tilt < 1.5 and worst_h < 0.008
+
+
+def test_apc_bin_floor_is_level_for_any_seed():
+    # The same bin, other rng seeds of place and of perception, and other frame sets: before the
+    # iteration bound, the robust re-fit and place's "beneath" rule the tilt ranged 0.1-29 deg
+    # over seeds 0-29 ([1, 8]: place itself levelled on a plane tilted 7 deg through the floor for
+    # seeds 1002 and 1005). Measured after: 0.5-1.5 deg.
+    from dualgrasp.io.importers import import_apc2016
+    from dualgrasp.perception import PerceptionConfig, perceive
+    from dualgrasp.placement import place_observation
+
+    src = Path(__file__).resolve().parent.parent / "data" / "real" / "apc2016_shelf_15view"
+    for frames, seeds in (([0, 7, 14], (1000, 1001)), ([1, 8], (1002, 1005))):
+        imported = import_apc2016(src, frames=frames, masks=False).observation
+        for seed in seeds:
+            obs = place_observation(imported, rng=np.random.default_rng(seed)).observation
+            per = perceive(obs, PerceptionConfig(measure=False), rng=np.random.default_rng(seed))
+            assert per.proposals.plane.tilt_deg < 2.0, (frames, seed)
+    # The fit alone on the last cloud, over more seeds: one plane, not a spread.
+    tilts = [fit_support_plane(per.cloud.points, ProposalConfig(), np.random.default_rng(s)).tilt_deg
+             for s in range(1010, 1020)]
+    assert max(tilts) < 2.0 and max(tilts) - min(tilts) < 1.0

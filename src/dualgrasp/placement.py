@@ -55,7 +55,11 @@ How it works:
      either a flatter surface (its inliers' normals agree with it at least as well) or
      less than an eighth as many points below: the table under a layer of object tops or
      clutter, as in a full tote whose floor shows only in gaps. Of those, the one with the
-     fewest points below it.
+     fewest points below it. It must also lie beneath the current choice, not tilted through it:
+     at least 95 % of the current choice's inliers above it. (Without this the APC 2016 bin,
+     frames 1 and 8, moved for one rng seed in five from its floor to a plane 2 cm lower under
+     the objects but tilted 7-10 deg through the floor, which only 80 % of the floor lies above;
+     the floor under a tote's clutter has all of the clutter tops above it.)
 
 4. **Objects.** The points more than ``min_height`` above the table, except those on walls
    (candidate planes within 25 deg of vertical spanning at least 0.3 m along the table and
@@ -137,6 +141,9 @@ _PARALLEL_DEG = 15.0
 _HIGHER_BY = 0.15
 _SHARE = 0.25
 _BELOW_SHARE = 0.5
+#: ... and only if this share of the choice's inliers lies above it (it is beneath the choice, not
+#: tilted through it).
+_BENEATH_SHARE = 0.95
 #: Distinct planes taken from the RANSAC hypotheses by sequential RANSAC.
 _MAX_CANDIDATES = 16
 #: Parallel alternatives evaluated per step of the lower / higher search.
@@ -514,6 +521,14 @@ def _alternatives(cloud: _Cloud, best: _Candidate, known: list[_Candidate], pool
     return out
 
 
+def _beneath(cloud: _Cloud, lower: _Candidate, upper: _Candidate) -> bool:
+    """Whether at least ``_BENEATH_SHARE`` of ``upper``'s inliers lie above ``lower``."""
+    h = lower.height(cloud.points[upper.members])
+    share = float(np.mean(h > 0)) if len(h) else 0.0
+    log.debug("plane n=%s: %.0f %% of the table's inliers above it", np.round(lower.normal, 3), 100 * share)
+    return share >= _BENEATH_SHARE
+
+
 def _choose(cloud: _Cloud, cands: list[_Candidate], pool: _Pool, config: PlacementConfig) -> _Candidate | None:
     """The table among the candidates (rules in the module documentation)."""
     ok = [c for c in cands if _passes(c, config, cloud)]
@@ -532,8 +547,12 @@ def _choose(cloud: _Cloud, cands: list[_Candidate], pool: _Pool, config: Placeme
                if id(c) not in visited and abs(c.normal @ best.normal) > cos_par and c.score >= _SHARE * best.score]
         higher = [c for c, dh in rel if dh >= _HIGHER_BY]
         # Lower: less than half as much below it, and a flatter surface or far less below it.
+        # Lower: less than half as much below it, and a flatter surface or far less below it; and
+        # under the whole current choice, not tilted through it: a plane that crosses the current
+        # table inside its outline is "lower" only where it was measured, not beneath what stands there.
         lower = [(c, dh) for c, dh in rel if -_HIGHER_BY < dh <= -lower_by and c.below < _BELOW_SHARE * best.below
-                 and (c.disagree_deg <= best.disagree_deg or c.below < _BELOW_SHARE ** 3 * best.below)]
+                 and (c.disagree_deg <= best.disagree_deg or c.below < _BELOW_SHARE ** 3 * best.below)
+                 and _beneath(cloud, c, best)]
         moved_up = bool(higher)
         if higher:  # a desk above the floor it stands on
             new = max(higher, key=lambda c: c.score)

@@ -26,6 +26,7 @@ __all__ = [
     "ObjectProposal",
     "SceneProposals",
     "fit_support_plane",
+    "ransac_iterations",
     "cluster_points",
     "oriented_box",
     "propose_objects",
@@ -49,7 +50,15 @@ class ProposalConfig:
 
     Attributes:
         plane_distance: RANSAC inlier distance of the support plane, metres.
-        plane_iterations: RANSAC hypotheses.
+        plane_iterations: RANSAC hypotheses per round (and the fewest drawn).
+        plane_confidence: Rounds are drawn until one all-inlier sample of the best plane
+            found is drawn with this probability (the bound ``log(1 - p) / log(1 - w^3)``
+            for its inlier ratio ``w``).
+        plane_max_iterations: At most this many hypotheses: enough for 99.9 % confidence
+            down to an inlier ratio of about 9.5 % (a plane holding 9.5 % of the cloud); a
+            smaller support is still found, with less confidence.
+        plane_refine_top: The best this many distinct hypotheses are re-fitted robustly
+            and scored again (local optimisation); the best refined plane wins.
         max_plane_tilt_deg: The support plane's normal must lie within this angle of
             the base frame's +z (REP-103: z up); a wall is not a table.
         min_height: Points closer to the plane than this (or below it) are the plane.
@@ -74,6 +83,9 @@ class ProposalConfig:
 
     plane_distance: float = 0.008
     plane_iterations: int = 256
+    plane_confidence: float = 0.999
+    plane_max_iterations: int = 8192
+    plane_refine_top: int = 8
     max_plane_tilt_deg: float = 30.0
     min_height: float = 0.01
     below_band: float = 0.05
@@ -178,8 +190,80 @@ class SceneProposals:
     labels: np.ndarray
 
 
+def _score_planes(score_pts: np.ndarray, normals: np.ndarray, offsets: np.ndarray,
+                  config: ProposalConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Inlier counts (H,) and scores (H,) (inliers minus the points just beneath) of planes (H, 3), (H,)."""
+    inliers = np.zeros(len(normals), dtype=np.int64)
+    below = np.zeros(len(normals), dtype=np.int64)
+    # In blocks of rows small enough that OpenBLAS runs each product on one thread: its
+    # workers spin for ~0.1 s after a threaded call, taking a core from the rest of the
+    # pipeline. The blocks also keep the (rows, H) temporaries in cache. Same counts.
+    block = max(1, _SINGLE_THREAD_GEMM // (3 * len(normals)))
+    for i in range(0, len(score_pts), block):
+        signed = score_pts[i:i + block] @ normals.T + offsets  # (rows, H)
+        inliers += (np.abs(signed) < config.plane_distance).sum(axis=0)
+        if config.below_band > config.plane_distance:
+            below += ((signed < -config.plane_distance) & (signed > -config.below_band)).sum(axis=0)
+    return inliers, inliers - below
+
+
+def ransac_iterations(inlier_ratio: float, confidence: float, sample_size: int = 3) -> float:
+    """Hypotheses needed to draw one all-inlier sample with probability ``confidence``.
+
+    The standard bound ``N = log(1 - p) / log(1 - w ** s)`` (Fischler and Bolles; Hartley and
+    Zisserman, section 4.7) for inlier ratio ``w`` and samples of ``s`` points; ``inf`` when
+    ``w`` is 0.
+    """
+    w_s = float(np.clip(inlier_ratio, 0.0, 1.0)) ** sample_size
+    if w_s <= 0.0:
+        return float("inf")
+    if w_s >= 1.0:
+        return 1.0
+    return float(np.log1p(-confidence) / np.log1p(-w_s))
+
+
+def _refine_plane(pts: np.ndarray, normal: np.ndarray, offset: float, config: ProposalConfig,
+                  cos_tilt: float) -> tuple[np.ndarray, float]:
+    """Robust least-squares re-fit of a plane hypothesis to the points (N, 3) around it.
+
+    Iteratively reweighted least squares with Tukey's biweight of width ``1.5 plane_distance``:
+    each point within that distance weighs ``(1 - (r / c)^2)^2`` by its residual ``r``, and the
+    plane is the weighted centroid and the weighted covariance's smallest eigenvector. The
+    window is wider than the RANSAC inlier band on purpose: a plain least-squares fit to the
+    points within the band of a slightly tilted hypothesis keeps its tilt when the measured
+    surface is thicker than the band (the band cuts a tilted slice out of a noisy floor, and the
+    slice's best plane is that slice), while the biweight over a wider window pulls towards the
+    densest layer, the surface's middle. Not much wider: the window also takes in the lowest
+    centimetre of the objects' sides, which pulls the plane up and tilts it (docs/fusion.md has
+    the measured trade: twice the band doubles that bias). Deterministic; stops when the plane moves less than
+    0.01 deg and 0.1 mm, after 20 iterations, or when the fit would leave the tilt limit.
+    """
+    c = 1.5 * config.plane_distance
+    for _ in range(20):
+        r = pts @ normal + offset
+        sel = np.abs(r) < c
+        if sel.sum() < 3:
+            break
+        w = (1.0 - (r[sel] / c) ** 2) ** 2
+        q = pts[sel]
+        centroid = (w[:, None] * q).sum(axis=0) / w.sum()
+        d = q - centroid
+        cov = (w[:, None] * d).T @ d
+        _, vecs = np.linalg.eigh(cov)
+        cand = vecs[:, 0] * (1.0 if vecs[2, 0] >= 0 else -1.0)
+        if cand[2] < cos_tilt:
+            break
+        cand_offset = -float(cand @ centroid)
+        moved = abs(float(cand @ normal))
+        done = moved > np.cos(np.radians(0.01)) and abs(cand_offset - offset) < 1e-4
+        normal, offset = cand, cand_offset
+        if done:
+            break
+    return normal, float(offset)
+
+
 def fit_support_plane(points: np.ndarray, config: ProposalConfig, rng: np.random.Generator) -> SupportPlane | None:
-    """RANSAC for the best-supported near-horizontal plane, refined by least squares.
+    """RANSAC for the best-supported near-horizontal plane, refined robustly.
 
     Hypotheses whose normal is tilted more than ``max_plane_tilt_deg`` from +z are
     rejected before scoring, so walls and box sides cannot win. A hypothesis scores its
@@ -188,6 +272,15 @@ def fit_support_plane(points: np.ndarray, config: ProposalConfig, rng: np.random
     the bottoms of objects, or through the top of flat clutter lying on a floor that
     shows little depth, loses to the level floor under them even when it has somewhat
     more inliers (on a clean table both scores are the inlier count).
+
+    Hypotheses are drawn in rounds of ``plane_iterations`` until the standard bound
+    (:func:`ransac_iterations`) for the best plane's inlier ratio so far and
+    ``plane_confidence`` is met, or ``plane_max_iterations`` are drawn: a floor that is a
+    small share of the cloud (a bin floor between objects) is still hit. Then the best
+    ``plane_refine_top`` hypotheses, each a different plane, are re-fitted by
+    :func:`_refine_plane` and scored again; the best refined one wins. Near-copies of one
+    surface converge to the same plane, so the answer no longer depends on which noisy
+    triple of the surface RANSAC happened to draw.
     """
     n = len(points)
     if n < 3:
@@ -196,43 +289,56 @@ def fit_support_plane(points: np.ndarray, config: ProposalConfig, rng: np.random
     # Score on a fixed random subset: the ranking of hypotheses is what matters.
     score_idx = rng.choice(n, size=min(n, 4000), replace=False)
     score_pts = pts[score_idx]
-    tri = rng.integers(0, n, size=(config.plane_iterations, 3))
-    a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
-    normals = np.cross(b - a, c - a)
-    norm = np.linalg.norm(normals, axis=1)
-    good = norm > 1e-9
-    normals[good] /= norm[good, None]
-    normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
     cos_tilt = np.cos(np.radians(config.max_plane_tilt_deg))
-    good &= normals[:, 2] >= cos_tilt
-    if not np.any(good):
+    all_normals, all_offsets, all_scores = [], [], []
+    drawn, best_inliers = 0, 0
+    batch = max(1, config.plane_iterations)
+    while True:
+        tri = rng.integers(0, n, size=(batch, 3))
+        drawn += batch
+        a, b, c = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
+        normals = np.cross(b - a, c - a)
+        norm = np.linalg.norm(normals, axis=1)
+        good = norm > 1e-9
+        normals[good] /= norm[good, None]
+        normals *= np.where(normals[:, 2] < 0, -1.0, 1.0)[:, None]
+        good &= normals[:, 2] >= cos_tilt
+        if np.any(good):
+            normals, a = normals[good], a[good]
+            offsets = -np.einsum("ij,ij->i", normals, a)
+            inl, score = _score_planes(score_pts, normals, offsets, config)
+            all_normals.append(normals)
+            all_offsets.append(offsets)
+            all_scores.append(score)
+            best_inliers = max(best_inliers, int(inl[np.argmax(score)]))
+        need = ransac_iterations(best_inliers / len(score_pts), config.plane_confidence)
+        if drawn >= min(need, config.plane_max_iterations):
+            break
+    if not all_normals:
         return None
-    normals, a = normals[good], a[good]
-    offsets = -np.einsum("ij,ij->i", normals, a)
-    counts = np.zeros(len(normals), dtype=np.int64)
-    # In blocks of rows small enough that OpenBLAS runs each product on one thread: its
-    # workers spin for ~0.1 s after a threaded call, taking a core from the rest of the
-    # pipeline. The blocks also keep the (rows, H) temporaries in cache. Same counts.
-    block = max(1, _SINGLE_THREAD_GEMM // (3 * len(normals)))
-    for i in range(0, len(score_pts), block):
-        signed = score_pts[i:i + block] @ normals.T + offsets  # (rows, H)
-        counts += (np.abs(signed) < config.plane_distance).sum(axis=0)
-        if config.below_band > config.plane_distance:
-            counts -= ((signed < -config.plane_distance) & (signed > -config.below_band)).sum(axis=0)
-    best = int(np.argmax(counts))
-    normal, offset = normals[best], offsets[best]
-    for _ in range(2):
-        inl = np.abs(pts @ normal + offset) < config.plane_distance
-        if inl.sum() < 3:
+    normals, offsets, scores = np.concatenate(all_normals), np.concatenate(all_offsets), np.concatenate(all_scores)
+    # The best few distinct planes (a hypothesis within 2 deg and one inlier distance at the
+    # score points' centroid of a better one is the same plane), refined and scored again.
+    ref = score_pts.mean(axis=0)
+    chosen: list[int] = []
+    for i in np.argsort(-scores, kind="stable"):
+        if len(chosen) >= config.plane_refine_top:
             break
-        centroid = pts[inl].mean(axis=0)
-        _, _, vt = np.linalg.svd(pts[inl] - centroid, full_matrices=False)
-        cand = vt[2] * (1.0 if vt[2][2] >= 0 else -1.0)
-        if cand[2] < cos_tilt:
-            break
-        normal, offset = cand, -float(cand @ centroid)
+        if all(normals[i] @ normals[j] < np.cos(np.radians(2.0))
+               or abs((ref @ normals[i] + offsets[i]) - (ref @ normals[j] + offsets[j])) > config.plane_distance
+               for j in chosen):
+            chosen.append(int(i))
+    # Refined on the score points (the ranking), the winner once more on the whole cloud.
+    refined = [_refine_plane(score_pts, normals[i], float(offsets[i]), config, cos_tilt) for i in chosen]
+    r_normals = np.array([r[0] for r in refined])
+    r_offsets = np.array([r[1] for r in refined])
+    _, r_scores = _score_planes(score_pts, r_normals, r_offsets, config)
+    best = int(np.argmax(r_scores))
+    normal, offset = _refine_plane(pts, r_normals[best], float(r_offsets[best]), config, cos_tilt)
+    log.debug("support plane: %d hypotheses drawn (bound %.0f), %d refined, best score %d (raw best %d)",
+              drawn, need, len(chosen), int(r_scores[best]), int(scores.max()))
     inliers = int((np.abs(pts @ normal + offset) < config.plane_distance).sum())
-    return SupportPlane(normal=normal, offset=float(offset), num_inliers=inliers)
+    return SupportPlane(normal=normal, offset=offset, num_inliers=inliers)
 
 
 def cluster_points(points: np.ndarray, tolerance: float, min_points: int) -> np.ndarray:
