@@ -190,7 +190,7 @@ def test_apc_bin_floor_is_level():
     obs = place_observation(import_apc2016(src, frames=[0, 7, 14]).observation,
                             rng=np.random.default_rng(0)).observation
     plane = perceive(obs, PerceptionConfig(measure=False)).proposals.plane
-    assert plane.tilt_deg < 2.0  # measured 1.2 (4.7 before the rule)
+    assert plane.tilt_deg < 2.0  # measured 0.6 (1.2 before the RANSAC bound and re-fit, 4.7 before the rule)
 
 
 def test_ransac_iterations_is_the_standard_bound():
