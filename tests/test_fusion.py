@@ -158,3 +158,43 @@ def test_without_pixel_normals_every_voxel_still_gets_one(scene):
     _, obs = scene
     cloud = fuse(obs, FusionConfig(normal_step=0))  # no image normals: PCA or facing the camera
     np.testing.assert_allclose(np.linalg.norm(cloud.normals, axis=1), 1.0, atol=1e-5)
+
+
+def test_free_space_vote_drops_a_phantom_and_keeps_real_surfaces():
+    # Three cameras on a table with a box; the first one reads the box 12 % too near (a glossy
+    # face: a phantom sheet in the air). The other two see the box behind that sheet, so they saw
+    # through it: its points go, and the real surfaces lose almost nothing. With two cameras the
+    # vote is off (neither can outvote the other).
+    from dataclasses import replace
+
+    from dualgrasp.geometry.camera import look_at
+
+    box = Box(make_transform(t=[0.5, 0.0, synthetic.TABLE_Z + 0.05]), np.array([0.12, 0.12, 0.10]))
+    shapes = [Plane(make_transform(t=[0, 0, synthetic.TABLE_Z])), box]
+    poses = dict(synthetic.CAMERA_POSES, back=look_at(np.array([0.95, 0.05, 0.6]), np.array([0.5, 0.0, 0.0])))
+    obs = synthetic.render(shapes, poses)
+    first = obs.views[0]
+    on_box = np.abs(scene_sdf([box], _pixels_in_base(first))) < 0.003
+    depth = first.depth.copy()
+    depth[on_box.reshape(depth.shape)] *= 0.88
+    obs = replace(obs, views=(replace(first, depth=depth),) + obs.views[1:])
+
+    def split(cloud):
+        d = np.abs(scene_sdf(shapes, cloud.points.astype(np.float64)))
+        return int((d > 0.015).sum()), int((d < 0.005).sum())  # phantom, real
+
+    phantom_off, real_off = split(fuse(obs, FusionConfig(free_space_views=0)))
+    phantom_on, real_on = split(fuse(obs))
+    assert phantom_off > 500 and phantom_on < 0.05 * phantom_off
+    assert real_on > 0.98 * real_off
+    two = replace(obs, views=obs.views[:2])
+    assert len(fuse(two)) == len(fuse(two, FusionConfig(free_space_views=0)))
+
+
+def _pixels_in_base(view) -> np.ndarray:
+    """(H*W, 3) base-frame points of every pixel of ``view`` (missing depth: at the camera)."""
+    h, w = view.depth.shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    z = view.depth.ravel().astype(np.float64)
+    cam = np.c_[(u.ravel() - view.camera.cx) * z / view.camera.fx, (v.ravel() - view.camera.cy) * z / view.camera.fy, z]
+    return cam @ view.T_base_cam[:3, :3].T + view.T_base_cam[:3, 3]

@@ -12,9 +12,10 @@ import numpy as np
 
 from dualgrasp.errors import SceneError
 from dualgrasp.geometry.pointcloud import grid_normals, orient_normals_towards, voxel_average
+from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import CameraView, Observation, Workspace
 
-__all__ = ["FusionConfig", "SceneCloud", "ViewPoints", "backproject_view", "fuse", "pixel_stride"]
+__all__ = ["FusionConfig", "SceneCloud", "ViewPoints", "backproject_view", "free_space_vote", "fuse", "pixel_stride"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +45,13 @@ class FusionConfig:
             views can overlap on idle cores; on a busy machine the threads queue for the GIL
             and it is slower (ARC sample, 2 cores at load ~7: 165 ms with 2 threads against
             116 ms with 1), hence the default.
+        free_space_views: With at least this many views (0: never), a fused point is dropped
+            when more of the other cameras saw *through* it than agree with it
+            (:func:`free_space_vote`): a phantom surface one camera measured in front of a
+            glossy face that the others see behind it. Two cameras cannot outvote each other.
+        free_space_tolerance: A camera sees through a point when every valid depth in the
+            5 x 5 pixels around the point's projection is more than this beyond the point, and
+            agrees with it when the depth at the projection is within this, metres.
     """
 
     voxel_size: float = 0.005
@@ -54,6 +62,8 @@ class FusionConfig:
     edge_jump: float = 0.04
     background_tolerance: float = 0.015
     threads: int | None = 1
+    free_space_views: int = 3
+    free_space_tolerance: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -421,6 +431,56 @@ def fuse(obs: Observation, config: FusionConfig = FusionConfig()) -> SceneCloud:
     normals = orient_normals_towards(fused, normals, cam_pos[fused_views])
     log.info("fused %d views: %d points -> %d voxels of %.1f mm (%d PCA normals)", len(obs.views), len(block),
              len(fused), config.voxel_size * 1e3, int(missing.sum()))
-    return SceneCloud(points=fused, colors=fused_colors, normals=normals, view_ids=fused_views,
-                      pixels=fused_pixels, background=background, camera_positions=cam_pos,
-                      view_names=tuple(v.name for v in obs.views), voxel_size=config.voxel_size)
+    cloud = SceneCloud(points=fused, colors=fused_colors, normals=normals, view_ids=fused_views,
+                       pixels=fused_pixels, background=background, camera_positions=cam_pos,
+                       view_names=tuple(v.name for v in obs.views), voxel_size=config.voxel_size)
+    if config.free_space_views and len(obs.views) >= config.free_space_views:
+        keep = free_space_vote(cloud, obs, config.free_space_tolerance)
+        if not np.all(keep):
+            log.info("free-space vote: %d of %d points seen through by most other cameras, dropped",
+                     int((~keep).sum()), len(keep))
+            cloud = cloud.subset(keep)
+    return cloud
+
+
+def free_space_vote(cloud: SceneCloud, obs: Observation, tolerance: float, window: int = 5) -> np.ndarray:
+    """(N,) bool: the points of ``cloud`` that fewer other cameras saw through than agree with.
+
+    For each point and each view but the one that gave the point (``cloud.view_ids``), the
+    point is projected into the view. The view *sees through* it when the point is in front of
+    what the view measured along that ray, by more than ``tolerance`` everywhere in the
+    ``window`` x ``window`` pixels around the projection (the smallest valid depth there: a
+    point near an object's edge that a slightly misregistered view projects just past the edge
+    is not seen through); it *agrees* when the measured depth at the projection is within
+    ``tolerance`` of the point's. Behind the measurement (occluded), outside the image, or with
+    no depth there, the view has no vote. Only the point's own view is left out: a voxel holds
+    pixels of several views, one of which is recorded.
+
+    Space a camera measured as empty cannot hold a surface, so a phantom (a glossy face read
+    too near by one camera) is dropped where the others saw the real face behind it, while a
+    surface only one camera sees (the others occluded) keeps every point. Failure modes: with
+    poor extrinsics (a centimetre-scale disagreement) the cameras see through each other's
+    real surfaces and thin objects lose points; a transparent or dark surface that the other
+    cameras see through (depth of what is behind it) is dropped, as it would be in a TSDF.
+    """
+    n = len(cloud)
+    through = np.zeros(n, dtype=np.int32)
+    agree = np.zeros(n, dtype=np.int32)
+    pts = cloud.points.astype(np.float64)
+    kernel = np.ones((window, window), np.uint8)
+    for j, view in enumerate(obs.views):
+        depth = np.asarray(view.depth, dtype=np.float32)
+        valid = depth > 0
+        near = cv2.erode(np.where(valid, depth, np.float32(np.inf)).astype(np.float32), kernel,
+                         borderType=cv2.BORDER_REPLICATE)  # smallest valid depth around each pixel
+        T = invert(view.T_base_cam)
+        cam = pts @ T[:3, :3].T + T[:3, 3]
+        cols, rows, inside = view.camera.project_to_pixels(cam)
+        inside &= cloud.view_ids != j
+        idx = np.flatnonzero(inside)
+        z = cam[idx, 2]
+        d = depth[rows[idx], cols[idx]]
+        m = near[rows[idx], cols[idx]]
+        through[idx] += (np.isfinite(m) & (m > z + tolerance)).astype(np.int32)
+        agree[idx] += (d > 0) & (np.abs(d - z) <= tolerance)
+    return through <= agree
