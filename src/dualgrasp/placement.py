@@ -546,7 +546,6 @@ def _choose(cloud: _Cloud, cands: list[_Candidate], pool: _Pool, config: Placeme
         rel = [(c, float(best.height(m) - c.height(m))) for c in ok
                if id(c) not in visited and abs(c.normal @ best.normal) > cos_par and c.score >= _SHARE * best.score]
         higher = [c for c, dh in rel if dh >= _HIGHER_BY]
-        # Lower: less than half as much below it, and a flatter surface or far less below it.
         # Lower: less than half as much below it, and a flatter surface or far less below it; and
         # under the whole current choice, not tilted through it: a plane that crosses the current
         # table inside its outline is "lower" only where it was measured, not beneath what stands there.
