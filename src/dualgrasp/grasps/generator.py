@@ -1100,7 +1100,9 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     # --- the deepest collision-free insertion per (pair, orientation) -------------------
     # Among the free insertions, the deepest whose pads hold the object if there is one (the
     # pads test as a preference: a pose whose free insertions all fail it keeps its deepest,
-    # at ``shallow_factor`` of its score).
+    # at ``shallow_factor`` of its score). The shadow test stopped at the deepest free
+    # insertion; a shallower one kept here puts the fingers and the top of the hand where the
+    # deeper pose's approach passes anyway, so it is not tested again.
     free = ~blocked
     has = free.any(axis=2)
     held = free & ~shallow
