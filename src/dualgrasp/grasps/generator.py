@@ -952,7 +952,8 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
         near = cKDTree(c).sparse_distance_matrix(tree, float(radius), output_type="ndarray")
         owner, flat = near["i"].astype(np.int64), near["j"].astype(np.int64)
         rel = obstacles[flat] - c[owner]
-        ay = np.abs(np.einsum("ij,ij->i", rel, b[owner]))
+        yb = np.einsum("ij,ij->i", rel, b[owner])  # signed, along the closing axis
+        ay = np.abs(yb)
         u1 = np.einsum("ij,ij->i", rel, e1[owner])
         u2 = np.einsum("ij,ij->i", rel, e2[owner])
         hw = half_w[owner]
@@ -984,19 +985,22 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 np.add.at(diff, (o, lo[hit]), wt)
                 np.add.at(diff, (o, hi[hit]), -wt)
             blocked[:, k, :] = np.cumsum(diff, axis=1)[:, :D] >= need
-            grip = between & (ax <= hand.finger_width / 2)
+            # The grasped object's points inside the closing region, as indices: the tests
+            # below look at these few, not at every nearby point.
+            gi = np.flatnonzero(between & (ax <= hand.finger_width / 2))
+            zg, og = z[gi], owner[gi]
             for di, s in enumerate(ins):
-                inside = grip & (z >= s - hand.finger_length) & (z <= s)
+                inside = (zg >= s - hand.finger_length) & (zg <= s)
                 if np.any(inside):
-                    fill[:, k, di] = np.bincount(owner[inside], minlength=P)
+                    fill[:, k, di] = np.bincount(og[inside], minlength=P)
             if config.min_engagement > 0:
                 # Where along the approach the object lies between the fingers (its measured
                 # points in the closing region): the pads, the last ``pad_length`` up to the
                 # fingertips at z = s, must overlap that span by ``min_engagement``.
                 zlo = np.full(P, np.inf)
                 zhi = np.full(P, -np.inf)
-                np.minimum.at(zlo, owner[grip], z[grip])
-                np.maximum.at(zhi, owner[grip], z[grip])
+                np.minimum.at(zlo, og, zg)
+                np.maximum.at(zhi, og, zg)
                 overlap = np.minimum(ins[None, :], zhi[:, None]) - np.maximum(ins[None, :] - hand.pad_length,
                                                                              zlo[:, None])
                 shallow[:, k, :] = overlap < config.min_engagement
@@ -1008,16 +1012,17 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 # cone, and the squeeze pushes the object out of the fingers. Per side, the
                 # object's extent across the closing axis in the pads' tip half must not exceed
                 # that in their back half by more than ``friction`` times the half pad.
-                yb = np.einsum("ij,ij->i", rel, b[owner])
                 half_pad = hand.pad_length / 2
+                yg = yb[gi]
+                sides = ((1.0, yg > 0), (-1.0, yg < 0))
                 for di, s in enumerate(ins):
-                    back = grip & (z >= s - hand.pad_length) & (z < s - half_pad)
-                    front = grip & (z >= s - half_pad) & (z <= s)
-                    for sign in (1.0, -1.0):
+                    back = (zg >= s - hand.pad_length) & (zg < s - half_pad)
+                    front = (zg >= s - half_pad) & (zg <= s)
+                    for sign, on_side in sides:
                         ext = []
-                        for sel in (back & (sign * yb > 0), front & (sign * yb > 0)):
+                        for sel in (back & on_side, front & on_side):
                             e = np.full(P, -np.inf)
-                            np.maximum.at(e, owner[sel], sign * yb[sel])
+                            np.maximum.at(e, og[sel], sign * yg[sel])
                             ext.append(e)
                         both = np.isfinite(ext[0]) & np.isfinite(ext[1])
                         rise = np.where(both, ext[1] - np.where(both, ext[0], 0.0), 0.0)
