@@ -193,6 +193,7 @@ class ArmReach:
         self._solution: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._tcp: dict[int, np.ndarray] = {}
         self._pre: dict[int, np.ndarray] = {}
+        self._width: dict[int, float] = {}
         self._alternatives: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
 
     def filter(self, grasps: GraspSet, mask: np.ndarray) -> np.ndarray:
@@ -218,7 +219,9 @@ class ArmReach:
     def configurations(self, index: int, extra: int = 16) -> list[tuple[np.ndarray, np.ndarray]]:
         """``[(q_grasp, q_pregrasp), ...]``: the solution of a reachable grasp, then up to
         ``extra`` other arm configurations for the same poses (IK from random seeds: the Panda
-        is redundant, and another elbow may clear the other arm). Memoised."""
+        is redundant, and another elbow may clear the other arm). The other configurations pass
+        ``valid`` as the solution did (the pair search takes them as they are: an elbow that
+        clears the other arm may go under the table). Memoised."""
         index = int(index)
         if index not in self._alternatives:
             from scipy.spatial.transform import Rotation
@@ -235,8 +238,10 @@ class ArmReach:
             g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
             pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
             found = [(q_grasp, q_pre)]
+            width = self._width[index]
             for k in np.flatnonzero(g.success & pr.success):
-                if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2:  # a different configuration
+                if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2 and \
+                        (self._valid is None or self._valid(g.q[k], pr.q[k], width)):  # another, usable
                     found.append((g.q[k], pr.q[k]))
             self._alternatives[index] = found
         return self._alternatives[index]
@@ -249,12 +254,15 @@ class ArmReach:
         _, q_grasp, q_pre = self._solution[index]
         if self._valid(q_grasp, q_pre, width):
             return True
-        for q_grasp, q_pre in self.configurations(index)[1:]:
-            if self._valid(q_grasp, q_pre, width):
-                self.select(index, q_grasp, q_pre)
-                return True
-        self._alternatives.pop(index, None)
-        return False
+        others = self.configurations(index)[1:]  # each passes valid
+        if not others:
+            self._alternatives.pop(index, None)
+            return False
+        # The first becomes the solution, and the list starts with it (the pair search treats the
+        # first configuration as the solution it has checked already).
+        self.select(index, *others[0])
+        self._alternatives[index] = others
+        return True
 
     def select(self, index: int, q_grasp: np.ndarray, q_pre: np.ndarray) -> None:
         """Make ``(q_grasp, q_pre)`` (one of :meth:`configurations`) the grasp's solution."""
@@ -285,6 +293,7 @@ class ArmReach:
                     i = int(idx[j])
                     self._solution[i] = (R[j], res_g.q[k], res_p.q[k])
                     self._tcp[i], self._pre[i] = tcp[j], pre[j]
+                    self._width[i] = float(g.widths[j])
                     self._ok[i] = self._usable(i, float(g.widths[j]))
                     if not self._ok[i]:
                         ok[k] = False  # try the other orientation
