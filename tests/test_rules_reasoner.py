@@ -417,6 +417,26 @@ def test_cells_open_bottle_body_and_cap(camera, cell):
 
 
 @pytest.mark.parametrize("camera", BOTH)
+def test_cells_for_both_hands_keep_the_distance_the_planner_needs(camera):
+    """On a coarse grid the bottle's fullest body cell is next to the cap's: two hands there are
+    closer than the pair choice allows (``min_hand_distance``), and the plan gets no pair. Told the
+    distance, the rules keep the body hand that far from the cap hand, still on the body."""
+    from dataclasses import replace
+
+    req, parts = cell_request("Open the bottle", "bimanual", [place("bottle", 0.5, 0.1, 30)], camera=camera, cell=0.08)
+    centre = {c.label: c.center for c in req.cells}
+
+    def apart(ans) -> float:
+        return float(np.linalg.norm(centre[ans.cell_robot_left[0]] - centre[ans.cell_robot_right[0]]))
+
+    assert apart(select(req)) < 0.10  # not told: the cells are too close (not vacuous)
+    ans = select(replace(req, min_hand_distance=0.10))
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert apart(ans) >= 0.10
+    assert dominant(parts, left) == "body" and parts[left]["cap"] == 0 and parts[right]["cap"] > 0
+
+
+@pytest.mark.parametrize("camera", BOTH)
 def test_cells_paper_variant_balances_a_bottle_and_misses_the_cap(camera):
     """The paper's rule: two cells on opposite sides for balance. For opening it is wrong: no cap."""
     objs = [place("bottle", 0.5, 0.1, 30)]

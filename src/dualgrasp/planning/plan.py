@@ -186,13 +186,15 @@ def _summary(name: str, prop, T_rig_base: np.ndarray, plane: SupportPlane | None
 
 
 def _cell_request(task: str, summary: ObjectSummary, arm: str, grid: ObjectGrid, T_rig_base: np.ndarray,
-                  variant: str, feedback: str | None = None) -> CellRequest:
-    """Step 2's request for one object: its gridded crop, with the cells' geometry in the rig frame."""
+                  config: PlanConfig, feedback: str | None = None) -> CellRequest:
+    """Step 2's request for one object: its gridded crop, with the cells' geometry in the rig frame
+    (and, for both hands on it, how far apart the pair choice needs their grasps)."""
     R, t = T_rig_base[:3, :3], T_rig_base[:3, 3]
     cells = tuple(replace(c, center=R @ np.asarray(c.center, dtype=float) + t) for c in grid.cells)
     return CellRequest(task=task, obj=summary, arm=arm, image=grid.image, rows=grid.rows, cols=grid.cols,
-                       cells=cells, image_right_in_rig=R @ grid.image_right_in_base, variant=variant,
-                       feedback=feedback)
+                       cells=cells, image_right_in_rig=R @ grid.image_right_in_base, variant=config.variant,
+                       feedback=feedback,
+                       min_hand_distance=config.choice.min_hand_distance if arm == "bimanual" else None)
 
 
 def _marks_image(perception: Perception) -> np.ndarray:
@@ -723,7 +725,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         usable = [c for c in _cells_with_grasps(candidates, obj, hand, config, reach) if c not in tried]
         if usable:
             feedback += f"; reachable grasps exist in cell(s) {usable} for the {hand} hand"
-        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config.variant,
+        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config,
                             feedback)
         try:
             again = reasoner.select_cells([req])[0]
@@ -854,7 +856,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
                            {"left": [], "right": []}) for n in names}
     use_regions = config.method in ("ours", "region-only", "part-seg")
     if use_regions:
-        requests = [_cell_request(task, s, allocation[s.name], grids[s.name], T_rig_base, config.variant)
+        requests = [_cell_request(task, s, allocation[s.name], grids[s.name], T_rig_base, config)
                     for s in summaries if grids[s.name] is not None]
         if config.method == "part-seg":
             answers = [_generic_part_cells(r) for r in requests]

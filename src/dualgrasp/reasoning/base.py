@@ -107,6 +107,9 @@ class CellRequest:
             (lets a reasoner tell the robot's left side from the image's).
         variant: The prompt variant (``paper`` or ``roles``).
         feedback: Why an earlier answer could not be used (re-asking after no grasp fit).
+        min_hand_distance: Both hands on this object (``arm`` bimanual): how far apart, metres, the
+            planner needs their grasps (two Panda hands side by side); the two cells' centres should
+            be at least this far apart. None: no such need stated.
     """
 
     task: str
@@ -119,6 +122,7 @@ class CellRequest:
     image_right_in_rig: np.ndarray
     variant: str = "roles"
     feedback: str | None = None
+    min_hand_distance: float | None = None
 
     @property
     def labels(self) -> list[str]:

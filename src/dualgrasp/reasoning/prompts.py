@@ -92,6 +92,9 @@ def cells_prompt(req: CellRequest) -> str:
                     "task: a hand that holds or steadies takes the part meant to be held (a body, a handle), a "
                     "hand that acts takes the part it acts on (a cap to turn, a knob, a lid); when both hands "
                     "carry the object, each takes the side nearest to it (the left hand on the robot's left). ")
+            if req.min_hand_distance:
+                rule += (f"The two hands need room: choose cells whose centres are at least "
+                         f"{100 * req.min_hand_distance:.0f} cm apart on the object. ")
         ex = '{"objects": ["<obj>"], "num_hands_robot": 2, "cell_robot_right": ["<cell>"], "cell_robot_left": ["<cell>"]}'
     else:
         if req.variant == "paper":

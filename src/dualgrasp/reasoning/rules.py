@@ -106,6 +106,9 @@ Cells (:meth:`RulesReasoner.select_cells`)
       H/16 above the seat (up a chair's back) 0.3.
     - **opening with both hands**: the right hand on the top part, the left hand on the body (a pot:
       its handle on the +y side, else the body's side, below the lid).
+    - both hands: the second hand's cell (the body's when opening, the right hand's when carrying)
+      lies at least the request's ``min_hand_distance`` from the first's, centre to centre, when
+      any allowed cell does (the pair choice needs the grasps that far apart).
     - otherwise: the most populated cell nearest the axis (max ``n/n_max - radial/r_max``).
 
     ``variant="paper"`` changes bimanual answers only: the two solid cells most separated along
@@ -1242,7 +1245,7 @@ class RulesReasoner:
         parsed = _parse(req.task)
         if req.arm == "bimanual":
             left, right, rule = self._bimanual(cs, kind, parsed, req.variant, excl["left"], excl["right"],
-                                               offered["left"], offered["right"])
+                                               offered["left"], offered["right"], req.min_hand_distance)
         else:
             sign = 1.0 if req.arm == "left" else -1.0
             choice = self._single_rule(cs, kind, parsed, sign)
@@ -1287,9 +1290,20 @@ class RulesReasoner:
 
     def _bimanual(self, cs: _Cells, kind: Kind | None, parsed: _Parsed, variant: str,
                   excl_left: set[str], excl_right: set[str], prefer_left: set[str] | None = None,
-                  prefer_right: set[str] | None = None) -> tuple[int, int, str]:
+                  prefer_right: set[str] | None = None, apart: float | None = None) -> tuple[int, int, str]:
         if variant == "paper":
             return _paper_pair(cs)  # the paper's rule has one answer: feedback does not change it
+
+        def near(k: int) -> set[str]:
+            """Cells whose centres lie closer than ``apart`` to cell k's (k's own among them): the
+            second hand avoids them, or the pair choice finds no two grasps far enough apart (a
+            bottle's shoulder, the fullest cell, next to its cap). When every cell is near, the
+            filters relax as for any exclusion."""
+            if not apart:
+                return {cs.labels[k]}
+            d = np.linalg.norm(cs.c - cs.c[k], axis=1)
+            return {cs.labels[j] for j in np.flatnonzero(d < apart)} | {cs.labels[k]}
+
         if _opening(parsed, kind):
             top = _rule_top(cs)
             right = _pick(cs, top, excl_right, prefer_right)
@@ -1299,7 +1313,7 @@ class RulesReasoner:
                 hold = _rule_side(cs, 1.0)
             else:
                 hold = _rule_body(cs, 1.0)
-            left = _pick(cs, hold, excl_left | {cs.labels[right]}, prefer_left)
+            left = _pick(cs, hold, excl_left | near(right), prefer_left)
             return left, right, f"opening: right hand on the {top.rule}; left hand holds: {hold.rule}"
         # Carrying: each hand on its own side (base y), preferring thin protrusions (handles).
         high = kind is not None and kind.seat
@@ -1316,7 +1330,7 @@ class RulesReasoner:
             bonus = bonus - 0.15 * (cs.bottom < 0.5 * seat_z)
             bonus = bonus - 0.3 * (cs.top > seat_z + cs.H / 16)  # nor one that runs up a chair's back
         left = _pick(cs, _Choice(side + bonus, pool, ""), excl_left, prefer_left)
-        right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | {cs.labels[left]}, prefer_right)
+        right = _pick(cs, _Choice(-side + bonus, pool, ""), excl_right | near(left), prefer_right)
         what = "cells at the seat's height" if high else "well-populated cells, thin protrusions (handles) first"
         return left, right, (f"carrying with both hands: each hand on its own side, among {what}: left hand "
                              f"the largest y ({y[left]:+.3f} m{', a handle' if prot[left] else ''}), right hand the "
