@@ -320,7 +320,6 @@ def test_pads_hold_the_object():
     On a lying bar (a fork's handle) the fingertips' last 3 mm on its top edge were a grasp."""
     shapes = BAR
     cloud, props = synthetic.exact_cloud([shapes])
-    cfg = GraspConfig(min_engagement=0.009, shallow_factor=0.0)  # a rejection, not a preference
     step = 0.0005
     half_pad = PANDA.pad_length / 2
 
@@ -335,15 +334,45 @@ def test_pads_hold_the_object():
             n += engaged < cfg.min_engagement - 0.0015 or rise > cfg.friction * half_pad + 0.0015
         return n
 
+    # With the fixed insertion steps only (``plane_insertion`` off): the poses that go as deep as
+    # the table allows hold the bar, and the test below is about the others.
+    cfg = GraspConfig(min_engagement=0.009, shallow_factor=0.0, plane_insertion=False)  # a rejection
     on, _ = generate_grasps(cloud, props, cfg, rng=np.random.default_rng(0))
-    off, _ = generate_grasps(cloud, props, GraspConfig(min_engagement=0.0), rng=np.random.default_rng(0))
+    off, _ = generate_grasps(cloud, props, GraspConfig(min_engagement=0.0, plane_insertion=False),
+                             rng=np.random.default_rng(0))
     assert len(on) >= 5
     assert bad(on) == 0
     assert bad(off) > 0
     # The default makes it a preference: the grasps that fail it stay, each at a quarter of the
     # score it would have, so every one that passes ranks first on a part where both exist.
-    pref, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
+    pref, _ = generate_grasps(cloud, props, GraspConfig(plane_insertion=False), rng=np.random.default_rng(0))
     failing = np.array([bad(pref[i]) > 0 for i in range(len(pref))])
     assert failing.any() and (~failing).sum() >= 5
     assert pref.scores[failing].max() <= GraspConfig().shallow_factor * 1.0 + 1e-9
     assert pref.scores[failing].max() < np.median(pref.scores[~failing])
+
+
+def test_a_pose_approaching_the_table_goes_as_deep_as_the_table_allows():
+    """On a bar lying on the table (a fork's handle, 17 mm high) the contacts sit near its top;
+    the fixed insertion steps (3, 9 mm...) stopped the fingertips where the next step would put
+    the hand within ``plane_margin`` of the table, and most poses' pads held only its top edge.
+    ``plane_insertion`` tries the deepest insertion the table allows: more grasps hold the bar,
+    and no hand box corner comes closer to the table than the margin."""
+    from dataclasses import replace
+
+    from dualgrasp.grasps.generator import _lowest_corner
+
+    cloud, props = synthetic.exact_cloud([BAR])
+    fixed, _ = generate_grasps(cloud, props, replace(GraspConfig(), plane_insertion=False),
+                               rng=np.random.default_rng(0))
+    deep, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
+    held = lambda g: int((g.scores > GraspConfig().shallow_factor + 1e-9).sum())  # noqa: E731
+    assert held(deep) >= 1.5 * held(fixed) and held(deep) >= 50
+    a, b = deep.approaches, deep.closings
+    flange = deep.translations + (deep.depths - PANDA.fingertip_offset)[:, None] * a
+    lowest = _lowest_corner(props.plane, flange, np.cross(b, a), b, a, deep.widths, PANDA)
+    assert lowest.min() >= GraspConfig().plane_margin - 1e-6
+    # Some insertions are off the grid now: between its steps, where the table stopped them.
+    grid = np.asarray(GraspConfig().insertions)
+    off = np.abs(deep.depths[:, None] - grid[None]).min(axis=1) > 1e-4
+    assert off.any()

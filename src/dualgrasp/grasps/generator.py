@@ -78,6 +78,11 @@ class GraspConfig:
         palm_margin: The top of the hand body is inflated by this, metres: the hand is
             wide, and an object edge it meets is often just out of view of the cameras.
         plane_margin: Every hand box corner must stay this far above the support plane.
+        plane_insertion: A hand pose approaching the support plane also tries the deepest
+            insertion the plane allows (its hand boxes ``plane_margin`` above it), in place of
+            the first insertion of ``insertions`` that goes beyond it: on an object lying on the
+            table (a fork's grip, 18 mm high) the contacts sit near its top edge, the fixed
+            steps stop the fingertips 9-15 mm up and the pads hold a few millimetres of it.
         table_band: Points on no object closer than this to the plane are the table,
             left to the plane test (real depth spreads a table over several millimetres).
         nms_translation: NMS distance, metres (0 disables NMS).
@@ -180,6 +185,7 @@ class GraspConfig:
     collision_margin: float = 0.0025
     palm_margin: float = 0.005
     plane_margin: float = 0.005
+    plane_insertion: bool = True
     table_band: float = 0.01
     nms_translation: float = 0.005
     nms_rotation_deg: float = 10.0
@@ -946,6 +952,25 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     blocked = np.zeros((P, K, D), dtype=bool)
     shallow = np.zeros((P, K, D), dtype=bool)  # the pads do not hold enough of the object
     fill = np.zeros((P, K, D), dtype=np.int64)
+    # Insertions per pose: the grid, except that a pose approaching the support plane has the
+    # first grid insertion beyond the plane's limit replaced by that limit (its lowest hand box
+    # corner ``plane_margin`` above the plane). Corners all move by s * a with the insertion s,
+    # so the lowest corner's height is affine in s: h(s) = h(0) + s (a . n). Still sorted per
+    # pose; the deeper grid insertions stay, and the plane test blocks them.
+    S = np.broadcast_to(ins, (P, K, D)).copy()
+    moved = np.full((P, K), -1, dtype=np.int64)  # the grid index replaced, -1: none
+    if plane is not None and config.plane_insertion and P:
+        for k in range(K):
+            a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
+            h0 = _lowest_corner(plane, c - tip * a, np.cross(b, a), b, a, width, hand)
+            down = a @ plane.normal
+            towards = down < -1e-3
+            limit = np.where(towards, (h0 - config.plane_margin) / np.where(towards, -down, 1.0), -np.inf) - 1e-6
+            j = np.searchsorted(ins, limit, side="right")  # the first grid insertion beyond it
+            before = ins[np.maximum(j - 1, 0)] * (j > 0)
+            use = np.flatnonzero(towards & (j < D) & (limit > before))
+            S[use, k, j[use]] = limit[use]
+            moved[use, k] = j[use]
     if len(obstacles):
         tree = cKDTree(obstacles)
         # All (pair, nearby point) index pairs at once, in C: no Python list per pair.
@@ -985,12 +1010,26 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 np.add.at(diff, (o, lo[hit]), wt)
                 np.add.at(diff, (o, hi[hit]), -wt)
             blocked[:, k, :] = np.cumsum(diff, axis=1)[:, :D] >= need
+            mp_ = np.flatnonzero(moved[:, k] >= 0)
+            if len(mp_):
+                # The replaced insertions are off the grid: the same point-in-box ranges, tested
+                # directly (NaN for the other poses compares false).
+                sv = np.full(P, np.nan)
+                sv[mp_] = S[mp_, k, moved[mp_, k]]
+                count = np.zeros(P, dtype=np.int64)
+                for name, xmax, (s0, s1), margin in boxes:
+                    sel = y_ok[name] & (ax <= xmax + margin)
+                    so, zs = sv[owner[sel]], z[sel]
+                    hit = (zs + s0 <= so) & (so <= zs + s1)
+                    np.add.at(count, owner[sel][hit], weight[sel][hit])
+                blocked[mp_, k, moved[mp_, k]] = count[mp_] >= need
             # The grasped object's points inside the closing region, as indices: the tests
             # below look at these few, not at every nearby point.
             gi = np.flatnonzero(between & (ax <= hand.finger_width / 2))
             zg, og = z[gi], owner[gi]
-            for di, s in enumerate(ins):
-                inside = (zg >= s - hand.finger_length) & (zg <= s)
+            for di in range(D):
+                sg = S[og, k, di]
+                inside = (zg >= sg - hand.finger_length) & (zg <= sg)
                 if np.any(inside):
                     fill[:, k, di] = np.bincount(og[inside], minlength=P)
             if config.min_engagement > 0:
@@ -1001,8 +1040,8 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 zhi = np.full(P, -np.inf)
                 np.minimum.at(zlo, og, zg)
                 np.maximum.at(zhi, og, zg)
-                overlap = np.minimum(ins[None, :], zhi[:, None]) - np.maximum(ins[None, :] - hand.pad_length,
-                                                                             zlo[:, None])
+                overlap = np.minimum(S[:, k, :], zhi[:, None]) - np.maximum(S[:, k, :] - hand.pad_length,
+                                                                           zlo[:, None])
                 shallow[:, k, :] = overlap < config.min_engagement
             if config.min_engagement > 0 and config.pad_slope:
                 # Closing parallel pads touch the object first where it is widest across the
@@ -1015,9 +1054,10 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 half_pad = hand.pad_length / 2
                 yg = yb[gi]
                 sides = ((1.0, yg > 0), (-1.0, yg < 0))
-                for di, s in enumerate(ins):
-                    back = (zg >= s - hand.pad_length) & (zg < s - half_pad)
-                    front = (zg >= s - half_pad) & (zg <= s)
+                for di in range(D):
+                    sg = S[og, k, di]
+                    back = (zg >= sg - hand.pad_length) & (zg < sg - half_pad)
+                    front = (zg >= sg - half_pad) & (zg <= sg)
                     for sign, on_side in sides:
                         ext = []
                         for sel in (back & on_side, front & on_side):
@@ -1044,8 +1084,8 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
         for k in range(K):
             a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
             xh = np.cross(b, a)
-            for di, s in enumerate(ins):
-                flange = c + (s - tip) * a
+            for di in range(D):
+                flange = c + (S[:, k, di] - tip)[:, None] * a
                 blocked[:, k, di] |= _lowest_corner(plane, flange, xh, b, a, width, hand) < config.plane_margin
 
     log.debug("hand search: %d blocked after the plane test", int(blocked.sum()))
@@ -1060,7 +1100,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
         p_, k_, d_ = pk[:, 0], pk[:, 1], pk[:, 2]
         a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
         xh = np.cross(b[p_], a)
-        flange = c[p_] + (ins[d_] - tip)[:, None] * a
+        flange = c[p_] + (S[p_, k_, d_] - tip)[:, None] * a
         w = (flange[:, None, :] + cen[None, :, 0, None] * xh[:, None, :] + cen[None, :, 1, None] * b[p_][:, None, :]
              + cen[None, :, 2, None] * a[:, None, :])
         body_tree = tree if not stray.any() else cKDTree(obstacles[~stray])
@@ -1084,7 +1124,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
             p_, k_ = pk[:, 0], pk[:, 1]
             a = np.cos(theta[k_])[:, None] * e1[p_] + np.sin(theta[k_])[:, None] * e2[p_]
             xh = np.cross(b[p_], a)
-            flange = c[p_] + (ins[di] - tip) * a
+            flange = c[p_] + (S[p_, k_, di] - tip)[:, None] * a
             ly = local[None, :, 1] + np.sign(local[None, :, 1]) * ((width[p_] - hand.max_width) / 2)[:, None] \
                 * local[None, :, 3]
             w = (flange[:, None, :] + local[None, :, 0, None] * xh[:, None, :] + ly[..., None] * b[p_][:, None, :]
@@ -1125,7 +1165,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     same = fill[pi, ki, di]
     score = quality * (0.5 + 0.5 * np.minimum(1.0, same / n_ref)) * np.where(engaged, 1.0, config.shallow_factor)
     grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
-                      depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
+                      depths=S[pi, ki, di], rotations=R, translations=c[pi], object_ids=oid[pi])
     return grasps, (P * K * D, len(pi), P, -np.diff(np.r_[P * K, alive]))
 
 
