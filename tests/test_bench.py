@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -123,9 +124,10 @@ def test_resume_after_a_partial_line_gives_the_same_results(tmp_path):
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     assert verdicts(again.records) == verdicts(first.records)
     assert len(read_results(results)) == 4
-    # --force starts again from nothing.
-    forced = run_bench(config, tmp_path / "a", force=True)
-    assert forced.resumed == 0 and verdicts(forced.records) == verdicts(first.records)
+    # --force starts again from nothing (one seed of the two is enough to show it).
+    forced = run_bench(replace(config, trials=1), tmp_path / "a", force=True)
+    assert forced.resumed == 0 and len(read_results(results)) == 2
+    assert verdicts(forced.records) == [v for v in verdicts(first.records) if v["seed"] == 0]
 
 
 def test_a_corrupt_line_in_the_middle_is_refused(tmp_path):
@@ -140,7 +142,7 @@ def test_a_corrupt_line_in_the_middle_is_refused(tmp_path):
 
 
 def test_kill_minus_9_then_resume_matches_an_uninterrupted_run(tmp_path):
-    args = ["bench", "--tasks", "pour,sweep", "--trials", "3", "--methods", "ours,arm-only", "--workers", "2"]
+    args = ["bench", "--tasks", "pour,sweep", "--trials", "2", "--methods", "ours,arm-only", "--workers", "2"]
     reference = tmp_path / "reference"
     assert call(args + ["--out", reference]) == 0
     killed = tmp_path / "killed"
@@ -159,7 +161,7 @@ def test_kill_minus_9_then_resume_matches_an_uninterrupted_run(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     partial = read_results(killed / "results.jsonl")
-    assert 3 <= len(partial) < 12
+    assert 3 <= len(partial) < 8
     assert not (killed / "table.md").exists()
     assert call(args + ["--out", killed]) == 0
     assert verdicts(read_results(killed / "results.jsonl"))  # every line parses

@@ -159,14 +159,18 @@ def test_clear_of():
 
 
 def test_baselines_run_and_differ(plans):
+    from dualgrasp.planning.plan import prepare
+
     sc, ours = plans["pour"]
+    # Perception and grasps once, as the benchmark does: the methods differ only after them.
+    prepared = prepare(sc.observation, config=PlanConfig(), rng=np.random.default_rng(0))
+    done = {}
     for method in ("geometry-only", "arm-only", "region-only", "part-seg"):
-        p = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
-                      config=PlanConfig(method=method))
+        p = done[method] = plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
+                                     config=PlanConfig(method=method), prepared=prepared)
         assert p.method == method
         assert any(p.arms[h] is not None for h in ("left", "right"))
-    geo = plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
-                    config=PlanConfig(method="geometry-only"))
+    geo = done["geometry-only"]
     # Geometry-only gives each object the arm on its side, whatever the task says.
     for name, arm in geo.allocation.items():
         obj = next(o for o in geo.objects if o.name == name)
