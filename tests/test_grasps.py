@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from dualgrasp.errors import InputError
 from dualgrasp.geometry.primitives import Box, Cylinder, Sphere, sample_surface
 from dualgrasp.geometry.transforms import apply, invert, make_transform
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
 from dualgrasp.grasps.graspset import GraspSet, load_graspnet_npy
 from dualgrasp.grasps.gripper import PANDA
 
@@ -347,3 +347,34 @@ def test_pads_hold_the_object():
     assert failing.any() and (~failing).sum() >= 5
     assert pref.scores[failing].max() <= GraspConfig().shallow_factor * 1.0 + 1e-9
     assert pref.scores[failing].max() < np.median(pref.scores[~failing])
+
+
+@pytest.mark.parametrize("shapes", [BAR, synthetic.mug(0.5, 0.0, 0.3)], ids=["bar", "mug"])
+def test_pads_hold_tells_which_grasps_the_generator_ranked_down(shapes):
+    """``pads_hold`` on the generator's own grasps, afterwards, is the hand search's pads tests:
+    exactly the grasps it kept at ``shallow_factor`` of their score fail it (the planner asks for
+    another region when a hand's region holds only those: docs/planning.md, "Grasps that do not
+    hold")."""
+    cloud, props = synthetic.exact_cloud([shapes])
+    cfg = GraspConfig(nms_translation=0.0)  # the same grasps in both runs, whatever their scores
+    ranked, _ = generate_grasps(cloud, props, cfg, rng=np.random.default_rng(0))
+    plain, _ = generate_grasps(cloud, props, GraspConfig(nms_translation=0.0, shallow_factor=1.0),
+                               rng=np.random.default_rng(0))
+    assert len(ranked) == len(plain) >= 10
+
+    def key(g):
+        return [tuple(np.round(np.r_[g.translations[i], g.rotations[i].ravel(), g.depths[i]], 9))
+                for i in range(len(g))]
+
+    where = {k: i for i, k in enumerate(key(plain))}
+    order = np.array([where[k] for k in key(ranked)])
+    ranked_down = ranked.scores < plain.scores[order] - 1e-12
+    np.testing.assert_allclose(ranked.scores[ranked_down], cfg.shallow_factor * plain.scores[order][ranked_down])
+    held = pads_hold(ranked, cloud.points, props.labels, cfg, plane=props.plane)
+    assert ranked_down.any() and (~ranked_down).any()
+    np.testing.assert_array_equal(held, ~ranked_down)
+    # Off, every grasp holds; a grasp on no object holds nothing.
+    assert pads_hold(ranked, cloud.points, props.labels, GraspConfig(min_engagement=0.0)).all()
+    nowhere = GraspSet(ranked.scores, ranked.widths, ranked.heights, ranked.depths, ranked.rotations,
+                       ranked.translations, np.full(len(ranked), -1))
+    assert not pads_hold(nowhere, cloud.points, props.labels, cfg, plane=props.plane).any()

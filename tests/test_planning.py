@@ -510,3 +510,46 @@ def test_names_no_candidate_fits_are_reported_and_pins_win(tmp_path, capsys):
         lines = err.strip().splitlines()
         assert code == 2 and words in lines[-1] and lines[-1].startswith("error:") and err.count("error:") == 1, err
         assert not (tmp_path / "d").exists()
+
+
+def test_a_region_whose_grasps_do_not_hold_re_asks_the_reasoner():
+    """Pour, seed 0, as the benchmark sees it (Kinect v1 depth, two distractors): the rules
+    reasoner sees no handle and points the cup's hand at the body, whose 7.6 cm the 8 cm opening
+    cannot pass with its margins; the only grasps there sit on its near half (the pads fail: the
+    body widens towards the fingertips beyond the friction cone) and slipped in physics. The
+    planner now says so and where grasps that hold are; the reasoner moves the hand to the handle,
+    and the grasp there holds (its pads on the true handle). Before, the weak body grasp was kept."""
+    from dataclasses import replace
+
+    from dualgrasp.evaluation.bench import sensor_model
+    from dualgrasp.geometry.proposals import ProposalConfig
+    from dualgrasp.grasps.generator import pads_hold
+    from dualgrasp.grasps.gripper import PANDA
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.planning.plan import prepare
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    sc = simulate("pour", 0, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model("kinect-v1"))))
+    base = PlanConfig(perception=PerceptionConfig(measure=False, proposals=ProposalConfig(split="regions")))
+    prepared = prepare(sc.observation, config=base, rng=np.random.default_rng(0))
+    reasoner = RulesReasoner()
+    plan = plan_task(None, sc.task.sentence, reasoner=reasoner, config=base, rng=np.random.default_rng(0),
+                     prepared=prepared)
+    cup = plan.arms["left"]
+    assert cup is not None and cup.object == "cup"
+    per = plan.perception
+    g = plan.candidates[cup.grasp]
+    assert pads_hold(g, per.cloud.points, per.proposals.labels, base.grasp, plane=per.proposals.plane).all()
+    assert any("do not hold" in w and "instead" in w for w in plan.warnings), plan.warnings
+    asked = [e for e in reasoner.transcript.entries if e["step"] == "cells" and e["object"] == "cup"]
+    assert len(asked) == 2 and "do not hold" in asked[-1]["request"]["feedback"]
+    # The pads on the true handle, not on the body.
+    parts = truth_parts(sc.truth)
+    centre = PANDA.contact_centers(g)
+    near = {part: min(float(s.sdf(centre)[0]) for s in shapes) for (obj, part), shapes in parts.items() if obj == "cup"}
+    assert near["handle"] < 0.002 < near["body"], near
+    # Off, the weak grasp on the body stays (what the benchmark lost in physics).
+    off = plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), config=replace(base, reask_weak=False),
+                    rng=np.random.default_rng(0), prepared=prepared)
+    g_off = off.candidates[off.arms["left"].grasp]
+    assert not pads_hold(g_off, per.cloud.points, per.proposals.labels, base.grasp, plane=per.proposals.plane).any()

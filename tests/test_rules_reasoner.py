@@ -1144,6 +1144,53 @@ def test_cells_feedback_never_gives_the_pot_hand_the_knob(camera):
     assert parts[again]["knob"] == 0
 
 
+def _weak_feedback(hand: str, cells: list[str], offered: list[str]) -> str:
+    """The planner's wording when the hand's cells hold grasps but none whose pads hold the object."""
+    return (f"the grasps for the {hand} hand in cell(s) {cells} do not hold the cup between the finger pads "
+            f"(it is wider than the hand's opening there, or only the fingertips reach it); choose other cells "
+            f"if the task allows; reachable grasps exist in cell(s) {offered} for the {hand} hand whose pads hold it")
+
+
+def test_cells_weak_feedback_moves_a_cup_hand_to_its_handle_not_another_body_cell():
+    """A cup whose handle the protrusion test misses (as thick as the body's silhouette strips) is
+    held by its body; told that the body's grasps do not hold, the hand goes to the farthest,
+    thinnest cell offered (the handle), never to a cell that is only the cup's top (its opening).
+    Before, the offer was read as for a cell with no grasp: another body cell, which slips alike."""
+    cup = summary("cup", y=0.1)
+    rows = {0: (0.1, 0.066), 1: (0.066, 0.033), 2: (0.033, 0.0)}
+    spec = {(r, c): dict(n=600, y=0.08 + 0.02 * c, top=rows[r][0], bottom=rows[r][1], radial=0.025, thick=0.06)
+            for r in range(3) for c in range(2)}
+    for r in (0, 1):  # the handle: far from the axis, seen as wide as the body's strips
+        spec[(r, 2)] = dict(n=300, y=0.16, top=rows[r][0], bottom=rows[r][1], radial=0.055, thick=0.05)
+    req = hand_request("Pour from the bottle into the cup", "left", cup, 3, 3, spec)
+    r = RulesReasoner()
+    (first,) = select(req, r).cell_robot_left
+    assert first in ("4", "5") and "no handle visible" in r.transcript.entries[-1]["response"]
+    body = "5" if first == "4" else "4"
+    fb = _weak_feedback("left", [first], [body, "6", "3", "1"])  # 3 and 1: the top row only
+    again = select(CellRequest(**{**req.__dict__, "feedback": fb}), r).cell_robot_left
+    assert again == ["6"], again
+    assert "do not hold" in r.transcript.entries[-1]["response"]
+    # Offered only the cup's top: nothing the task allows; the same cell again (the planner keeps it).
+    fb = _weak_feedback("left", [first], ["1", "3"])
+    assert select(CellRequest(**{**req.__dict__, "feedback": fb})).cell_robot_left == [first]
+
+
+def test_cells_weak_feedback_never_moves_a_hand_off_the_part_the_task_needs():
+    """Opening a bottle: told the cap's grasps do not hold, the right hand stays on the cap (grasps
+    on the body would not open it); before, the offered body cells took it."""
+    req, parts = cell_request("Open the bottle", "bimanual", [place("bottle", 0.5, 0.0, 30)])
+    first = select(req)
+    (cap,) = first.cell_robot_right
+    assert parts[cap]["cap"] > 0
+    body = [lab for lab in parts if lab not in (cap, *first.cell_robot_left) and parts[lab]
+            and dominant(parts, lab) == "body"]
+    assert body
+    fb = _weak_feedback("right", [cap], body)
+    again = select(CellRequest(**{**req.__dict__, "feedback": fb}))
+    assert again.cell_robot_right == [cap] and again.cell_robot_left == first.cell_robot_left
+
+
 @pytest.mark.parametrize("shape", [(1, 1), (1, 5), (3, 7), (4, 4), (6, 2)])
 def test_grounding_assignment_is_least_cost(shape):
     """The grounding's matching finds an assignment as cheap as scipy.optimize's, one column per

@@ -49,7 +49,7 @@ from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
 __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasps", "antipodal_pairs",
-           "on_real_surface", "possible_obstacles"]
+           "on_real_surface", "possible_obstacles", "pads_hold"]
 
 log = logging.getLogger(__name__)
 
@@ -941,8 +941,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
         ("proximal", hand.proximal_width / 2, (dist_len - m, hand.finger_length + m), m),
         ("palm_top", hand.palm_top_half_x, (tip - hand.palm_top_z[1] - mp, tip - hand.palm_top_z[0] + mp), mp),
     ]
-    reach = tip - hand.palm_top_z[0] + ins.max() + config.palm_margin
-    radius = np.sqrt(reach**2 + (hand.palm_half[1] + config.palm_margin) ** 2 + (hand.palm_half[0] + m) ** 2)
+    radius = _search_radius(hand, config, float(ins.max()))
     blocked = np.zeros((P, K, D), dtype=bool)
     shallow = np.zeros((P, K, D), dtype=bool)  # the pads do not hold enough of the object
     fill = np.zeros((P, K, D), dtype=np.int64)
@@ -994,39 +993,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 if np.any(inside):
                     fill[:, k, di] = np.bincount(og[inside], minlength=P)
             if config.min_engagement > 0:
-                # Where along the approach the object lies between the fingers (its measured
-                # points in the closing region): the pads, the last ``pad_length`` up to the
-                # fingertips at z = s, must overlap that span by ``min_engagement``.
-                zlo = np.full(P, np.inf)
-                zhi = np.full(P, -np.inf)
-                np.minimum.at(zlo, og, zg)
-                np.maximum.at(zhi, og, zg)
-                overlap = np.minimum(ins[None, :], zhi[:, None]) - np.maximum(ins[None, :] - hand.pad_length,
-                                                                             zlo[:, None])
-                shallow[:, k, :] = overlap < config.min_engagement
-            if config.min_engagement > 0 and config.pad_slope:
-                # Closing parallel pads touch the object first where it is widest across the
-                # closing axis inside them, not at the sampled contacts. Where the object keeps
-                # widening towards the fingertips (a pair on the near half of a round body),
-                # its surface there slopes along the approach more steeply than the friction
-                # cone, and the squeeze pushes the object out of the fingers. Per side, the
-                # object's extent across the closing axis in the pads' tip half must not exceed
-                # that in their back half by more than ``friction`` times the half pad.
-                half_pad = hand.pad_length / 2
-                yg = yb[gi]
-                sides = ((1.0, yg > 0), (-1.0, yg < 0))
-                for di, s in enumerate(ins):
-                    back = (zg >= s - hand.pad_length) & (zg < s - half_pad)
-                    front = (zg >= s - half_pad) & (zg <= s)
-                    for sign, on_side in sides:
-                        ext = []
-                        for sel in (back & on_side, front & on_side):
-                            e = np.full(P, -np.inf)
-                            np.maximum.at(e, og[sel], sign * yg[sel])
-                            ext.append(e)
-                        both = np.isfinite(ext[0]) & np.isfinite(ext[1])
-                        rise = np.where(both, ext[1] - np.where(both, ext[0], 0.0), 0.0)
-                        shallow[:, k, di] |= rise > config.friction * half_pad
+                shallow[:, k, :] = _pads_fail(zg, yb[gi], og, ins, P, config, hand)
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
@@ -1127,6 +1094,107 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     grasps = GraspSet(scores=score, widths=width[pi], heights=np.full(len(pi), hand.finger_height),
                       depths=ins[di], rotations=R, translations=c[pi], object_ids=oid[pi])
     return grasps, (P * K * D, len(pi), P, -np.diff(np.r_[P * K, alive]))
+
+
+def _search_radius(hand: PandaHand, config: GraspConfig, deepest: float) -> float:
+    """Distance from a contact centre within which the hand search looks at points: the top of the
+    hand at the deepest insertion, with its margin."""
+    reach = hand.fingertip_offset - hand.palm_top_z[0] + deepest + config.palm_margin
+    return float(np.sqrt(reach**2 + (hand.palm_half[1] + config.palm_margin) ** 2
+                         + (hand.palm_half[0] + config.collision_margin) ** 2))
+
+
+def _pads_fail(zg: np.ndarray, yg: np.ndarray, og: np.ndarray, ins: np.ndarray, P: int, config: GraspConfig,
+               hand: PandaHand) -> np.ndarray:
+    """(P, D) True where the pads do not hold the object (docs/grasps.md, "The pads on the object").
+
+    ``zg``, ``yg`` (M,) are the grasped object's measured points inside the closing region (between
+    the fingers, within a finger's width), along the approach from the contact centre and along
+    the closing axis; ``og`` (M,) the pose (0..P-1) each belongs to; ``ins`` (D,) the insertions
+    (the fingertips at ``z = s``). All False with ``min_engagement`` 0.
+    """
+    D = len(ins)
+    shallow = np.zeros((P, D), dtype=bool)
+    if config.min_engagement <= 0:
+        return shallow
+    # Where along the approach the object lies between the fingers: the pads, the last
+    # ``pad_length`` up to the fingertips at z = s, must overlap that span by ``min_engagement``.
+    zlo = np.full(P, np.inf)
+    zhi = np.full(P, -np.inf)
+    np.minimum.at(zlo, og, zg)
+    np.maximum.at(zhi, og, zg)
+    overlap = np.minimum(ins[None, :], zhi[:, None]) - np.maximum(ins[None, :] - hand.pad_length, zlo[:, None])
+    shallow |= overlap < config.min_engagement
+    if config.pad_slope:
+        # Closing parallel pads touch the object first where it is widest across the
+        # closing axis inside them, not at the sampled contacts. Where the object keeps
+        # widening towards the fingertips (a pair on the near half of a round body),
+        # its surface there slopes along the approach more steeply than the friction
+        # cone, and the squeeze pushes the object out of the fingers. Per side, the
+        # object's extent across the closing axis in the pads' tip half must not exceed
+        # that in their back half by more than ``friction`` times the half pad.
+        half_pad = hand.pad_length / 2
+        sides = ((1.0, yg > 0), (-1.0, yg < 0))
+        for di, s in enumerate(ins):
+            back = (zg >= s - hand.pad_length) & (zg < s - half_pad)
+            front = (zg >= s - half_pad) & (zg <= s)
+            for sign, on_side in sides:
+                ext = []
+                for sel in (back & on_side, front & on_side):
+                    e = np.full(P, -np.inf)
+                    np.maximum.at(e, og[sel], sign * yg[sel])
+                    ext.append(e)
+                both = np.isfinite(ext[0]) & np.isfinite(ext[1])
+                rise = np.where(both, ext[1] - np.where(both, ext[0], 0.0), 0.0)
+                shallow[:, di] |= rise > config.friction * half_pad
+    return shallow
+
+
+def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(), *,
+              plane: SupportPlane | None = None, hand: PandaHand = PANDA) -> np.ndarray:
+    """(N,) True for the grasps whose pads hold their object: the hand search's pads tests
+    (``min_engagement`` and ``pad_slope``, docs/grasps.md "The pads on the object") on each
+    grasp as it is, at its own depth and width, against the measured points (M, 3) of its
+    object (``labels`` (M,), the proposal id per point; the table band left out as in the
+    search).
+
+    The built-in generator ranks a grasp that fails them at ``shallow_factor`` of its score;
+    this tells which they are afterwards, for the generator's grasps (the same points give the
+    same answer, except on objects it completed: their assumed back is not among the measured
+    points) and for another generator's. All True with ``min_engagement`` 0; a grasp on no
+    object (``object_id`` -1) holds nothing.
+    """
+    n = len(grasps)
+    if config.min_engagement <= 0 or not n:
+        return np.ones(n, dtype=bool)
+    pts = np.asarray(points, dtype=np.float64)
+    labels = np.asarray(labels)
+    keep = possible_obstacles(pts, plane, labels, config) & (labels >= 0)
+    pts, labels = pts[keep], labels[keep]
+    held = np.zeros(n, dtype=bool)
+    if not len(pts):
+        return held
+    c, a, b = grasps.translations, grasps.approaches, grasps.rotations[:, :, 1]
+    xh = np.cross(b, a)
+    hw = grasps.widths / 2
+    m = config.collision_margin
+    tree = cKDTree(pts)
+    # The search's neighbourhood (the engagement span is taken over all of it).
+    radius = _search_radius(hand, config, float(np.max(grasps.depths)))
+    near = cKDTree(c).sparse_distance_matrix(tree, radius, output_type="ndarray")
+    owner, flat = near["i"].astype(np.int64), near["j"].astype(np.int64)
+    rel = pts[flat] - c[owner]
+    y = np.einsum("ij,ij->i", rel, b[owner])
+    z = np.einsum("ij,ij->i", rel, a[owner])
+    x = np.einsum("ij,ij->i", rel, xh[owner])
+    # The same selection as the search: the grasped object's points inside the closing region.
+    inside = (np.abs(y) < hw[owner] - m) & (np.abs(x) <= hand.finger_width / 2) \
+        & (labels[flat] == grasps.object_ids[owner])
+    depths, col = np.unique(grasps.depths, return_inverse=True)
+    fail = _pads_fail(z[inside], y[inside], owner[inside], depths, n, config, hand)
+    held = ~fail[np.arange(n), col.reshape(-1)]
+    held &= grasps.object_ids >= 0
+    return held
 
 
 def _lowest_corner(plane: SupportPlane, flange, xh, b, a, width, hand: PandaHand) -> np.ndarray:

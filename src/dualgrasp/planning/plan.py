@@ -21,7 +21,7 @@ from dualgrasp.errors import InputError
 from dualgrasp.geometry.descriptors import rim_rise
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, \
@@ -66,6 +66,11 @@ class PlanConfig:
         cell_grow: A grasp's contact centre shows in a cell if it projects into the cell grown by
             this fraction of a cell on every side (a thin object's axis may run along a border).
         max_reasks: Times the reasoner is asked again, with feedback, when no grasp fits its cells.
+        reask_weak: Ask the reasoner again, with feedback, also when the hand's cells hold grasps but
+            none whose pads hold the object (``pads_hold``: the generator's pads tests,
+            ``GraspConfig.min_engagement``), naming the cells where reachable grasps that hold are;
+            its new cells are taken only if they hold such a grasp, else the weak grasp in the first
+            cells stays (up to ``max_reasks`` times; method ``ours`` only).
         max_disagreement: Warn when a camera's points lie farther than this (median, metres) from
             the reference camera's (objects would be fused twice): refine, or fix the calibration.
         load: The load-aware ranking inside the chosen regions (:mod:`dualgrasp.grasps.load`:
@@ -88,6 +93,7 @@ class PlanConfig:
     min_cells: int = 5
     cell_grow: float = 0.1
     max_reasks: int = 3
+    reask_weak: bool = True
     max_disagreement: float = 0.02
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     grasp: GraspConfig = field(default_factory=GraspConfig)
@@ -368,11 +374,14 @@ def _neighbours(grid: ObjectGrid, labels: list[str]) -> list[str]:
 
 
 def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str] | None, config: PlanConfig,
-               reach: dict[str, ArmReach], strict: bool = True) -> np.ndarray:
+               reach: dict[str, ArmReach], strict: bool = True, among: np.ndarray | None = None) -> np.ndarray:
     """(N,) candidates on the object, reachable by the hand and, with ``cells``, holding their
     points. ``strict``: only those whose contact centre also shows in the cells (what the
-    reasoner pointed at: a cap, not the neck just under it), when there are any."""
+    reasoner pointed at: a cap, not the neck just under it), when there are any. ``among``
+    (N,): only these candidates (before the inverse kinematics, which is the costly test)."""
     mask = candidates.object_ids == obj.proposal
+    if among is not None:
+        mask &= among
     mask &= reachable(candidates, reach[hand].arm, config.choice)
     if cells is not None and obj.grid is not None:
         mask &= in_region(candidates, obj.grid.region(cells), config.choice.region_margin)
@@ -386,10 +395,11 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
 
 
 def _cells_with_grasps(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig,
-                       reach: dict[str, ArmReach]) -> list[str]:
-    """Labels of the cells where the hand's reachable candidates on the object show their contact
-    centre, the most candidates first (what the planner tells the reasoner when re-asking)."""
-    mask = _hand_pool(candidates, obj, hand, None, config, reach)
+                       reach: dict[str, ArmReach], among: np.ndarray | None = None) -> list[str]:
+    """Labels of the cells where the hand's reachable candidates on the object (``among`` them,
+    when given) show their contact centre, the most candidates first (what the planner tells the
+    reasoner when re-asking)."""
+    mask = _hand_pool(candidates, obj, hand, None, config, reach, among=among)
     if obj.grid is None or not mask.any():
         return []
     labels = obj.grid.cells_of(PANDA.contact_centers(candidates[np.flatnonzero(mask)]))
@@ -738,7 +748,70 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         obj.cells[hand] = new
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
                                         warnings, reach, builtin=builtin)
+    if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
+        candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
+                                       perception, config, rng, warnings, builtin, reach, T_rig_base)
     return candidates, pool
+
+
+def _holding(candidates: GraspSet, obj: ObjectPlan, perception: Perception, config: PlanConfig) -> np.ndarray:
+    """(N,) the candidates on ``obj`` whose pads hold it (:func:`~dualgrasp.grasps.generator.pads_hold`
+    against the fused points); False elsewhere."""
+    held = np.zeros(len(candidates), dtype=bool)
+    on = np.flatnonzero(candidates.object_ids == obj.proposal)
+    if len(on):
+        held[on] = pads_hold(candidates[on], perception.cloud.points, perception.proposals.labels, config.grasp,
+                             plane=perception.proposals.plane)
+    return held
+
+
+def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: ObjectPlan, hand: str, use_regions: bool,
+                task: str, prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
+                rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach],
+                T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
+    """The hand's cells hold grasps, but none whose pads hold the object (a round body at the
+    opening's limit, taken on its near half; the fingertips on a handle's edge): ask the reasoner
+    again, naming the cells where reachable grasps that hold are. The region still wins over the
+    score: grasps outside the cells the reasoner names are never taken; its new cells are kept only
+    if a grasp there holds, else the first cells and their weak grasps stay."""
+    held = _holding(candidates, obj, perception, config)
+    if (pool & held).any():
+        return candidates, pool
+    first, first_pool = list(obj.cells[hand]), pool
+    tried = list(first)
+    for _ in range(config.max_reasks):
+        usable = [c for c in _cells_with_grasps(candidates, obj, hand, config, reach, among=held) if c not in tried]
+        if not usable:
+            break
+        feedback = (f"the grasps for the {hand} hand in cell(s) {tried} do not hold the {obj.name} between the "
+                    f"finger pads (it is wider than the hand's opening there, or only the fingertips reach it); "
+                    f"choose other cells if the task allows; reachable grasps exist in cell(s) {usable} "
+                    f"for the {hand} hand whose pads hold it")
+        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config.variant,
+                            feedback)
+        try:
+            again = reasoner.select_cells([req])[0]
+        except ReasonerError as exc:
+            warnings.append(f"{obj.name}: re-asking the reasoner failed: {exc}")
+            break
+        warnings += _notes(obj.name, again)
+        new = [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
+        if not new or all(c in tried for c in new):
+            break
+        obj.cells[hand] = new
+        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
+                                        warnings, reach, builtin=builtin)
+        first_pool = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
+        held = _holding(candidates, obj, perception, config)
+        if (pool & held).any():
+            warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
+            return candidates, pool
+        tried += [c for c in new if c not in tried]
+    if obj.cells[hand] != first:
+        warnings.append(f"{obj.name}: no grasp that holds in the cells the reasoner chose again for the {hand} "
+                        f"hand; kept {first}")
+    obj.cells[hand] = first
+    return candidates, first_pool
 
 
 def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:

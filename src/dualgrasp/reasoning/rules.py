@@ -119,7 +119,13 @@ Cells (:meth:`RulesReasoner.select_cells`)
     a pot under its lid, when the filters relax, prefers a cell that is mostly lid to one that is
     only lid (the knob the other hand lifts), and never takes the lid's middle (a cell that is only
     the top, within half the largest radial distance of the axis), even when the feedback offers
-    nothing else (:attr:`_Choice.required`: grasps there would lift the lid).
+    nothing else (:attr:`_Choice.required`: grasps there would lift the lid). A clause saying the
+    grasps in the cells it names "do not hold" (the planner's re-ask when a region holds only grasps
+    whose pads fail) moves the hand only where its rule allows for the task
+    (:attr:`_Choice.alternative`): a one-handled vessel to another cell of it that is not only its
+    top, the farthest and thinnest first (a handle the protrusion test missed), a body hand to another
+    body cell, among the cells offered; every other rule, and both hands of a bimanual one, keep
+    their cells (the part the task needs: a cap, a knob, a tool's handle end).
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
@@ -696,6 +702,10 @@ class _Choice:
     # bool per populated cell, or None: what the filters never relax while any cell meets it, not
     # even for the planner's feedback (the hand holding a pot must not take the knob the other lifts)
     required: np.ndarray | None = None
+    # (allowed, score) per populated cell, or None: where the rule lets the hand go instead when the
+    # planner says no grasp in its cells holds the object (feedback "... do not hold ..."), and in
+    # which order; None: nowhere else (the task needs that part: a cap, a lid's knob)
+    alternative: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _pick(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str] | None = None) -> int:
@@ -721,11 +731,19 @@ def _rule_top(cs: _Cells) -> _Choice:
     return _Choice(score, cs.n >= 0.05 * cs.nmax, "top part (cap/knob): highest cell top near the axis")
 
 
+def _top_only(cs: _Cells) -> np.ndarray:
+    """Cells that are only the object's top: the neck or cap of a bottle, the rim over a cup's opening."""
+    return (cs.top / cs.H > 0.9) & (cs.bottom / cs.H > 0.5)
+
+
 def _rule_body(cs: _Cells, sign: float = 0.0) -> _Choice:
-    top_only = (cs.top / cs.H > 0.9) & (cs.bottom / cs.H > 0.5)
+    top_only = _top_only(cs)
     score = (cs.n / cs.nmax + 0.5 * cs.thick / cs.tmax - 2.0 * np.abs(cs.mid - 0.4) - 1.0 * top_only
              + 0.1 * sign * (cs.c[:, 1] - cs.yc) / cs.yspan)
-    return _Choice(score, cs.solid & ~top_only, "body: populated, wide cell at mid-height, not the neck or cap")
+    allowed = cs.solid & ~top_only
+    # Where the body's grasps do not hold: another body cell, never the top alone.
+    return _Choice(score, allowed, "body: populated, wide cell at mid-height, not the neck or cap",
+                   alternative=(allowed, score))
 
 
 def _rule_centre(cs: _Cells) -> _Choice:
@@ -786,13 +804,17 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
     side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
     if sign:
         prot &= side > 0  # a two-handled object: only the handle on the hand's own side
+    score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
+    # A one-handled vessel (a cup, a kettle) may be held by its handle or its body, never by its
+    # top alone (the opening): where the chosen cells' grasps do not hold, the farthest and
+    # thinnest of the other cells first (a handle the protrusion test missed, then the body).
+    alternative = ((cs.n >= 0.05 * cs.nmax) & ~_top_only(cs), score) if fallback == "body" else None
     if prot.any():
-        score = cs.radial / cs.rmax - cs.thick / cs.tref + 0.5 * side + 0.1 * cs.n / cs.nmax
         return _Choice(score, prot, "handle: a thin protrusion far from the axis" +
-                       (" on the hand's side" if sign else ""), required=required)
+                       (" on the hand's side" if sign else ""), required=required, alternative=alternative)
     if fallback == "body":
         ch = _rule_body(cs, sign)
-        return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule)
+        return _Choice(ch.score, ch.allowed, "no handle visible; " + ch.rule, alternative=alternative)
     ch = _rule_side(cs, sign or 1.0)
     score = ch.score
     if under_lid:
@@ -954,6 +976,8 @@ _FEEDBACK_CELLS = re.compile(r"cells?(?:\(s\))?\s*[\[(]?\s*((?:[\"']?\d+[\"']?(?
                              re.I)
 _FEEDBACK_HAND = re.compile(r"\b(left|right)\s+(?:hand|arm|gripper)", re.I)
 _FEEDBACK_OFFER = re.compile(r"\bgrasps?\s+(?:exists?|are|is|found)\b|\bcan\s+be\s+grasped\b", re.I)
+#: A clause saying the grasps in the cells it names do not hold the object (they exist but slip).
+_FEEDBACK_WEAK = re.compile(r"\bdo(?:es)?\s+not\s+hold\b|\bwould\s+slip\b", re.I)
 
 
 def _feedback_cells(req: CellRequest) -> tuple[dict[str, set[str]], dict[str, set[str]]]:
@@ -981,6 +1005,31 @@ def _feedback_cells(req: CellRequest) -> tuple[dict[str, set[str]], dict[str, se
         for h in hands:
             target[h] |= cells
     return out, offered
+
+
+def _weak_hands(req: CellRequest) -> set[str]:
+    """The hands for which the feedback says the grasps in the cells named do not hold the object
+    (the hand it names in that clause, both when it names none)."""
+    out: set[str] = set()
+    for clause in re.split(r"[;.]", req.feedback or ""):
+        if _FEEDBACK_WEAK.search(clause) and _FEEDBACK_CELLS.search(clause):
+            out |= {h.lower() for h in _FEEDBACK_HAND.findall(clause)} or {"left", "right"}
+    return out
+
+
+def _pick_alternative(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str]) -> tuple[int, bool]:
+    """``(index, moved)``: the best cell the rule accepts instead of its own (``choice.alternative``),
+    among the offered cells when the feedback offers some, never an excluded one; else the rule's own
+    choice without the feedback (``moved`` False: nothing better for the task)."""
+    if choice.alternative is not None:
+        allowed, score = choice.alternative
+        mask = allowed & np.array([lab not in exclude and (not prefer or lab in prefer) for lab in cs.labels])
+        if choice.required is not None:
+            mask &= choice.required
+        for k in np.lexsort((np.arange(cs.count), -cs.n, -score)):
+            if mask[k]:
+                return int(k), True
+    return _pick(cs, choice, set()), False
 
 
 def _excluded(req: CellRequest) -> dict[str, set[str]]:
@@ -1238,17 +1287,29 @@ class RulesReasoner:
             self._fail("cells", req.obj.name, info, f"only one cell covers the {req.obj.name}: no room for two hands",
                        t0)
         excl, offered = _feedback_cells(req)
+        weak = _weak_hands(req)
         kind = _kind(req.obj.name)
         parsed = _parse(req.task)
         if req.arm == "bimanual":
+            # Both hands' rules name the part the task needs (a cap and the body, each side of a
+            # tray): grasps there that do not hold are no reason to move (no alternative).
+            for hand in weak:
+                excl[hand], offered[hand] = set(), set()
             left, right, rule = self._bimanual(cs, kind, parsed, req.variant, excl["left"], excl["right"],
                                                offered["left"], offered["right"])
         else:
             sign = 1.0 if req.arm == "left" else -1.0
             choice = self._single_rule(cs, kind, parsed, sign)
-            k = _pick(cs, choice, excl[req.arm], offered[req.arm])
+            if req.arm in weak:
+                k, moved = _pick_alternative(cs, choice, excl[req.arm], offered[req.arm])
+                rule = f"{req.arm} hand: {choice.rule}" + (
+                    "; its grasps do not hold: another cell the task allows" if moved else
+                    "; its grasps do not hold, but no other cell serves the task")
+                excl[req.arm], offered[req.arm] = (excl[req.arm], offered[req.arm]) if moved else (set(), set())
+            else:
+                k = _pick(cs, choice, excl[req.arm], offered[req.arm])
+                rule = f"{req.arm} hand: {choice.rule}"
             left, right = (k, None) if req.arm == "left" else (None, k)
-            rule = f"{req.arm} hand: {choice.rule}"
         for hand in ("left", "right"):
             if excl[hand] and (req.arm in (hand, "bimanual")):
                 rule += f" (feedback: not cell(s) {', '.join(sorted(excl[hand], key=int))} for the {hand} hand)"
