@@ -52,3 +52,60 @@ def test_unseen_inside_says_nothing():
     front = _wall(rng, 0.05, 0.0, 0.1, 2000, half=True)
     assert np.isnan(_rise(front))
     assert np.isnan(rim_rise(np.zeros((3, 3)), np.zeros(3), np.eye(3), np.ones(3), UP, 0.0))
+
+
+# ---- side handle -------------------------------------------------------------------------------
+
+from dualgrasp.geometry.descriptors import HANDLE_GAP, side_handle  # noqa: E402
+
+
+def _handle_share(points: np.ndarray) -> float:
+    center, axes, _ = oriented_box(points, up=UP)
+    return side_handle(points, center, axes, UP, 0.0)
+
+
+def _bar(rng, a, b, half, n):
+    """Points on the surface of a square bar (side 2 * half) from a to b (3,)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = rng.uniform(0, 1, n)
+    d = (b - a) / np.linalg.norm(b - a)
+    e1 = np.cross(d, [0.0, 0.0, 1.0] if abs(d[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(d, e1)
+    s = rng.uniform(-half, half, n)
+    side = rng.integers(0, 4, n)
+    off = np.where(side[:, None] < 2, np.where(side[:, None] == 0, 1, -1) * half * e1 + s[:, None] * e2,
+                   np.where(side[:, None] == 2, 1, -1) * half * e2 + s[:, None] * e1)
+    return a + t[:, None] * (b - a) + off
+
+
+def test_side_handle_on_mugs_cans_and_shapes_that_are_not_round():
+    """Proportions the simulator does not make: a 10 cm mug with a loop handle 2.5 cm off its body,
+    seen all round and from one side only (the handle towards the camera); a soda can and a tall
+    glass (no handle) seen from one side; a box and a lying brush-like bar are not round: no claim."""
+    rng = np.random.default_rng(5)
+    noise = lambda p: p + rng.normal(0, 0.0015, p.shape)  # noqa: E731 - the sensor's millimetres
+    R, H = 0.05, 0.095
+    body = np.r_[_wall(rng, R, 0.0, H, 3000), _disc(rng, R, H, 900)]
+    # The loop: out from the body at two heights, a vertical bar 2.5 cm + its half-side out.
+    x0, x1 = R - 0.003, R + 0.03
+    loop = np.r_[_bar(rng, (x0, 0, 0.07), (x1, 0, 0.07), 0.005, 250), _bar(rng, (x0, 0, 0.025), (x1, 0, 0.025), 0.005, 250),
+                 _bar(rng, (x1, 0, 0.025), (x1, 0, 0.07), 0.005, 300)]
+    mug = np.r_[body, loop]
+    front = np.r_[_wall(rng, R, 0.0, H, 1800, half=True), _disc(rng, R, H, 900), loop[loop[:, 1] > -0.002]]
+    assert _handle_share(noise(mug)) > 0.05
+    assert _handle_share(noise(front)) > 0.05
+    can = np.r_[_wall(rng, 0.033, 0.0, 0.12, 2000, half=True), _disc(rng, 0.033, 0.12, 600)]
+    glass = np.r_[_wall(rng, 0.04, 0.0, 0.15, 2500, half=True), _wall(rng, 0.036, 0.01, 0.15, 1200, half=True)]
+    for plain in (can, glass):
+        assert _handle_share(noise(plain)) < 0.01
+    g = np.linspace(-1, 1, 40)
+    box = np.r_[np.array([(0.12 * x, 0.08 * y, 0.10) for x in g for y in g]),
+                np.array([(0.12 * x, -0.08, 0.10 * (y + 1) / 2) for x in g for y in g]),
+                np.array([(0.12, 0.08 * x, 0.10 * (y + 1) / 2) for x in g for y in g])]
+    brush = _bar(rng, (-0.12, 0, 0.02), (0.12, 0, 0.02), 0.02, 3000)
+    wall = np.array([(0.12 * x, 0.0, 0.06 * (y + 1)) for x in g for y in g])  # one flat side
+    for not_round in (box, brush, wall):
+        assert np.isnan(_handle_share(noise(not_round)))
+    assert np.isnan(side_handle(np.zeros((5, 3)), np.zeros(3), np.eye(3), UP, 0.0))
+    assert HANDLE_GAP >= 0.01  # a finger's room, not the sensor's noise

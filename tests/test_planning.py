@@ -510,3 +510,29 @@ def test_names_no_candidate_fits_are_reported_and_pins_win(tmp_path, capsys):
         lines = err.strip().splitlines()
         assert code == 2 and words in lines[-1] and lines[-1].startswith("error:") and err.count("error:") == 1, err
         assert not (tmp_path / "d").exists()
+
+
+def test_grounding_tells_the_cup_from_a_can_of_its_size():
+    """Issue 14: in the benchmark's pour scene at seed 10 (sensor model, two distractors) a can
+    stands beside the cup, both within a cup's size prior, and the can's size is the more typical
+    one: the size priors alone grounded "cup" on the can. The cup's side handle decides."""
+    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
+    from dualgrasp.perception import PerceptionConfig, perceive
+    from dualgrasp.planning.plan import _summary
+    from dualgrasp.reasoning.base import GroundingRequest
+    from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    cfg = BenchConfig()
+    sc = simulate("pour", 10, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(cfg.sensor))))
+    truth = parse_truth(sc.truth)
+    assert {o.kind for o in truth.distractors} >= {"can"}
+    p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(10))
+    marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane) for o in p.proposals.objects}
+    ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=("bottle", "cup"),
+                                                  image=np.zeros((4, 4, 3), np.uint8), marks=marks))
+    got = {o.name: o.mark for o in ans.objects}
+    for name in ("bottle", "cup"):
+        pts = p.proposals.objects[got[name]].points
+        on = np.mean(np.abs(truth.object(name).sdf(pts)) < 0.01)
+        assert on > 0.8, (name, got, on)

@@ -1161,3 +1161,26 @@ def test_grounding_assignment_is_least_cost(shape):
         assert len(rows) == min(shape) and len(set(cols.tolist())) == len(cols)
         assert np.all(np.diff(rows) > 0)
         assert cost[rows, cols].sum() == pytest.approx(cost[ref_rows, ref_cols].sum())
+
+
+def test_ground_prefers_a_side_handle_for_a_handled_kind():
+    """A can and a mug can have one size (both fit a cup); only the mug shows a side handle. The
+    mug is the cup, in either order and even when the can's size is the more typical; an
+    unmeasured body (NaN: not round) says nothing; a glass is a cup without a handle, so for
+    "glass" the handle is no evidence; alone, a can is still grounded as the cup."""
+    from dataclasses import replace
+
+    can = replace(mark((0.07, 0.066, 0.11)), handle_share=0.0)
+    mug = replace(mark((0.125, 0.09, 0.10)), handle_share=0.12)
+    assert ground("fill the cup", ["cup"], {0: can, 1: mug}) == {"cup": 1}
+    assert ground("fill the cup", ["cup"], {0: mug, 1: can}) == {"cup": 0}
+    assert ground("pour into the mug", ["mug"], {0: can, 1: mug}) == {"mug": 1}
+    unmeasured = mark((0.125, 0.09, 0.10))
+    assert ground("fill the cup", ["cup"], {0: can, 1: unmeasured}) == {"cup": 1}
+    # Without the handle evidence the typical size decides: the can, the mark a glass is.
+    assert ground("fill the glass", ["glass"], {0: can, 1: mug}) == {"glass": 0}
+    assert ground("fill the cup", ["cup"], {3: can}) == {"cup": 3}
+    # Not a handled kind: a bottle ignores it.
+    bottle_a = replace(mark("bottle"), handle_share=0.0)
+    bottle_b = replace(mark("bottle"), handle_share=0.2)
+    assert ground("open the bottle", ["bottle"], {0: bottle_a, 1: bottle_b}) == {"bottle": 0}

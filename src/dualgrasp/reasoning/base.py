@@ -37,6 +37,9 @@ class ObjectSummary:
         rim_rise: How far the rim of its top stands above its inside, over its height (> 0 open
             at the top, about 0 flat, < 0 domed; :func:`dualgrasp.geometry.descriptors.rim_rise`);
             NaN where it was not measured or cannot be.
+        handle_share: The share of its round body's side points that stand out beyond the body's
+            outline by a finger's room (a side handle, :func:`dualgrasp.geometry.descriptors.side_handle`);
+            NaN where the body is not round or was not measured.
     """
 
     name: str
@@ -44,6 +47,7 @@ class ObjectSummary:
     center: np.ndarray
     extent: np.ndarray
     rim_rise: float = float("nan")
+    handle_share: float = float("nan")
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,9 @@ Grounding (:meth:`RulesReasoner.ground`)
     +0.3 for a lid on the table. A minimum-weight bipartite matching (:func:`_assign`) assigns names to
     distinct marks at the least total cost, among the marks within :data:`GROUNDING_MARGIN` (ln 2: a
     factor of 2 off the prior in all); within the margin the assignment also weighs a top that reads
-    closed for a kind with an open top (:attr:`Kind.open_top`, :data:`TOP_MISMATCH_COST`) and the
+    closed for a kind with an open top (:attr:`Kind.open_top`, :data:`TOP_MISMATCH_COST`), a round body
+    without a side handle for a name of a kind with one (:attr:`Kind.handles` 1, not a glass:
+    :data:`HANDLE_MISSING_COST`; a can and a mug have one size) and the
     distance from the kind's typical size (:data:`TYPICAL_SIZE_WEIGHT`). A name with no mark within the margin, or whose fitting marks
     the other names took, is *not found*: its answer has ``mark`` None and a reason naming the closest
     mark and its size, and the planner gives it no arm (a warning says why). A lid/cover whose
@@ -312,6 +314,16 @@ CLOSED_RIM_RISE = 0.10
 #: range), as a fraction of the range's half-width in log scale, times this (at most this per side):
 #: of two candidates that both fit, the one of a typical size is taken (a 16 cm bowl over an 11 cm cup).
 TYPICAL_SIZE_WEIGHT = 0.05
+#: ... and, for a name of a kind with one side handle (:attr:`Kind.handles` 1: a cup, a kettle, a
+#: pan) other than :data:`HANDLELESS_NAMES`, a candidate whose round body shows no side handle (a
+#: side-handle share below :data:`HANDLE_SHARE`, :func:`dualgrasp.geometry.descriptors.side_handle`;
+#: NaN, not round or not measured, says nothing) costs this much: a can and a mug have one size, and
+#: only the mug has a handle.
+HANDLE_MISSING_COST = 0.4
+#: A side handle is a part, not noise: at least this share of the round body's side points.
+HANDLE_SHARE = 0.03
+#: Names of a handled kind whose objects have no handle.
+HANDLELESS_NAMES = frozenset({"glass", "tumbler", "beaker"})
 
 _PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
 _VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
@@ -400,6 +412,12 @@ def kind_of(name: str) -> str | None:
     """The kind (:data:`KINDS`) an object name refers to: ``"water bottle"`` -> ``"bottle"``; None if unknown."""
     k = _kind(name)
     return None if k is None else k.name
+
+
+def _plain_name(name: str) -> str:
+    """The head noun of a name, singular: ``"wine glasses"`` -> ``"glass"``."""
+    words = [w for w in _tokens(name) if w.isalpha()]
+    return _singular(words[-1]) if words else ""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -996,7 +1014,8 @@ def _summary(o: ObjectSummary) -> dict:
     return {"name": o.name, "proposal": int(o.proposal),
             "center": [round(float(v), 4) for v in np.asarray(o.center, dtype=float)],
             "extent": [round(float(v), 4) for v in np.asarray(o.extent, dtype=float)],
-            **({"rim_rise": round(float(o.rim_rise), 3)} if math.isfinite(o.rim_rise) else {})}
+            **({"rim_rise": round(float(o.rim_rise), 3)} if math.isfinite(o.rim_rise) else {}),
+            **({"handle_share": round(float(o.handle_share), 3)} if math.isfinite(o.handle_share) else {})}
 
 
 def _side_of(o: ObjectSummary) -> str:
@@ -1350,7 +1369,8 @@ class RulesReasoner:
         if known:
             # Marks beyond the margin are never assigned: a name with no mark within it is not found.
             # Within it, the shape evidence and typical sizes also count.
-            prefer = np.array([[self._preference(kinds[i], request.marks[m]) for m in marks] for i in known])
+            prefer = np.array([[self._preference(kinds[i], request.marks[m], names[i]) for m in marks]
+                               for i in known])
             feasible = np.where(C[known] <= GROUNDING_MARGIN, C[known] + prefer, GROUNDING_MARGIN + 1e3)
             rows, cols = _assign(feasible)
             for r, c in zip(rows, cols):
@@ -1405,12 +1425,17 @@ class RulesReasoner:
         return ans
 
     @staticmethod
-    def _preference(kind: Kind, s: ObjectSummary) -> float:
+    def _preference(kind: Kind, s: ObjectSummary, name: str | None = None) -> float:
         """What the assignment adds to a fitting candidate's size cost: a contradicting top
-        for an open kind (:data:`TOP_MISMATCH_COST`) and the distance from the typical size (:data:`TYPICAL_SIZE_WEIGHT`)."""
+        for an open kind (:data:`TOP_MISMATCH_COST`), a round body without the side handle of a
+        handled kind (:data:`HANDLE_MISSING_COST`) and the distance from the typical size
+        (:data:`TYPICAL_SIZE_WEIGHT`). ``name``: the name being grounded (a glass is a handleless cup)."""
         cost = 0.0
         if kind.open_top and float(s.rim_rise) < CLOSED_RIM_RISE:
             cost += TOP_MISMATCH_COST  # NaN compares False: an unmeasured top says nothing
+        handled = kind.handles == 1 and (name is None or _plain_name(name) not in HANDLELESS_NAMES)
+        if handled and float(s.handle_share) < HANDLE_SHARE:
+            cost += HANDLE_MISSING_COST  # NaN compares False: a body that is not round says nothing
         for v, (lo, hi) in zip(np.asarray(s.extent, dtype=float), kind.prior):
             half = 0.5 * math.log(hi / lo)
             cost += TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
