@@ -792,7 +792,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
                     f"finger pads (it is wider than the hand's opening there, or only the fingertips reach it); "
                     f"choose other cells if the task allows; reachable grasps exist in cell(s) {usable} "
                     f"for the {hand} hand whose pads hold it")
-        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config.variant,
+        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config,
                             feedback)
         try:
             again = reasoner.select_cells([req])[0]
