@@ -738,15 +738,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         usable = [c for c in _cells_with_grasps(candidates, obj, hand, config, reach) if c not in tried]
         if usable:
             feedback += f"; reachable grasps exist in cell(s) {usable} for the {hand} hand"
-        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config,
-                            feedback)
-        try:
-            again = reasoner.select_cells([req])[0]
-        except ReasonerError as exc:
-            warnings.append(f"{obj.name}: re-asking the reasoner failed: {exc}")
-            break
-        warnings += _notes(obj.name, again)
-        new = [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
+        new = _reask(reasoner, task, obj, prop, arm, hand, config, T_rig_base, feedback, warnings)
         if not new or new == obj.cells[hand]:
             break
         warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
@@ -757,6 +749,20 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
                                        perception, config, rng, warnings, builtin, reach, T_rig_base)
     return candidates, pool
+
+
+def _reask(reasoner: Reasoner, task: str, obj: ObjectPlan, prop, arm: str, hand: str, config: PlanConfig,
+           T_rig_base: np.ndarray, feedback: str, warnings: list[str]) -> list[str] | None:
+    """Step 2 again for one object with ``feedback``: the cells the reasoner now gives ``hand``
+    (None when asking failed, said in ``warnings``; how its answer was read goes there too)."""
+    req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config, feedback)
+    try:
+        again = reasoner.select_cells([req])[0]
+    except ReasonerError as exc:
+        warnings.append(f"{obj.name}: re-asking the reasoner failed: {exc}")
+        return None
+    warnings += _notes(obj.name, again)
+    return [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
 
 
 def _holding(candidates: GraspSet, obj: ObjectPlan, perception: Perception, config: PlanConfig) -> np.ndarray:
@@ -792,15 +798,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
                     f"finger pads (it is wider than the hand's opening there, or only the fingertips reach it); "
                     f"choose other cells if the task allows; reachable grasps exist in cell(s) {usable} "
                     f"for the {hand} hand whose pads hold it")
-        req = _cell_request(task, _summary(obj.name, prop, T_rig_base), arm, obj.grid, T_rig_base, config,
-                            feedback)
-        try:
-            again = reasoner.select_cells([req])[0]
-        except ReasonerError as exc:
-            warnings.append(f"{obj.name}: re-asking the reasoner failed: {exc}")
-            break
-        warnings += _notes(obj.name, again)
-        new = [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
+        new = _reask(reasoner, task, obj, prop, arm, hand, config, T_rig_base, feedback, warnings)
         if not new or all(c in tried for c in new):
             break
         obj.cells[hand] = new
