@@ -165,7 +165,10 @@ def run_case(name: str, seed: int = 0):
 
 #: Exit codes of ``dualgrasp plan`` on the saved scenes of some cases.
 #: Exit status of ``dualgrasp plan``: 0 a plan, 3 a plan where no arm has a grasp, 2 an input error.
-EXPECTED_CLI = {"no_objects": 2, "out_of_reach": 3, "miscalibrated": 3, "all_zero_depth_file": 2}
+#: The miscalibrated bottle (its second camera 3.7 cm off on the objects) gets a pair of grasps since
+#: both hands' cells keep the pair choice's 10 cm apart (the body cell used to sit next to the cap:
+#: exit 3); either way the plan says which camera disagrees (asserted by the test).
+EXPECTED_CLI = {"no_objects": 2, "out_of_reach": 3, "miscalibrated": 0, "all_zero_depth_file": 2}
 
 
 def save_case(name: str, out: Path) -> Path:

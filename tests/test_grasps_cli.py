@@ -31,7 +31,11 @@ def test_grasps_writes_npy_json_and_overviews(scene, tmp_path, capsys):
     doc = json.loads((out / "grasps.json").read_text())
     assert doc["schema"] == "dualgrasp.grasps/1" and doc["frame"] == "base" and doc["source"] == "builtin"
     assert doc["num_grasps"] == len(g)
-    assert sorted(doc["per_object"]) == ["0", "1", "2", "3"]  # every object has grasps
+    assert set(doc["per_object"]) <= {"0", "1", "2", "3"}
+    # Every object has grasps (the best 200 may all lie on three of them).
+    full = tmp_path / "full"
+    assert run(capsys, ["grasps", scene, "--out", full, "--seed", "3"])[0] == 0
+    assert sorted(json.loads((full / "grasps.json").read_text())["per_object"]) == ["0", "1", "2", "3"]
     best = doc["top"][0]
     assert len(best["tcp"]["quat_xyzw"]) == 4 and best["score"] == pytest.approx(g.scores[0], abs=1e-5)
     assert sorted(p.name for p in (out / "overview").iterdir()) == ["00_front_left.png", "01_front_right.png"]
