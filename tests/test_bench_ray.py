@@ -177,9 +177,18 @@ def test_an_unreachable_cluster_is_one_line_and_quick(tmp_path, ray_tmp):
 
 def test_ctrl_c_stops_the_tasks_and_the_local_instance(tmp_path, ray_tmp):
     out = tmp_path / "run"
+    # As a shell starts a foreground command: SIGINT delivered and handled by default. A child
+    # inherits an ignored or blocked SIGINT, and something earlier in a full test session can leave
+    # the test process so (the run then finished untouched by the signal: exit 0, no output).
+    here = (signal.getsignal(signal.SIGINT), signal.pthread_sigmask(signal.SIG_BLOCK, []))
+
+    def deliverable_sigint() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
     proc = subprocess.Popen([sys.executable, "-m", "dualgrasp.cli", *CLI, "--workers", "1", "--backend", "ray",
                              "--out", str(out)], env=_subprocess_env(ray_tmp), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, start_new_session=True)
+                            stderr=subprocess.PIPE, start_new_session=True, preexec_fn=deliverable_sigint)
     try:
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline and proc.poll() is None and not read_results(out / "results.jsonl"):
@@ -191,7 +200,7 @@ def test_ctrl_c_stops_the_tasks_and_the_local_instance(tmp_path, ray_tmp):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 130 and b"Traceback" not in err, err
+    assert proc.returncode == 130 and b"Traceback" not in err, (err, "SIGINT in the test process:", here)
     deadline = time.monotonic() + 20
     while _ray_processes(ray_tmp) and time.monotonic() < deadline:
         time.sleep(0.2)
