@@ -951,25 +951,31 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
     blocked = np.zeros((P, K, D), dtype=bool)
     shallow = np.zeros((P, K, D), dtype=bool)  # the pads do not hold enough of the object
     fill = np.zeros((P, K, D), dtype=np.int64)
+    # The support plane, per (pair, orientation): every hand box corner moves by s * a with the
+    # insertion s, so the lowest corner's height is affine in s, h(s) = h0 + s * down with
+    # down = a . n: computed once here, for the plane's insertion and the plane test below.
+    if plane is not None:
+        h0 = np.empty((P, K))
+        down = np.empty((P, K))
+        for k in range(K):
+            a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
+            h0[:, k] = _lowest_corner(plane, c - tip * a, np.cross(b, a), b, a, width, hand)
+            down[:, k] = a @ plane.normal
     # Insertions per pose: the grid, except that a pose approaching the support plane has the
     # first grid insertion beyond the plane's limit replaced by that limit (its lowest hand box
-    # corner ``plane_margin`` above the plane). Corners all move by s * a with the insertion s,
-    # so the lowest corner's height is affine in s: h(s) = h(0) + s (a . n). Still sorted per
-    # pose; the deeper grid insertions stay, and the plane test blocks them.
+    # corner ``plane_margin`` above the plane). Still sorted per pose; the deeper grid insertions
+    # stay, and the plane test blocks them.
     S = np.broadcast_to(ins, (P, K, D)).copy()
     moved = np.full((P, K), -1, dtype=np.int64)  # the grid index replaced, -1: none
     if plane is not None and config.plane_insertion and P:
-        for k in range(K):
-            a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
-            h0 = _lowest_corner(plane, c - tip * a, np.cross(b, a), b, a, width, hand)
-            down = a @ plane.normal
-            towards = down < -1e-3
-            limit = np.where(towards, (h0 - config.plane_margin) / np.where(towards, -down, 1.0), -np.inf) - 1e-6
-            j = np.searchsorted(ins, limit, side="right")  # the first grid insertion beyond it
-            before = ins[np.maximum(j - 1, 0)] * (j > 0)
-            use = np.flatnonzero(towards & (j < D) & (limit > before))
-            S[use, k, j[use]] = limit[use]
-            moved[use, k] = j[use]
+        towards = down < -1e-3
+        limit = np.where(towards, (h0 - config.plane_margin) / np.where(towards, -down, 1.0), -np.inf) - 1e-6
+        j = np.searchsorted(ins, limit, side="right")  # the first grid insertion beyond it
+        before = ins[np.maximum(j - 1, 0)] * (j > 0)
+        use = towards & (j < D) & (limit > before)
+        pu, ku = np.nonzero(use)
+        S[pu, ku, j[use]] = limit[use]
+        moved[use] = j[use]
     if len(obstacles):
         tree = cKDTree(obstacles)
         # All (pair, nearby point) index pairs at once, in C: no Python list per pair.
@@ -1047,12 +1053,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
 
     # --- the support plane: every box corner above it ----------------------------------
     if plane is not None:
-        for k in range(K):
-            a = np.cos(theta[k]) * e1 + np.sin(theta[k]) * e2
-            xh = np.cross(b, a)
-            for di in range(D):
-                flange = c + (S[:, k, di] - tip)[:, None] * a
-                blocked[:, k, di] |= _lowest_corner(plane, flange, xh, b, a, width, hand) < config.plane_margin
+        blocked |= h0[:, :, None] + S * down[:, :, None] < config.plane_margin
 
     log.debug("hand search: %d blocked after the plane test", int(blocked.sum()))
     alive.append(int((~blocked).any(axis=2).sum()))

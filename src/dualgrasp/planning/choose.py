@@ -246,13 +246,13 @@ class ArmReach:
             self._alternatives[index] = found
         return self._alternatives[index]
 
-    def _usable(self, index: int, width: float) -> bool:
-        """Whether the grasp's solution passes ``valid``; if not, the first other configuration
-        that does becomes its solution."""
+    def _usable(self, index: int) -> bool:
+        """Whether the grasp's solution passes ``valid`` (at its planned width); if not, the first
+        other configuration that does becomes its solution."""
         if self._valid is None:
             return True
         _, q_grasp, q_pre = self._solution[index]
-        if self._valid(q_grasp, q_pre, width):
+        if self._valid(q_grasp, q_pre, self._width[index]):
             return True
         others = self.configurations(index)[1:]  # each passes valid
         if not others:
@@ -294,7 +294,7 @@ class ArmReach:
                     self._solution[i] = (R[j], res_g.q[k], res_p.q[k])
                     self._tcp[i], self._pre[i] = tcp[j], pre[j]
                     self._width[i] = float(g.widths[j])
-                    self._ok[i] = self._usable(i, float(g.widths[j]))
+                    self._ok[i] = self._usable(i)
                     if not self._ok[i]:
                         ok[k] = False  # try the other orientation
             pending = pending[~ok]
