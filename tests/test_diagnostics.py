@@ -74,3 +74,47 @@ def test_reach_in_metres():
     msg = reach_warning("flashlight", "left", far, DEFAULT_ROBOT)
     assert f"{d:.2f} m from the left shoulder" in msg and f"{d:.2f} m from the right" in msg
     assert "a Panda reaches 0.855 m" in msg and "T_base_cam" in msg and "robot.json" in msg
+
+
+class _CountingRules:
+    """The rules reasoner, counting how often step 2 (the cells) is asked."""
+
+    def __init__(self):
+        from dualgrasp.reasoning.rules import RulesReasoner
+
+        self._rules, self.cell_requests = RulesReasoner(), 0
+        self.name = self._rules.name
+
+    def __getattr__(self, attr):
+        return getattr(self._rules, attr)
+
+    def select_cells(self, requests):
+        self.cell_requests += 1
+        return self._rules.select_cells(requests)
+
+
+def test_an_arm_that_can_take_no_grasp_on_the_object_is_not_asked_for_other_cells():
+    """The can is within the right arm's reach, but the arm's base joint is limited to turn away
+    from the table (a rig's own limits): no candidate on the can solves by inverse kinematics, so
+    no choice of cells can help. The planner says so in one line, with the counts, and does not
+    ask the reasoner for other cells (it used to ask three more times, each answer as useless)."""
+    from synthetic import tabletop
+
+    from dualgrasp.planning.plan import plan_task
+    from dualgrasp.robot.description import make_robot
+
+    kin = DEFAULT_ROBOT.arms["right"].kinematics
+    lo, hi = kin.q_min.copy(), kin.q_max.copy()
+    lo[0], hi[0] = -2.8, -2.2  # the base joint turned to the back ...
+    lo[1], hi[1] = 0.3, 1.7  # ... and the shoulder leaning forward: the arm works behind itself
+    robot = make_robot({h: DEFAULT_ROBOT.arms[h].T_base_robot for h in ("left", "right")},
+                       joint_limits={"right": (lo, hi)}, name="right arm turned away")
+    reasoner = _CountingRules()
+    plan = plan_task(tabletop()[1], "pick up the can", reasoner=reasoner, robot=robot, rng=np.random.default_rng(0))
+    assert plan.allocation == {"can": "right"} and plan.outcome == "no_grasp"
+    assert reasoner.cell_requests == 1, plan.warnings
+    can = next(p for p in plan.perception.proposals.objects if p.id == plan.objects[0].proposal)
+    assert not out_of_reach(can.points, robot)  # within reach: the shoulder-distance test passes
+    why = [w for w in plan.warnings if "the right arm can take none of its" in w]
+    assert len(why) == 1 and "pass the quick reach test" in why[0] and "inverse kinematics" in why[0], plan.warnings
+    assert not any("choose other cells" in w or "in the chosen region" in w for w in plan.warnings), plan.warnings

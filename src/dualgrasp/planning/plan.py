@@ -612,9 +612,12 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 warnings.append(reach_warning(name, hand, ground[name].points, robot))
                 pools[name, hand] = np.zeros(len(candidates), dtype=bool)
                 continue
-            candidates, pools[name, hand] = _hand_region(candidates, pools, obj, hand, use_regions, task,
-                                                         ground[name], allocation[name], reasoner, perception,
-                                                         config, rng, warnings, builtin, reach, T_rig_base)
+            candidates, pools[name, hand], why = _hand_region(candidates, pools, obj, hand, use_regions, task,
+                                                              ground[name], allocation[name], reasoner, perception,
+                                                              config, rng, warnings, builtin, reach, T_rig_base)
+            if why is not None:
+                warnings.append(why)
+                unreachable.add((name, hand))
     # Both hands are chosen together (the best-scoring pair clear of each other) whether they
     # hold one object or two: two objects may be close, or share one cluster (a lid on its pot).
     by_hand = {h: n for n in planned for h in (HANDS if allocation[n] == "bimanual" else [allocation[n]])}
@@ -714,14 +717,16 @@ def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConf
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
                  prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
                  rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach],
-                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
+                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray, str | None]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
     cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
-    cells failed and in which cells the generator found grasps this hand can reach."""
+    cells failed and in which cells the generator found grasps this hand can reach. The third
+    value: why nothing on the object can be taken by this arm, whatever the cells (the reasoner is
+    then not asked again), or None."""
     candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
                                     warnings, reach, builtin=builtin)
     if not (use_regions and obj.grid is not None and config.method == "ours"):
-        return candidates, pool
+        return candidates, pool, None
     if not pool.any() and builtin and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # The whole-scene generator left this object without a grasp the hand can reach (thin
         # handles and knobs on a large cluster get few samples): sample the object alone, so the
@@ -729,6 +734,17 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
                                    objects=[obj.proposal], views=perception.observation)
         candidates = _append(candidates, extra, pools)
+        near = _within_reach(prop.points, reach[hand])
+        if not _hand_pool(candidates, obj, hand, None, config, reach).any() and 0 < len(near) < len(prop.points):
+            # Still none: an object at the edge of the arm's reach (its grasps centred on the far
+            # part): sample only the part the arm reaches.
+            extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
+                                       objects=[obj.proposal], views=perception.observation, focus=near)
+            candidates = _append(candidates, extra, pools)
+    if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
+        # No grasp anywhere on the object is one this arm can take: no choice of cells can give
+        # one, so the reasoner is not asked again; the caller says why, in numbers.
+        return candidates, np.zeros(len(candidates), dtype=bool), _arm_cannot_take(candidates, obj, hand, config, reach)
     tried: list[str] = []
     for _ in range(config.max_reasks):
         if pool.any():
@@ -748,7 +764,35 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
                                        perception, config, rng, warnings, builtin, reach, T_rig_base)
-    return candidates, pool
+    return candidates, pool, None
+
+
+def _within_reach(points: np.ndarray, reach: ArmReach) -> np.ndarray:
+    """(M, 3) the ``points`` (N, 3) within the arm's reach of its shoulder."""
+    return points[np.linalg.norm(points - reach.arm.shoulder, axis=1) <= reach.arm.reach]
+
+
+def _arm_cannot_take(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig,
+                     reach: dict[str, ArmReach]) -> str:
+    """One line: why no candidate on ``obj`` is one the ``hand`` arm can take, in counts and metres
+    (the candidates on it, those passing the quick reach test, the nearest one's distance from the
+    shoulder, and how many the other arm's quick test passes; its inverse kinematics is not run
+    here, so its random stream stays the plan's)."""
+    on = candidates.object_ids == obj.proposal
+    if not on.any():
+        return (f"{obj.name}: the grasp generator found no grasp on it (see `dualgrasp grasps`); "
+                f"no choice of cells can give the {hand} hand one")
+    arm = reach[hand].arm
+    quick = reachable(candidates, arm, config.choice) & on
+    tcp, _ = PANDA.tcp_poses(candidates[np.flatnonzero(on)])
+    nearest = float(np.linalg.norm(tcp - arm.shoulder, axis=1).min())
+    other = "right" if hand == "left" else "left"
+    theirs = int((reachable(candidates, reach[other].arm, config.choice) & on).sum())
+    return (f"{obj.name}: the {hand} arm can take none of its {int(on.sum())} candidate grasps: "
+            f"{int(quick.sum())} pass the quick reach test (grasp and pre-grasp within {arm.reach:.3f} m of the "
+            f"shoulder, not from below or back towards the base; the nearest grasp is {nearest:.2f} m from the "
+            f"{hand} shoulder) and none of those solves by inverse kinematics with a clear approach and the arm "
+            f"clear of the table; no choice of cells can help (the {other} arm's quick test passes {theirs})")
 
 
 def _reask(reasoner: Reasoner, task: str, obj: ObjectPlan, prop, arm: str, hand: str, config: PlanConfig,
