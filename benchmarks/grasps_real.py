@@ -297,9 +297,10 @@ def write_markdown(report, lines, before, sim_before: Path | None, sim_after: Pa
            f"- measured by: `{report['command']}`",
            f"- this file written by: `{report.get('written_by', '?')}`",
            f"- seeds {report['seeds']}: each count is the minimum over the seeds",
-           "- *before (old code)*: the same script run with the package of the commit before this change "
-           "put first on PYTHONPATH (`--before-json`; its perception had no mask proposals, so the APC rows "
-           "with other proposals are not compared); *options off*: today's code with " + ", ".join(f"`{k}={v}`" for k, v in
+           ("- *before (old code)*: the same script run with the package of the commit before this change "
+            "put first on PYTHONPATH (`--before-json`; rows whose proposal changed are not compared)"
+            if before is not None else "- *before (old code)*: not measured in this run (no `--before-json`)")
+           + "; *options off*: today's code with " + ", ".join(f"`{k}={v}`" for k, v in
                                                                            report["options_off"].items()
                                                                            if k != "box_grasp_depth")
            + " and no box-grasp lift; *default*: `GraspConfig()`.",
