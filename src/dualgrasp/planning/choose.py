@@ -224,45 +224,59 @@ class ArmReach:
         clears the other arm may go under the table). Memoised."""
         index = int(index)
         if index not in self._alternatives:
-            from scipy.spatial.transform import Rotation
+            self._find_alternatives([index], extra)
+        return self._alternatives[index]
 
-            from dualgrasp.robot.kinematics import pose_matrices, solve_ik
+    def _find_alternatives(self, indices: list[int], extra: int = 16) -> None:
+        """Memoise :meth:`configurations` of the grasps ``indices`` in one batched IK (the
+        targets are solved independently and the seeds drawn in the order of ``indices``, so
+        the configurations are those found one grasp at a time, at a fraction of the cost)."""
+        from scipy.spatial.transform import Rotation
 
-            R, q_grasp, q_pre = self._solution[index]
-            quat = np.repeat(Rotation.from_matrix(R).as_quat()[None], extra, 0)
-            inv = np.linalg.inv(self.arm.T_base_robot)
-            T_grasp = inv @ pose_matrices(np.repeat(self._tcp[index][None], extra, 0), quat)
-            T_pre = inv @ pose_matrices(np.repeat(self._pre[index][None], extra, 0), quat)
-            model = self.arm.kinematics
-            seeds = self._rng.uniform(model.q_min, model.q_max, size=(extra, 7))
-            g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
-            pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
+        from dualgrasp.robot.kinematics import pose_matrices, solve_ik
+
+        R = np.stack([self._solution[i][0] for i in indices])
+        quat = np.repeat(Rotation.from_matrix(R).as_quat(), extra, 0)
+        inv = np.linalg.inv(self.arm.T_base_robot)
+        T_grasp = inv @ pose_matrices(np.repeat(np.stack([self._tcp[i] for i in indices]), extra, 0), quat)
+        T_pre = inv @ pose_matrices(np.repeat(np.stack([self._pre[i] for i in indices]), extra, 0), quat)
+        model = self.arm.kinematics
+        seeds = self._rng.uniform(model.q_min, model.q_max, size=(len(indices) * extra, 7))
+        g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
+        pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
+        both = g.success & pr.success
+        for a, index in enumerate(indices):
+            _, q_grasp, q_pre = self._solution[index]
             found = [(q_grasp, q_pre)]
             width = self._width[index]
-            for k in np.flatnonzero(g.success & pr.success):
+            for k in a * extra + np.flatnonzero(both[a * extra:(a + 1) * extra]):
                 if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2 and \
                         (self._valid is None or self._valid(g.q[k], pr.q[k], width)):  # another, usable
                     found.append((g.q[k], pr.q[k]))
             self._alternatives[index] = found
-        return self._alternatives[index]
 
-    def _usable(self, index: int) -> bool:
-        """Whether the grasp's solution passes ``valid`` (at its planned width); if not, the first
-        other configuration that does becomes its solution."""
+    def _usable(self, indices: list[int]) -> dict[int, bool]:
+        """Per grasp of ``indices``, whether its solution passes ``valid`` (at its planned width); if
+        not, the first other configuration that does becomes its solution (those of all the
+        failing grasps found in one batch)."""
         if self._valid is None:
-            return True
-        _, q_grasp, q_pre = self._solution[index]
-        if self._valid(q_grasp, q_pre, self._width[index]):
-            return True
-        others = self.configurations(index)[1:]  # each passes valid
-        if not others:
-            self._alternatives.pop(index, None)
-            return False
-        # The first becomes the solution, and the list starts with it (the pair search treats the
-        # first configuration as the solution it has checked already).
-        self.select(index, *others[0])
-        self._alternatives[index] = others
-        return True
+            return {i: True for i in indices}
+        out = {i: True for i in indices}
+        failing = [i for i in indices if not self._valid(self._solution[i][1], self._solution[i][2], self._width[i])]
+        todo = [i for i in failing if i not in self._alternatives]
+        if todo:
+            self._find_alternatives(todo)
+        for i in failing:
+            others = self._alternatives[i][1:]  # each passes valid
+            if not others:
+                self._alternatives.pop(i, None)
+                out[i] = False
+                continue
+            # The first becomes the solution, and the list starts with it (the pair search treats the
+            # first configuration as the solution it has checked already).
+            self.select(i, *others[0])
+            self._alternatives[i] = others
+        return out
 
     def select(self, index: int, q_grasp: np.ndarray, q_pre: np.ndarray) -> None:
         """Make ``(q_grasp, q_pre)`` (one of :meth:`configurations`) the grasp's solution."""
@@ -288,15 +302,17 @@ class ArmReach:
             ok, res_g, res_p = reachable_grasps(tcp[pending], Rotation.from_matrix(R[pending]).as_quat(),
                                                 pre[pending], self.arm.T_base_robot, self._rng,
                                                 model=self.arm.kinematics)
-            for k, j in enumerate(pending):
-                if ok[k]:
-                    i = int(idx[j])
-                    self._solution[i] = (R[j], res_g.q[k], res_p.q[k])
-                    self._tcp[i], self._pre[i] = tcp[j], pre[j]
-                    self._width[i] = float(g.widths[j])
-                    self._ok[i] = self._usable(i)
-                    if not self._ok[i]:
-                        ok[k] = False  # try the other orientation
+            solved = [(k, int(idx[j])) for k, j in enumerate(pending) if ok[k]]
+            for k, i in solved:
+                j = pending[k]
+                self._solution[i] = (R[j], res_g.q[k], res_p.q[k])
+                self._tcp[i], self._pre[i] = tcp[j], pre[j]
+                self._width[i] = float(g.widths[j])
+            usable = self._usable([i for _, i in solved])
+            for k, i in solved:
+                self._ok[i] = usable[i]
+                if not usable[i]:
+                    ok[k] = False  # try the other orientation
             pending = pending[~ok]
         for j in pending:
             self._ok[int(idx[j])] = False
