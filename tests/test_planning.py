@@ -85,22 +85,47 @@ def test_almost_every_task_gets_all_its_hands(plans):
 
 
 def test_no_grasp_in_the_cells_re_asks_the_reasoner_with_feedback(plans):
+    """Grasps from another generator that hold none in the cells the reasoner chose, nor in the cells
+    around them (the planner widens to those first), but some elsewhere on the drill: the reasoner
+    is asked again, told which cells failed and where grasps are."""
+    from dualgrasp.grasps.gripper import PANDA
+    from dualgrasp.planning.choose import in_region
+    from dualgrasp.planning.plan import _neighbours
+
+    sc, first = plans["drill"]
+    drill = next(o for o in first.objects if first.allocation[o.name] == "right")
+    wider = _neighbours(drill.grid, drill.cells["right"])
+    c = first.candidates
+    there = (c.object_ids == drill.proposal) & (drill.grid.in_cells(PANDA.contact_centers(c), wider, 0.5)
+                                                 | in_region(c, drill.grid.region(wider), 0.02))
+    assert there.any() and (~there & (c.object_ids == drill.proposal)).any()
+    reasoner = RulesReasoner()
+    plan = plan_task(sc.observation, sc.task.sentence, reasoner=reasoner, rng=np.random.default_rng(0),
+                     grasps=c[np.flatnonzero(~there)])
+    cells = [e for e in reasoner.transcript.entries if e["step"] == "cells"]
+    assert 2 <= len(cells) <= 1 + PlanConfig().max_reasks  # asked again, at most max_reasks times
+    answers = [tuple(e["parsed"]["cell_robot_right"]) for e in cells]
+    assert answers[1] != answers[0]
+    # Each feedback names every cell tried so far.
+    assert all(f"'{a[0]}'" in cells[-1]["request"]["feedback"] for a in answers[:-1])
+    assert "reachable grasps exist in cell(s)" in cells[1]["request"]["feedback"]
+    assert any("choose other cells" in w and "instead" in w for w in plan.warnings), plan.warnings
+
+
+def test_no_grasp_on_the_object_at_all_is_said_without_re_asking(plans):
+    """Another generator that found nothing: no choice of cells can help, so the reasoner is asked
+    once and the plan says why (it used to ask three more times)."""
     from dualgrasp.grasps.graspset import GraspSet
 
     sc, _ = plans["drill"]
     reasoner = RulesReasoner()
-    # Another generator that found nothing: no cell can hold a grasp.
     plan = plan_task(sc.observation, sc.task.sentence, reasoner=reasoner, rng=np.random.default_rng(0),
                      grasps=GraspSet.empty())
-    assert plan.arms["right"] is None
-    cells = [e for e in reasoner.transcript.entries if e["step"] == "cells"]
-    assert len(cells) == 1 + PlanConfig().max_reasks  # asked again, up to max_reasks times
-    answers = [tuple(e["parsed"]["cell_robot_right"]) for e in cells]
-    # Each feedback names every cell tried so far; the reasoner moves away from all of them.
-    assert len(set(answers)) == len(answers)
-    assert all(f"'{a[0]}'" in cells[-1]["request"]["feedback"] for a in answers[:-1])
-    assert any("choose other cells" in w and "instead" in w for w in plan.warnings), plan.warnings
-    assert any("no reachable grasp for the right hand" in w for w in plan.warnings)
+    assert plan.arms["right"] is None and plan.outcome == "no_grasp"
+    assert len([e for e in reasoner.transcript.entries if e["step"] == "cells"]) == 1
+    assert any("the grasps given hold none on it" in w and "no choice of cells" in w for w in plan.warnings), \
+        plan.warnings
+    assert not any("choose other cells" in w for w in plan.warnings), plan.warnings
 
 
 def test_small_objects_get_cells_smaller_than_the_gripper(plans):

@@ -744,7 +744,8 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # No grasp anywhere on the object is one this arm can take: no choice of cells can give
         # one, so the reasoner is not asked again; the caller says why, in numbers.
-        return candidates, np.zeros(len(candidates), dtype=bool), _arm_cannot_take(candidates, obj, hand, config, reach)
+        return candidates, np.zeros(len(candidates), dtype=bool), _arm_cannot_take(candidates, obj, hand, config, reach,
+                                                                                  builtin)
     tried: list[str] = []
     for _ in range(config.max_reasks):
         if pool.any():
@@ -773,15 +774,16 @@ def _within_reach(points: np.ndarray, reach: ArmReach) -> np.ndarray:
 
 
 def _arm_cannot_take(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig,
-                     reach: dict[str, ArmReach]) -> str:
+                     reach: dict[str, ArmReach], builtin: bool = True) -> str:
     """One line: why no candidate on ``obj`` is one the ``hand`` arm can take, in counts and metres
     (the candidates on it, those passing the quick reach test, the nearest one's distance from the
     shoulder, and how many the other arm's quick test passes; its inverse kinematics is not run
     here, so its random stream stays the plan's)."""
     on = candidates.object_ids == obj.proposal
     if not on.any():
-        return (f"{obj.name}: the grasp generator found no grasp on it (see `dualgrasp grasps`); "
-                f"no choice of cells can give the {hand} hand one")
+        what = "the grasp generator found no grasp on it (see `dualgrasp grasps`)" if builtin else \
+            "the grasps given hold none on it"
+        return f"{obj.name}: {what}; no choice of cells can give the {hand} hand one"
     arm = reach[hand].arm
     quick = reachable(candidates, arm, config.choice) & on
     tcp, _ = PANDA.tcp_poses(candidates[np.flatnonzero(on)])
