@@ -721,8 +721,8 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
     cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
     cells failed and in which cells the generator found grasps this hand can reach. The third
-    value: why nothing on the object can be taken by this arm, whatever the cells (the reasoner is
-    then not asked again), or None."""
+    value: why nothing on the whole object can be taken by this arm, when so (with grasps from
+    another generator the reasoner is then not asked again), or None."""
     candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
                                     warnings, reach, builtin=builtin)
     if not (use_regions and obj.grid is not None and config.method == "ours"):
@@ -734,16 +734,11 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
                                    objects=[obj.proposal], views=perception.observation)
         candidates = _append(candidates, extra, pools)
-        near = _within_reach(prop.points, reach[hand])
-        if not _hand_pool(candidates, obj, hand, None, config, reach).any() and 0 < len(near) < len(prop.points):
-            # Still none: an object at the edge of the arm's reach (its grasps centred on the far
-            # part): sample only the part the arm reaches.
-            extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                       objects=[obj.proposal], views=perception.observation, focus=near)
-            candidates = _append(candidates, extra, pools)
-    if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
-        # No grasp anywhere on the object is one this arm can take: no choice of cells can give
-        # one, so the reasoner is not asked again; the caller says why, in numbers.
+    if not pool.any() and not builtin and not _hand_pool(candidates, obj, hand, None, config, reach).any():
+        # Grasps from another generator, none on the object that this arm can take: no choice of
+        # cells can give one (new cells are not sampled), so the reasoner is not asked again. (With
+        # the built-in generator it is: the dense sampling of its new cells may find grasps that
+        # the sampling of the whole object missed, on a large pot for one.)
         return candidates, np.zeros(len(candidates), dtype=bool), _arm_cannot_take(candidates, obj, hand, config, reach,
                                                                                   builtin)
     tried: list[str] = []
@@ -765,12 +760,11 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
                                        perception, config, rng, warnings, builtin, reach, T_rig_base)
+    if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
+        # Nothing on the whole object is one this arm can take: say why in numbers, not "in the
+        # chosen region".
+        return candidates, pool, _arm_cannot_take(candidates, obj, hand, config, reach, builtin)
     return candidates, pool, None
-
-
-def _within_reach(points: np.ndarray, reach: ArmReach) -> np.ndarray:
-    """(M, 3) the ``points`` (N, 3) within the arm's reach of its shoulder."""
-    return points[np.linalg.norm(points - reach.arm.shoulder, axis=1) <= reach.arm.reach]
 
 
 def _arm_cannot_take(candidates: GraspSet, obj: ObjectPlan, hand: str, config: PlanConfig,
@@ -781,9 +775,9 @@ def _arm_cannot_take(candidates: GraspSet, obj: ObjectPlan, hand: str, config: P
     here, so its random stream stays the plan's)."""
     on = candidates.object_ids == obj.proposal
     if not on.any():
-        what = "the grasp generator found no grasp on it (see `dualgrasp grasps`)" if builtin else \
-            "the grasps given hold none on it"
-        return f"{obj.name}: {what}; no choice of cells can give the {hand} hand one"
+        what = "the grasp generator found no grasp on it, also in the cells it sampled densely (see `dualgrasp " \
+            "grasps`)" if builtin else "the grasps given hold none on it, and no choice of cells can give one"
+        return f"{obj.name}: {what}; the {hand} hand has no grasp"
     arm = reach[hand].arm
     quick = reachable(candidates, arm, config.choice) & on
     tcp, _ = PANDA.tcp_poses(candidates[np.flatnonzero(on)])
@@ -794,7 +788,7 @@ def _arm_cannot_take(candidates: GraspSet, obj: ObjectPlan, hand: str, config: P
             f"{int(quick.sum())} pass the quick reach test (grasp and pre-grasp within {arm.reach:.3f} m of the "
             f"shoulder, not from below or back towards the base; the nearest grasp is {nearest:.2f} m from the "
             f"{hand} shoulder) and none of those solves by inverse kinematics with a clear approach and the arm "
-            f"clear of the table; no choice of cells can help (the {other} arm's quick test passes {theirs})")
+            f"clear of the table (the {other} arm's quick test passes {theirs})")
 
 
 def _reask(reasoner: Reasoner, task: str, obj: ObjectPlan, prop, arm: str, hand: str, config: PlanConfig,
