@@ -76,23 +76,6 @@ def test_reach_in_metres():
     assert "a Panda reaches 0.855 m" in msg and "T_base_cam" in msg and "robot.json" in msg
 
 
-class _CountingRules:
-    """The rules reasoner, counting how often step 2 (the cells) is asked."""
-
-    def __init__(self):
-        from dualgrasp.reasoning.rules import RulesReasoner
-
-        self._rules, self.cell_requests = RulesReasoner(), 0
-        self.name = self._rules.name
-
-    def __getattr__(self, attr):
-        return getattr(self._rules, attr)
-
-    def select_cells(self, requests):
-        self.cell_requests += 1
-        return self._rules.select_cells(requests)
-
-
 def test_an_arm_that_can_take_no_grasp_on_the_object_says_why_in_numbers():
     """The can is within the right arm's reach, but the arm's base joint is limited to turn away
     from the table (a rig's own limits): no candidate on the can solves by inverse kinematics. The
@@ -101,6 +84,7 @@ def test_an_arm_that_can_take_no_grasp_on_the_object_says_why_in_numbers():
     from synthetic import tabletop
 
     from dualgrasp.planning.plan import plan_task
+    from dualgrasp.reasoning.rules import RulesReasoner
     from dualgrasp.robot.description import make_robot
 
     kin = DEFAULT_ROBOT.arms["right"].kinematics
@@ -109,7 +93,7 @@ def test_an_arm_that_can_take_no_grasp_on_the_object_says_why_in_numbers():
     lo[1], hi[1] = 0.3, 1.7  # ... and the shoulder leaning forward: the arm works behind itself
     robot = make_robot({h: DEFAULT_ROBOT.arms[h].T_base_robot for h in ("left", "right")},
                        joint_limits={"right": (lo, hi)}, name="right arm turned away")
-    reasoner = _CountingRules()
+    reasoner = RulesReasoner()
     plan = plan_task(tabletop()[1], "pick up the can", reasoner=reasoner, robot=robot, rng=np.random.default_rng(0))
     assert plan.allocation == {"can": "right"} and plan.outcome == "no_grasp"
     can = next(p for p in plan.perception.proposals.objects if p.id == plan.objects[0].proposal)
@@ -119,4 +103,5 @@ def test_an_arm_that_can_take_no_grasp_on_the_object_says_why_in_numbers():
     on = int((plan.candidates.object_ids == can.id).sum())
     assert f"none of its {on} candidate grasps" in why[0] and on > 0, (on, why)
     assert not any("in the chosen region" in w for w in plan.warnings), plan.warnings
-    assert reasoner.cell_requests >= 1
+    # Asked again all the same: the dense sampling of new cells can find grasps (none here).
+    assert len([e for e in reasoner.transcript.entries if e["step"] == "cells"]) > 1

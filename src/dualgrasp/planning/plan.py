@@ -734,15 +734,13 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
                                    objects=[obj.proposal], views=perception.observation)
         candidates = _append(candidates, extra, pools)
-    if not pool.any() and not builtin and not _hand_pool(candidates, obj, hand, None, config, reach).any():
-        # Grasps from another generator, none on the object that this arm can take: no choice of
-        # cells can give one (new cells are not sampled), so the reasoner is not asked again. (With
-        # the built-in generator it is: the dense sampling of its new cells may find grasps that
-        # the sampling of the whole object missed, on a large pot for one.)
-        return candidates, np.zeros(len(candidates), dtype=bool), _arm_cannot_take(candidates, obj, hand, config, reach,
-                                                                                  builtin)
+    # Grasps from another generator, none on the object that this arm can take: no choice of cells
+    # can give one (new cells are not sampled), so the reasoner is not asked again. (With the
+    # built-in generator it is: the dense sampling of its new cells may find grasps that the
+    # sampling of the whole object missed, on a large pot for one.)
+    hopeless = not builtin and not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any()
     tried: list[str] = []
-    for _ in range(config.max_reasks):
+    for _ in range(0 if hopeless else config.max_reasks):
         if pool.any():
             break
         tried += [c for c in obj.cells[hand] if c not in tried]
