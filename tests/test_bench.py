@@ -79,6 +79,18 @@ def test_small_sweep_writes_every_output(sweep):
     ours = [r["success"] for r in records if r["method"] == "ours"]
     geometry = [r["success"] for r in records if r["method"] == "geometry-only"]
     assert sum(ours) >= sum(geometry)
+    # Every trial records how its scene's proposals hold each simulated object (the same for both
+    # methods of a scene), and the table counts them per task.
+    for r in records:
+        truth = load_truth(sweep / "trials" / f"{r['task']}-{r['seed']}")
+        assert set(r["proposals"]) == {o.name for o in truth.objects}
+        assert {n for n, m in r["proposals"].items() if m["target"]} == {o.name for o in truth.objects if o.target}
+        for m in r["proposals"].values():
+            assert 0.0 <= m["purity"] <= 1.0 and 0.0 <= m["share"] <= 1.0
+    by_scene = {}
+    for r in records:
+        assert by_scene.setdefault((r["task"], r["seed"]), r["proposals"]) == r["proposals"]
+    assert "## Proposals" in table and "| Pour | 2 | 4 |" in table and "| **all** | 4 |" in table
 
 
 def test_rerun_skips_finished_trials(sweep, capsys):

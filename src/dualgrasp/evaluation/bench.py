@@ -333,6 +333,7 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     from dualgrasp.reasoning.base import ReasonerError
     from dualgrasp.reasoning.replay import write_transcript
     from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.evaluation.segmentation import match_proposals
     from dualgrasp.geometry.proposals import ProposalConfig
     from dualgrasp.perception import PerceptionConfig
     from dualgrasp.sim.world import CameraRig, WorldConfig, save_simulated, simulate
@@ -352,6 +353,9 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
     t = time.perf_counter()
     prepared = prepare(scene.observation, config=base, rng=np.random.default_rng(seed))
     t_prepare = time.perf_counter() - t
+    # How pure the proposals are, beside the plans' alignment (the same for every method).
+    proposals = {name: {**m.to_json(), "target": truth.object(name).target}
+                 for name, m in match_proposals(truth, prepared.perception.proposals.objects).items()}
     records = []
     for method in methods:
         key = TrialKey(task_id, seed, method)
@@ -359,7 +363,8 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
         record = {"task": task_id, "seed": seed, "method": method, "group": scene.task.group,
                   "reasoner": config.reasoner, "success": False,
                   "criteria": {"arms": False, "hands": False, "regions": False}, "cause": None, "reasons": [],
-                  "allocation": {}, "mode": None, "outcome": None, "warnings": [], "execution": None, "error": None}
+                  "allocation": {}, "mode": None, "outcome": None, "warnings": [], "execution": None, "error": None,
+                  "proposals": proposals}
         t = time.perf_counter()
         reasoner = None
         try:

@@ -237,6 +237,57 @@ def _two_hands_markdown(executed: list[dict], methods, crit) -> list[str]:
             "|---|---|---|---|---|---|---|", *rows]
 
 
+def proposals_markdown(records: list[dict], tasks) -> list[str]:
+    """The "Proposals" section: per task, how the scenes' proposals hold the task's objects
+    (:mod:`dualgrasp.evaluation.segmentation`; one count per scene, not per method). Empty when
+    no record has the measure (runs from before it)."""
+    scenes: dict[tuple[str, int], dict] = {}
+    for r in records:
+        if r.get("proposals"):
+            scenes.setdefault((r["task"], r["seed"]), r["proposals"])
+    if not scenes:
+        return []
+    lines = ["", "## Proposals", "",
+             "How the scenes' proposals hold the task's objects, whatever the plans did (one count per scene): "
+             "an object's match is the proposal with most of its points (points within 1 cm of its exact "
+             "surface); *merged* when another object makes up at least 10 % of that proposal (with a distractor "
+             "or another task object), *split* when the match holds under half of the object's points in "
+             "proposals; purity: the share of the match's points that are the object's (docs/benchmark.md).", "",
+             "| task | scenes | task objects | not found | split | merged with a distractor | "
+             "merged with a task object | purity, median |", "|---|---|---|---|---|---|---|---|"]
+    total = Counter()
+    purities_all = []
+    for t in tasks + ["all"]:
+        if t == "all":
+            c, purities = total, purities_all
+        else:
+            c, purities = Counter(), []
+            for (task, _), objs in scenes.items():
+                if task != t:
+                    continue
+                c["scenes"] += 1
+                for name, m in objs.items():
+                    if not m.get("target"):
+                        continue
+                    c["objects"] += 1
+                    if m["mark"] is None:
+                        c["missing"] += 1
+                        continue
+                    purities.append(m["purity"])
+                    c["split"] += m["share"] < 0.5
+                    merged = [objs[o] for o in m["merged_with"] if o in objs]
+                    c["distractor"] += any(not o.get("target") for o in merged)
+                    c["target"] += any(o.get("target") for o in merged)
+            if not c["scenes"]:
+                continue
+            total.update(c)
+            purities_all += purities
+        mid = median(purities) if purities else float("nan")
+        lines.append(f"| {'**all**' if t == 'all' else TASK_TITLES.get(t, t)} | {c['scenes']} | {c['objects']} | "
+                     f"{c['missing']} | {c['split']} | {c['distractor']} | {c['target']} | {mid:.2f} |")
+    return lines
+
+
 def table_markdown(run) -> str:
     """The content of ``table.md`` for a :class:`~dualgrasp.evaluation.bench.BenchRun`."""
     cfg = run.config
@@ -292,6 +343,7 @@ def table_markdown(run) -> str:
             lines.append(f"| {m} | {len(fails)} | " + " | ".join(str(tally.get(c, 0)) for c in causes) + " |")
     else:
         lines.append("No trial failed.")
+    lines += proposals_markdown(run.records, tasks)
     lines += ["", "Criteria met (% of trials):", "", "| method | " + " | ".join(_CRITERIA) + " |",
               "|" + "---|" * (len(_CRITERIA) + 1)]
     for m in cfg.methods:
