@@ -51,6 +51,10 @@ def test_a_yawed_camera_is_caught_on_the_objects_not_on_the_table(obs):
     assert whole < 0.005 < 0.02 < objects, (whole, objects)
     assert any("camera front_right disagrees" in w and "of the objects" in w for w in frame_warnings(p, 0.02, refined=False))
     assert not any("disagrees" in w for w in frame_warnings(p, 0.02, refined=True))
+    # Not measured (PerceptionConfig(measure=False), as the benchmark's exact cameras): no measure,
+    # no warning, whatever the frames.
+    unmeasured = perceive(_moved(obs, 1, delta), PerceptionConfig(measure=False))
+    assert not any("disagrees" in w for w in frame_warnings(unmeasured, 0.02, refined=False, measured=False))
 
 
 def test_a_tilted_base_frame_and_an_upside_down_one(obs):

@@ -31,8 +31,9 @@ class PerceptionConfig:
 
     Attributes:
         refine: Refine every non-reference camera's extrinsics by ICP before fusing.
-        measure: Measure the cross-view disagreement (always done when refining). Costs a
-            few hundred milliseconds on two 640x480 views.
+        measure: Measure the cross-view disagreement, on the whole views here and on the
+            objects' points for the plan's warnings (always done when refining). Costs a few
+            hundred milliseconds on two 640x480 views.
         reference: Index or name of the camera whose calibration anchors the others.
         fusion: Fusion options.
         registration: Cross-view measurement and ICP options.

@@ -96,12 +96,14 @@ def object_disagreement(perception: Perception, reference: int | str = 0,
     return out
 
 
-def frame_warnings(perception: Perception, max_disagreement: float, *, refined: bool,
+def frame_warnings(perception: Perception, max_disagreement: float, *, refined: bool, measured: bool = True,
                    reference: int | str = 0) -> list[str]:
     """Warnings about the scene's frames: a support plane tilted in the base frame, objects
     below the table (the base frame upside down), no horizontal plane at all, and cameras whose
     points disagree by more than ``max_disagreement`` metres, on the whole view or on the objects
-    (:func:`object_disagreement`), unless they were refined."""
+    (:func:`object_disagreement`), unless they were refined or not ``measured`` (the perception's
+    :attr:`~dualgrasp.perception.PerceptionConfig.measure` off: a caller whose calibration is
+    exact, such as the simulator's, skips both measures)."""
     out = []
     plane = perception.proposals.plane
     cloud = perception.cloud
@@ -117,7 +119,7 @@ def frame_warnings(perception: Perception, max_disagreement: float, *, refined: 
         if below > above:
             out.append(f"most scene points lie below the support plane ({below} below, {above} above): the base "
                        "frame's z may point down; check T_base_cam")
-    if refined or len(perception.observation.views) < 2:
+    if refined or not measured or len(perception.observation.views) < 2:
         return out
     worst: dict[str, tuple[float, int, str]] = {}
     for a in perception.alignment:

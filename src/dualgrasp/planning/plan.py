@@ -564,6 +564,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     warnings += answers.warnings
     use_regions = config.method in ("ours", "region-only", "part-seg")
     warnings += frame_warnings(perception, config.max_disagreement, refined=config.perception.refine,
+                               measured=config.perception.measure,
                                reference=config.perception.reference)
     if len(candidates) == 0:
         warnings.append("no grasp candidate on any object")
