@@ -534,8 +534,15 @@ def plan(
     with err_console.status("planning"):
         result = _run_reasoner(lambda: plan_task(obs, task, reasoner=rsn, objects=names, pins=pins, robot=rig,
                                                  config=config, rng=np.random.default_rng(seed), grasps=loaded))
-        write_plan(result, out, transcript=rsn.transcript.entries, force=force, report=not no_report)
+        write_plan(result, out, transcript=rsn.transcript.entries, force=force, report=False)
     _print_plan_summary(result, out, report=not no_report)
+    if not no_report:
+        # After the summary, which does not wait for the page (its data is in the plan directory
+        # already; the page is written atomically, as `dualgrasp report` writes it).
+        from dualgrasp.report.plan_report import write_plan_report
+
+        with err_console.status("writing report.html"):
+            write_plan_report(out)
     for fb in getattr(rsn, "fallbacks", []):
         what = fb["step"] + (f" for {fb['object']!r}" if fb["object"] else "")
         console.print(f"[bold red]FALLBACK:[/] the rules reasoner answered {escape(what)}: the {reasoner} reasoner "
