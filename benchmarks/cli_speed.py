@@ -15,6 +15,12 @@
    run: ``plan --no-report`` of this tree and of another checkout (e.g. ``git worktree add
    /tmp/old <commit>``), alternating, so that a change is measured under the same load.
 
+Bytecode: Python caches the compiled modules (pip compiles a wheel's modules when it installs
+them; an editable install writes the cache at the first import), so the timed processes run with
+a cache in the temporary directory, even where PYTHONDONTWRITEBYTECODE is set (as on the machine
+these results come from). ``plan --no-report`` is also timed without any cache, which compiles
+dualgrasp's modules from source at every start.
+
 Run from the repository root::
 
     .venv/bin/python benchmarks/cli_speed.py [--repeats 7] [--plan [--against /tmp/old/src]] [--write]
@@ -38,19 +44,33 @@ REPO = Path(__file__).resolve().parent.parent
 ENTRY = "from dualgrasp.cli import main; main()"
 
 
-def _env(src: Path | None = None) -> dict[str, str]:
+# Where the timed processes keep their bytecode. Python caches compiled modules by default, and
+# pip compiles a wheel's modules when it installs them, so that is how a user's `dualgrasp` starts;
+# some machines (this VM among them) set PYTHONDONTWRITEBYTECODE, which makes every start compile
+# dualgrasp's ~100 modules from source again (about 0.5 s here). The timings below keep the cache
+# (outside the source tree), and the plan overhead is also measured without it (``cached=False``).
+PYCACHE = Path(tempfile.gettempdir()) / "dualgrasp-cli-speed-pycache"
+
+
+def _env(src: Path | None = None, *, cached: bool = True) -> dict[str, str]:
     env = dict(os.environ)
     src = REPO / "src" if src is None else src
     env["PYTHONPATH"] = str(src) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env.pop("COLUMNS", None)
+    if cached:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(PYCACHE)
+    else:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env.pop("PYTHONPYCACHEPREFIX", None)
     return env
 
 
-def run_cli(args: list[str], *, check: bool = True, src: Path | None = None
+def run_cli(args: list[str], *, check: bool = True, src: Path | None = None, cached: bool = True
             ) -> tuple[float, subprocess.CompletedProcess]:
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", ENTRY, *args], capture_output=True, text=True, env=_env(src),
-                          cwd=REPO)
+    proc = subprocess.run([sys.executable, "-c", ENTRY, *args], capture_output=True, text=True,
+                          env=_env(src, cached=cached), cwd=REPO)
     seconds = time.perf_counter() - t0
     if check and proc.returncode not in (0, 3):
         raise SystemExit(f"dualgrasp {' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
@@ -92,31 +112,36 @@ def _import_scene(tmp: str) -> Path:
     return scene
 
 
-def _timed_plan(scene: Path, out: Path, extra: list[str], src: Path | None = None
+def _timed_plan(scene: Path, out: Path, extra: list[str], src: Path | None = None, cached: bool = True
                 ) -> tuple[float, subprocess.CompletedProcess, float | None]:
     """``dualgrasp plan`` of the box task: (wall seconds, the process, the pipeline seconds that
     plan.json reports in ``timings_s``, None when the command failed)."""
     seconds, proc = run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(out), *extra],
-                            check=False, src=src)
+                            check=False, src=src, cached=cached)
     if proc.returncode not in (0, 3):
         return seconds, proc, None
     doc = json.loads((out / "plan.json").read_text())
     return seconds, proc, sum(doc["timings_s"].values())
 
 
-def plan_overhead() -> list[dict]:
+def plan_overhead(repeats: int) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="dg-cli-speed-") as tmp:
         scene = _import_scene(tmp)
-        for extra in ([], ["--no-report"]):
-            out = Path(tmp) / ("plan" + "".join(extra))
-            seconds, proc, pipeline = _timed_plan(scene, out, extra)
-            if pipeline is None:
-                rows.append({"options": " ".join(extra) or "(default)", "error": proc.stderr.strip()[-300:]})
-                continue
-            size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-            rows.append({"options": " ".join(extra) or "(default)", "wall_s": seconds, "pipeline_s": pipeline,
-                         "overhead_s": seconds - pipeline, "written_mb": size / 1e6})
+        for extra, cached in (([], True), (["--no-report"], True), (["--no-report"], False)):
+            options = (" ".join(extra) or "(default)") + ("" if cached else ", no bytecode cache")
+            runs = []
+            for i in range(repeats):
+                out = Path(tmp) / f"plan{''.join(extra)}{'' if cached else '-uncached'}-{i}"
+                seconds, proc, pipeline = _timed_plan(scene, out, extra, cached=cached)
+                if pipeline is None:
+                    runs = [{"options": options, "error": proc.stderr.strip()[-300:]}]
+                    break
+                size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+                runs.append({"options": options, "wall_s": seconds, "pipeline_s": pipeline,
+                             "overhead_s": seconds - pipeline, "written_mb": size / 1e6})
+            # The run with the median overhead (wall and pipeline times of one run, not mixed).
+            rows.append(sorted(runs, key=lambda r: r.get("overhead_s", 0.0))[len(runs) // 2])
         rows.append({"options": "api", "api_s": _api_seconds(scene)})
     return rows
 
@@ -158,6 +183,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--plan", action="store_true", help="also time `dualgrasp plan` on a real capture")
+    p.add_argument("--plan-repeats", type=int, default=3, help="with --plan: runs of each plan variant")
     p.add_argument("--against", type=Path, help="with --plan: also time `plan --no-report` of another checkout's "
                    "src directory, alternating with this one (the overhead of both, side by side)")
     p.add_argument("--write", action="store_true", help="write benchmarks/results/cli_speed.txt")
@@ -173,15 +199,16 @@ def main(argv: list[str] | None = None) -> None:
                  "(target < 3 s; 19.7 s before)")
     print(lines[-1], flush=True)
     if a.plan:
-        lines.append("dualgrasp plan on arc2017_tote_2cam (target: overhead <= 1 s):")
-        rows = plan_overhead()
+        lines.append(f"dualgrasp plan on arc2017_tote_2cam, the run with the median overhead of {a.plan_repeats} "
+                     "(target: overhead <= 1 s):")
+        rows = plan_overhead(a.plan_repeats)
         api = rows.pop()["api_s"]
         for row in rows:
             row["over_api_s"] = row.get("wall_s", api) - api
             if "error" in row:
-                lines.append(f"  {row['options']:14s} error: {row['error']}")
+                lines.append(f"  {row['options']:34s} error: {row['error']}")
             else:
-                lines.append(f"  {row['options']:14s} wall {row['wall_s']:5.2f} s, pipeline {row['pipeline_s']:5.2f} s "
+                lines.append(f"  {row['options']:34s} wall {row['wall_s']:5.2f} s, pipeline {row['pipeline_s']:5.2f} s "
                              f"(plan.json timings), overhead {row['overhead_s']:5.2f} s; {row['over_api_s']:5.2f} s over "
                              f"the same plan from Python ({api:.2f} s); {row['written_mb']:.1f} MB written")
             print(lines[-1], flush=True)
