@@ -13,6 +13,7 @@ from dualgrasp.geometry.primitives import Box, Cylinder, Plane, sample_surface
 from dualgrasp.geometry.proposals import propose_objects
 from dualgrasp.grasps.completion import complete_boxes
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.scene import Observation, make_view
 
 import synthetic
@@ -295,3 +296,56 @@ def test_grasps_on_a_raised_bar_are_not_refused_for_its_shadow():
     # Measured 0 with the rule, 1 without (an enclosure grasp centred on the seen half of the
     # bar, at 9 mm: its far finger on the unseen back face).
     assert hits_rule <= hits_strict and hits_rule == 0
+
+
+def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_normals():
+    """A flat handle (2.4 x 1.4 cm section, 8 cm out of a block's side) seen from above and one
+    side only (its bottom and far side unseen: the enclosure grasps' case), with the normals a
+    fused cloud estimates at its edges (the mean of the two faces'): the fingers close across the
+    handle's axis along one of its faces (horizontal across its width, or vertical), never along
+    an edge's blended normal, 45 deg between them, which pinches the bar by two opposite edges."""
+    from dataclasses import replace as _replace
+
+    body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
+    handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.024, 0.014]))
+    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
+    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float).copy()
+    local = pts - handle.T_base_shape[:3, 3]
+    half = handle.size / 2
+    on_handle = (props.labels == 0) & np.all(np.abs(local) <= half + 1e-6, axis=1)
+    # Unseen: the handle's bottom face and its -y side.
+    unseen = on_handle & ((nrm[:, 2] < -0.5) | (nrm[:, 1] < -0.5))
+    # The edge between the two seen faces: within 6 mm of it, an estimated normal turns from the
+    # face's towards the other face's, 45 deg at the edge (an estimate over a neighbourhood
+    # that reaches over the edge).
+    seen = on_handle & ~unseen
+    to_side = half[1] - local[:, 1]  # from the +y side face, on the top face
+    to_top = half[2] - local[:, 2]   # from the top face, on the side face
+    band = 0.006
+    top = seen & (nrm[:, 2] > 0.5) & (to_side < band)
+    side = seen & (nrm[:, 1] > 0.5) & (to_top < band)
+    t_top = np.radians(45.0) * (1 - to_side[top] / band)
+    nrm[top] = np.c_[np.zeros(top.sum()), np.sin(t_top), np.cos(t_top)]
+    t_side = np.radians(45.0) * (1 - to_top[side] / band)
+    nrm[side] = np.c_[np.zeros(side.sum()), np.cos(t_side), np.sin(t_side)]
+    keep = ~unseen
+    labels = props.labels[keep]
+    cloud = _replace(cloud, points=cloud.points[keep], normals=nrm[keep].astype(np.float32),
+                     colors=cloud.colors[keep], view_ids=cloud.view_ids[keep], pixels=cloud.pixels[keep],
+                     background=cloud.background[keep])
+    idx = np.flatnonzero(labels == 0)
+    p = props.objects[0]
+    props = _replace(props, labels=labels, objects=(_replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
+    # Enough enclosure samples that the handle, a few per cent of the object's surface, gets some.
+    grasps, _ = generate_grasps(cloud, props, GraspConfig(enclosure_samples=1000), rng=np.random.default_rng(0))
+    c = PANDA.contact_centers(grasps) - handle.T_base_shape[:3, 3]
+    # Along the handle, clear of its outer end (x = -4 cm; there the neighbourhood is as wide as
+    # it is long and its axis estimate goes astray: docs/grasps.md, the known limit) and of the body.
+    held = np.all(np.abs(c) <= half + 0.004, axis=1) & (c[:, 0] > -half[0] + 0.015) & (c[:, 0] < half[0] - 0.01)
+    # Measured: 0 here with the sampled point's own normal (all 12 handle grasps at the outer
+    # end, closing 25-35 deg off the handle's cross-section, or 1.5 cm from it), 6 now.
+    assert held.sum() >= 5
+    b = np.abs(grasps.closings[held])
+    # Squared: along y (across the width) or z (vertical), within 20 deg.
+    squared = np.maximum(b[:, 1], b[:, 2]) >= np.cos(np.radians(20))
+    assert squared.all(), np.round(grasps.closings[held][~squared], 2)

@@ -212,3 +212,34 @@ def test_the_planner_holds_the_hand_broom_nearer_its_centre_of_mass():
     hand = next(h for h, a in p.arms.items() if a is not None)
     survivors = PANDA.contact_centers(p.candidates[p.survivors[hand]])
     assert lever(loaded) <= np.linalg.norm((survivors - com)[:, :2], axis=1).min() + 0.02
+
+
+
+def test_a_heavy_object_held_by_a_side_handle_keeps_its_grasps_geometric_order():
+    """A heavy casserole (a 16 x 16 x 9 cm block, over 1 kg at the assumed density) with one 11 cm
+    flat handle out of its side: the weight's torque exceeds every handle grasp's bound (``rho >
+    1``: no parallel-jaw grasp of the handle holds it statically, docs/grasps.md "A pot held by
+    one handle"). There the load term has no say: every handle grasp keeps the same fifth of its
+    score, so the choice is the geometric one, never a lower-quality grasp preferred for what the
+    model says of its closing axis beyond the bound (ranking by ``1 / rho`` there chose, on the
+    simulated pots, grasps closing along the handle, whose pads press no two opposite faces)."""
+    body = Box(make_transform(t=[0.55, 0.0, 0.045]), np.array([0.16, 0.16, 0.09]))
+    handle = Box(make_transform(t=[0.415, 0.0, 0.06]), np.array([0.11, 0.024, 0.014]))
+    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.004)
+    grasps, _ = generate_grasps(cloud, props, rng=np.random.default_rng(0))
+    points = _one_sided(cloud, props)
+    load = estimate_load(points, plane=props.plane)
+    assert load.mass > 1.0  # heavy: the block counts solid where it stands
+    c = PANDA.contact_centers(grasps)
+    on_handle = (c[:, 0] < 0.47 - 0.005) & (c[:, 0] > 0.36) & (np.abs(c[:, 1]) < 0.02) & (c[:, 2] > 0.04)
+    assert on_handle.sum() >= 10
+    idx = np.flatnonzero(on_handle)
+    rho = load_ratios(grasps[idx], load, patch_radii(grasps[idx], points))
+    assert rho.min() > 1.0, rho.min()  # beyond every grasp's bound
+    ranking = load_scores(grasps, {0: points}, plane=props.plane)
+    assert np.allclose(ranking[idx], (1 - LoadConfig().weight) * grasps.scores[idx])
+    chosen = choose_single(grasps, on_handle, scores=ranking)
+    assert chosen == choose_single(grasps, on_handle)
+    # The weight is what exceeds the bounds: the same grasps on a light object (50 kg/m^3) are within.
+    light = estimate_load(points, plane=props.plane, config=LoadConfig(density=50.0))
+    assert load_ratios(grasps[idx], light, patch_radii(grasps[idx], points)).min() < 1.0

@@ -384,6 +384,30 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
         cov = np.einsum("ski,skj->sij", flat, flat)
         w, v = np.linalg.eigh(cov)
         axis = v[:, :, 2]
+        # The fingers close squared to the part's faces: across the axis and along a face the
+        # neighbourhood's normals share, not the sampled point's own normal where that lies
+        # between faces. On a thin bar with a square section a sample near an edge has a normal
+        # blended between two faces, and closing along it pinches the bar by its opposite edges,
+        # whose normals lie up to 45 deg off the closing axis, outside the friction cone: the
+        # squeeze pushes it out of the fingers.
+        nn = nrm[nb] * present[..., None]
+        nn = nn - np.einsum("skd,sd->sk", nn, axis)[..., None] * axis[:, None, :]
+        nn /= np.maximum(np.linalg.norm(nn, axis=2, keepdims=True), 1e-12)
+        # A face: a neighbour's normal that many others share (within 15 deg), at least half as
+        # many as the most shared one (normals blended over an edge turn through 45 deg and
+        # gather fewer); the sample takes the face nearest its own normal (a point on a face
+        # keeps its face, one near an edge takes the nearer of the two), refined as the mean of
+        # the normals that share it.
+        agree = (np.einsum("ski,sli->skl", nn, nn) >= np.cos(np.radians(15.0))) & present[:, None, :]
+        support = np.where(present, agree.sum(axis=2), -1)
+        faces = support >= 0.5 * support.max(axis=1, keepdims=True)
+        n_perp = n - np.einsum("sd,sd->s", n, axis)[:, None] * axis
+        best = np.argmax(np.where(faces, np.einsum("skd,sd->sk", nn, n_perp), -np.inf), axis=1)
+        share = agree[np.arange(len(best)), best]
+        face = np.einsum("sk,skd->sd", share.astype(float), nn)
+        face /= np.maximum(np.linalg.norm(face, axis=1, keepdims=True), 1e-12)
+        face *= np.where(np.einsum("sd,sd->s", face, n) < 0, -1.0, 1.0)[:, None]
+        n = np.where(np.linalg.norm(face, axis=1, keepdims=True) > 0.5, face, n)
         b = np.cross(axis, -n)
         bn = np.linalg.norm(b, axis=1)
         # Only along elongated parts (bars, handles, rims, edges): a blob has no axis to
