@@ -122,16 +122,27 @@ class SceneCloud:
                           self.background[s], self.camera_positions, self.view_names, self.voxel_size)
 
 
+def depth_edges(depth: np.ndarray, edge_jump: float, valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) True at the pixels whose 3x3 neighbourhood spans more depth than ``edge_jump *
+    depth``: the depth edges, where :func:`fuse` drops the pixels on both sides of the jump.
+
+    ``valid`` (H, W): the pixels with a measurement (default: depth > 0); only valid neighbours
+    are judged, a hole next to a pixel is not an edge.
+    """
+    if valid is None:
+        valid = depth > 0
+    big = np.float32(1e6)
+    kernel = np.ones((3, 3), np.uint8)
+    d_hi = cv2.dilate(np.where(valid, depth, 0).astype(np.float32, copy=False), kernel)
+    d_lo = cv2.erode(np.where(valid, depth, big).astype(np.float32, copy=False), kernel)
+    spread = np.where(d_lo < big, d_hi - d_lo, 0)
+    return valid & (spread > edge_jump * depth)
+
+
 def _valid_depth_mask(depth: np.ndarray, config: FusionConfig) -> np.ndarray:
     valid = (depth > config.min_depth) & (depth < config.max_depth)
     if config.edge_jump > 0:
-        big = np.float32(1e6)
-        kernel = np.ones((3, 3), np.uint8)
-        d_hi = cv2.dilate(np.where(valid, depth, 0).astype(np.float32, copy=False), kernel)
-        d_lo = cv2.erode(np.where(valid, depth, big).astype(np.float32, copy=False), kernel)
-        # Only judge against valid neighbours: a hole next to a pixel is not an edge.
-        spread = np.where(d_lo < big, d_hi - d_lo, 0)
-        valid &= spread <= config.edge_jump * depth
+        valid &= ~depth_edges(depth, config.edge_jump, valid)
     return valid
 
 
