@@ -291,11 +291,48 @@ def test_grasps_on_a_raised_bar_are_not_refused_for_its_shadow():
         hits = len(set(colliding(g, [shape])) & set(mid.tolist()))
         deep[drops] = (int((g.depths[mid] >= 0.018).sum()), st.rejected["shadow"], hits)
     (deep_strict, shadow_strict, hits_strict), (deep_rule, shadow_rule, hits_rule) = deep.values()
-    assert shadow_strict > 0 and shadow_rule == 0  # measured 7 and 0
-    assert deep_rule > 2 * deep_strict  # measured 43 and 15
-    # Measured 0 with the rule, 1 without (an enclosure grasp centred on the seen half of the
-    # bar, at 9 mm: its far finger on the unseen back face).
+    # No pose loses every insertion to the shadow with the rule (measured 0). Strict, none does
+    # either since the enclosure grasps open a voxel more at the bar's silhouette (7 before, and
+    # those fingers met its back edge): strict refuses the deep insertions, which the depth shows.
+    assert shadow_rule == 0 and shadow_rule <= shadow_strict
+    assert deep_rule > 2 * deep_strict  # measured 30 and 5
+    # Measured 0 with the rule and 0 without (before the silhouette margin, 1 without: an
+    # enclosure grasp centred on the seen half of the bar, at 9 mm, its far finger on the unseen
+    # back face; and 3 with either once the faces had to be peaks of the shared-normal count).
     assert hits_rule <= hits_strict and hits_rule == 0
+
+
+@pytest.mark.parametrize("height", [0.01, 0.08])
+def test_the_measured_part_ends_at_a_depth_edge_only_where_the_camera_saw_past_it(height):
+    """A 2 cm bar lying on the table (centre 1 cm up) and the same bar held 8 cm over it, seen
+    from the front and above. Where the fused top face ends at the back, the camera saw past the
+    bar (the table behind, a depth jump whose pixels the fusion drops): a silhouette, there the
+    enclosure grasps open a voxel more. Below the front face the lying bar meets the table, the
+    depth runs on without a jump: no silhouette, and no wider finger into the table; under the
+    raised bar the camera saw the table far behind: a silhouette. Along the top, and over the
+    front edge between two seen faces: none."""
+    from dualgrasp.geometry.fusion import FusionConfig, depth_edges
+    from dualgrasp.grasps.generator import _at_depth_edge
+
+    bar = Box(synthetic.yaw(np.pi / 2, [0.5, 0.0, height]), np.array([0.2, 0.02, 0.02]))
+    _, obs, cloud, props = one_view(bar)
+    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float)
+    on = (props.labels == props.objects[0].id) & (np.abs(pts[:, 1]) < 0.05)
+    top, front = np.flatnonzero(on & (nrm[:, 2] > 0.8)), np.flatnonzero(on & (nrm[:, 0] < -0.8))
+    edges = [depth_edges(v.depth, FusionConfig().edge_jump) for v in obs.views]
+
+    def at_edge(idx, direction):
+        return _at_depth_edge(pts[idx], np.tile(direction, (len(idx), 1)), cloud.voxel_size, obs, edges,
+                              GraspConfig().shadow_tolerance)
+
+    back = top[np.argsort(-pts[top, 0])[:8]]      # the last top points, at the back
+    bottom = front[np.argsort(pts[front, 2])[:8]]  # the lowest front points
+    assert at_edge(back, [1.0, 0.0, 0.0]).all()
+    below = at_edge(bottom, [0.0, 0.0, -1.0])
+    assert below.all() if height > 0.05 else not below.any()
+    mid = top[np.abs(pts[top, 0] - 0.5) < 0.003][:8]
+    assert len(mid) and not at_edge(mid, [0.0, 1.0, 0.0]).any()
+    assert not at_edge(top[np.argsort(pts[top, 0])[:8]], [-1.0, 0.0, 0.0]).any()
 
 
 def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_normals():
@@ -349,3 +386,48 @@ def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_nor
     # Squared: along y (across the width) or z (vertical), within 20 deg.
     squared = np.maximum(b[:, 1], b[:, 2]) >= np.cos(np.radians(20))
     assert squared.all(), np.round(grasps.closings[held][~squared], 2)
+
+
+def test_enclosure_grasps_hold_a_small_handle_seen_from_both_sides():
+    """A 1.3 cm square handle seen from above and from both sides (only its bottom unseen), its
+    top edges' normals blended as a fused cloud's are: the enclosure step alone (no antipodal
+    sampling) still closes across it, squared to its side faces. Before, a sample whose two
+    sides both faced the fingers in view was left to the antipodal test, and on the simulated
+    cups' and pots' handles that test left no grasp the planner could reach (docs/grasps.md, "A
+    pot held by one handle")."""
+    from dataclasses import replace as _replace
+
+    body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
+    handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.013, 0.013]))
+    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
+    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float).copy()
+    local = pts - handle.T_base_shape[:3, 3]
+    half = handle.size / 2
+    on_handle = (props.labels == 0) & np.all(np.abs(local) <= half + 1e-6, axis=1)
+    unseen = on_handle & (nrm[:, 2] < -0.5)
+    band = 0.005  # within 5 mm of a top edge the normal turns towards the other face, 45 deg at it
+    for sign in (1.0, -1.0):
+        to_side = half[1] - sign * local[:, 1]
+        to_top = half[2] - local[:, 2]
+        top = on_handle & ~unseen & (nrm[:, 2] > 0.5) & (to_side < band)
+        side = on_handle & ~unseen & (sign * nrm[:, 1] > 0.5) & (to_top < band)
+        t = np.radians(45.0) * (1 - to_side[top] / band)
+        nrm[top] = np.c_[np.zeros(top.sum()), sign * np.sin(t), np.cos(t)]
+        t = np.radians(45.0) * (1 - to_top[side] / band)
+        nrm[side] = np.c_[np.zeros(side.sum()), sign * np.cos(t), np.sin(t)]
+    keep = ~unseen
+    labels = props.labels[keep]
+    cloud = _replace(cloud, points=cloud.points[keep], normals=nrm[keep].astype(np.float32),
+                     colors=cloud.colors[keep], view_ids=cloud.view_ids[keep], pixels=cloud.pixels[keep],
+                     background=cloud.background[keep])
+    idx = np.flatnonzero(labels == 0)
+    p = props.objects[0]
+    props = _replace(props, labels=labels, objects=(_replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
+    config = GraspConfig(enclosure_samples=1000, samples_per_object=0, completion=False)
+    grasps, _ = generate_grasps(cloud, props, config, rng=np.random.default_rng(0))
+    c = PANDA.contact_centers(grasps) - handle.T_base_shape[:3, 3]
+    held = np.all(np.abs(c) <= half + 0.004, axis=1) & (c[:, 0] > -half[0] + 0.015) & (c[:, 0] < half[0] - 0.01)
+    # Measured: 37 now, 0 when both sides in view left the sample to the antipodal test.
+    assert held.sum() >= 10
+    across = np.abs(grasps.closings[held][:, 1]) >= np.cos(np.radians(20))
+    assert across.all()

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.spatial import cKDTree
 
-from dualgrasp.geometry.fusion import SceneCloud
+from dualgrasp.geometry.fusion import SceneCloud, depth_edges
 from dualgrasp.geometry.proposals import SceneProposals, SupportPlane
 from dualgrasp.grasps.completion import CompletedBox, complete_boxes
 from dualgrasp.grasps.graspset import GraspSet
@@ -104,6 +104,13 @@ class GraspConfig:
             along the part's axis than across it.
         enclosure_radius: Radius of that neighbourhood, metres (also bounds what the
             fingers straddle).
+        silhouette_jump: A depth edge, as the fusion's edge filter finds it (keep it equal to
+            the :class:`~dualgrasp.geometry.fusion.FusionConfig` ``edge_jump`` the cloud was
+            fused with): a pixel whose 3x3 neighbourhood spans more than this times its
+            depth. Where an enclosure grasp's measured points end, on a side no face is
+            seen, at such an edge in some view (the camera saw past the part there, and the
+            fusion dropped the pixels next to the jump), its fingers open one voxel more on
+            each side (0: never).
         shadow_tolerance: A point is in a view's shadow when it is this far (metres)
             behind the depth measured at its pixel.
         shadow_spacing: Spacing of the test points inside the hand boxes for the shadow test.
@@ -195,6 +202,7 @@ class GraspConfig:
     enclosure_quality: float = 0.5
     enclosure_elongation: float = 3.0
     enclosure_radius: float = 0.03
+    silhouette_jump: float = 0.04
     box_quality: float = 0.25
     box_grasp_depth: float = 0.025
     shadow_tolerance: float = 0.01
@@ -364,6 +372,8 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
     p1s, p2s, owners = [], [], []
     reach = hand.max_width - 2 * config.clearance
     k_max = 160
+    edges = None if views is None or config.silhouette_jump <= 0 else \
+        [depth_edges(view.depth, config.silhouette_jump) for view in views.views]
     for oid in ids:
         members = np.flatnonzero(labels == oid)
         if len(members) < 10:
@@ -393,14 +403,19 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
         nn = nrm[nb] * present[..., None]
         nn = nn - np.einsum("skd,sd->sk", nn, axis)[..., None] * axis[:, None, :]
         nn /= np.maximum(np.linalg.norm(nn, axis=2, keepdims=True), 1e-12)
-        # A face: a neighbour's normal that many others share (within 15 deg), at least half as
-        # many as the most shared one (normals blended over an edge turn through 45 deg and
-        # gather fewer); the sample takes the face nearest its own normal (a point on a face
-        # keeps its face, one near an edge takes the nearer of the two), refined as the mean of
-        # the normals that share it.
+        # A face: a direction where the neighbourhood's normals concentrate, a neighbour's
+        # normal that others share (within 15 deg) at least as often as any normal within 15
+        # deg of it is shared (a peak of that count), and at least half as often as the most
+        # shared one; the sample takes the face nearest its own normal (a point on a face keeps
+        # its face, one near an edge takes the nearer of the two), refined as the mean of the
+        # normals that share it. Without the peak, normals blended over an edge, which turn
+        # continuously from one face to the other, passed as faces wherever enough of them
+        # lay within 15 deg of one another, and an edge sample took one of those (a fork's
+        # handle lying on the table, a tray's handle: closings 15-25 deg off its faces).
         agree = (np.einsum("ski,sli->skl", nn, nn) >= np.cos(np.radians(15.0))) & present[:, None, :]
-        support = np.where(present, agree.sum(axis=2), -1)
-        faces = support >= 0.5 * support.max(axis=1, keepdims=True)
+        support = np.where(present, agree.sum(axis=2), -1).astype(np.int16)  # at most k_max
+        peak = support >= np.where(agree, support[:, None, :], np.int16(-1)).max(axis=2)
+        faces = peak & (support >= 0.5 * support.max(axis=1, keepdims=True))
         n_perp = n - np.einsum("sd,sd->s", n, axis)[:, None] * axis
         best = np.argmax(np.where(faces, np.einsum("skd,sd->sk", nn, n_perp), -np.inf), axis=1)
         share = agree[np.arange(len(best)), best]
@@ -425,14 +440,39 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
         hi = np.where(slab, across, -np.inf).max(axis=1)
         span = hi - lo
         ok &= (slab.sum(axis=1) >= 3) & (span <= reach) & (span >= config.min_width)
-        # Only where a side is unseen: with both sides facing the fingers in view, the
-        # antipodal test decides (and rejects what is not in force closure).
+        # Also where both sides face the fingers in view: closing squared to the faces, the
+        # grasp presses the two faces the neighbourhood's normals share (quality 0.5, above the
+        # antipodal grasps of lower quality). Left to the antipodal test, small handles (a
+        # cup's 1.3 cm bar, a pot's) were left with no grasp the reasoner's cells could reach.
+        # On a side no face is seen, the part may reach up to a voxel beyond its last measured
+        # point where that point lies at a silhouette: the fusion's edge filter drops the
+        # pixels on both sides of a depth jump, so where a camera saw past the part's edge the
+        # cloud ends short of it (a raised bar's top, seen from its front, ends one 5 mm voxel
+        # short of its back edge, where the far finger met it). There the fingers open one
+        # voxel more on each side, as the clearance is added: a margin for what was not
+        # measured, not a new estimate of the part, so the closing stays centred on the
+        # measured points (and on the cell the reasoner chose them in). Only there: where the
+        # depth does not jump (a bar's underside against the table, a side hidden by the part
+        # itself) the cloud holds what the cameras measured up to the edge, and wider fingers
+        # would only meet the table or a neighbour.
         facing = slab & (np.abs(np.einsum("skd,sd->sk", nrm[nb], b)) > 0.5)
         seen_lo = np.any(facing & (across < lo[:, None] + 0.005), axis=1)
         seen_hi = np.any(facing & (across > hi[:, None] - 0.005), axis=1)
-        ok &= ~(seen_lo & seen_hi)
+        if edges is not None:
+            grow = np.zeros(len(samples), dtype=bool)
+            for seen, sign in ((seen_lo, -1.0), (seen_hi, 1.0)):
+                pick = np.flatnonzero(ok & ~seen & ~grow)
+                if not len(pick):
+                    continue
+                # The last measured point on that side (the slab's extreme across the part).
+                last = np.where(slab[pick], sign * across[pick], -np.inf).argmax(axis=1)
+                grow[pick] = _at_depth_edge(obj[nb[pick, last]], sign * b[pick], cloud.voxel_size, views, edges,
+                                            config.shadow_tolerance)
+            lo = np.where(grow, lo - cloud.voxel_size, lo)
+            hi = np.where(grow, hi + cloud.voxel_size, hi)
+            ok &= hi - lo <= reach
         centre = obj[samples] + (0.5 * (lo + hi))[:, None] * b
-        half = (0.5 * span)[:, None] * b
+        half = (0.5 * (hi - lo))[:, None] * b
         p1s.append((centre - half)[ok])
         p2s.append((centre + half)[ok])
         owners.append(np.full(int(ok.sum()), oid))
@@ -513,6 +553,31 @@ def _in_shadow(points: np.ndarray, views: Observation, tolerance: float, casters
     """
     seen_free, behind_any = _view_evidence(points, views, tolerance, casters)
     return behind_any & ~seen_free
+
+
+def _at_depth_edge(points: np.ndarray, outward: np.ndarray, step: float, views: Observation,
+                   edges: list[np.ndarray], tolerance: float) -> np.ndarray:
+    """(N,) True where, between each point (N, 3) and ``step`` metres beyond it along
+    ``outward`` (N, 3, unit), some view's pixel lies on a depth edge (``edges``: per view, (H, W)
+    bool, :func:`~dualgrasp.geometry.fusion.depth_edges`) and that view measured no surface more
+    than ``tolerance`` in front of the probe: the camera saw the surface up to there and past it.
+
+    A view to which the segment is hidden (behind the part's own body, a neighbour) says
+    nothing of it, even where its pixel falls on the occluder's own edge. The segment is probed
+    every millimetre or so (a 5 mm voxel is 4-6 pixels at 0.6 m, the edge band one pixel either
+    side of the jump)."""
+    out = np.zeros(len(points), dtype=bool)
+    if not len(points):
+        return out
+    ts = np.linspace(0.0, step, max(2, int(np.ceil(step / 0.001)) + 1))
+    probes = (points[:, None, :] + ts[None, :, None] * outward[:, None, :]).reshape(-1, 3)
+    for view, edge in zip(views.views, edges):
+        T = invert(view.T_base_cam)
+        cam = probes @ T[:3, :3].T + T[:3, 3]
+        u, v, inside = view.camera.project_to_pixels(cam)
+        hit = inside & edge[v, u] & (view.depth[v, u] >= cam[:, 2] - tolerance)
+        out |= hit.reshape(len(points), len(ts)).any(axis=1)
+    return out
 
 
 def _measured_depth(points: np.ndarray, view) -> tuple[np.ndarray, ...]:
