@@ -31,12 +31,15 @@ def table_without_run(out: Path) -> str:
     return (out / "table.md").read_text().split("## Run")[0]
 
 
+#: 2 tasks x 2 seeds x 2 methods through the CLI, with 2 worker processes.
+SWEEP = ["bench", "--tasks", "pour,tray", "--trials", "2", "--methods", "ours,geometry-only", "--workers", "2"]
+
+
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    """2 tasks x 2 seeds x 2 methods through the CLI, with 2 worker processes."""
+    """The :data:`SWEEP` run, uninterrupted."""
     out = tmp_path_factory.mktemp("bench") / "run"
-    code = call(["bench", "--tasks", "pour,tray", "--trials", "2", "--methods", "ours,geometry-only",
-                 "--workers", "2", "--out", out])
+    code = call(SWEEP + ["--out", out])
     assert code == 0
     return out
 
@@ -95,8 +98,7 @@ def test_small_sweep_writes_every_output(sweep):
 
 def test_rerun_skips_finished_trials(sweep, capsys):
     before = (sweep / "results.jsonl").read_bytes()
-    code, out, err = run(capsys, ["bench", "--tasks", "pour,tray", "--trials", "2", "--methods",
-                                  "ours,geometry-only", "--workers", "2", "--out", sweep])
+    code, out, err = run(capsys, SWEEP + ["--out", sweep])
     assert code == 0, err
     assert "8 trials (8 resumed)" in out
     assert (sweep / "results.jsonl").read_bytes() == before
@@ -153,10 +155,8 @@ def test_a_corrupt_line_in_the_middle_is_refused(tmp_path):
         run_bench(BenchConfig(trials=0), tmp_path / "b")
 
 
-def test_kill_minus_9_then_resume_matches_an_uninterrupted_run(tmp_path):
-    args = ["bench", "--tasks", "pour,sweep", "--trials", "2", "--methods", "ours,arm-only", "--workers", "2"]
-    reference = tmp_path / "reference"
-    assert call(args + ["--out", reference]) == 0
+def test_kill_minus_9_then_resume_matches_an_uninterrupted_run(sweep, tmp_path):
+    args, reference = SWEEP, sweep  # the same settings, run without interruption
     killed = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "dualgrasp.cli", *args, "--out", str(killed)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)

@@ -78,13 +78,16 @@ def test_cli_masks_on_import_and_plan(apc, tmp_path, capsys):
     assert code == 0, err
     doc = json.loads((tmp_path / "scene" / "scene.json").read_text())
     assert "tissues" in doc["cameras"][0]["masks"] and "kleenex_tissue_box" in doc["cameras"][0]["masks"]
+    # What is tested is the grounding: an empty set of given grasps spares the shelf's grasp search.
+    no_grasps = tmp_path / "none.npy"
+    np.save(no_grasps, np.zeros((0, 17)))
     code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the tissue box", "--out",
-                                  tmp_path / "plan", "--grounding", "masks"])
+                                  tmp_path / "plan", "--grounding", "masks", "--grasps", no_grasps])
     assert code in (0, 3), err
     plan = json.loads((tmp_path / "plan" / "plan.json").read_text())
     assert [o["name"] for o in plan["objects"]] == ["tissue box"]  # kleenex_tissue_box holds its words
     code, out, err = run(capsys, ["plan", tmp_path / "scene", "--task", "pick up the book", "--out",
-                                  tmp_path / "plan2", "--grounding", "masks"])
+                                  tmp_path / "plan2", "--grounding", "masks", "--grasps", no_grasps])
     plan = json.loads((tmp_path / "plan2" / "plan.json").read_text())
     assert code == 3 and any("ambiguous" in w and "i_am_a_bunny_book" in w for w in plan["warnings"]), plan
     bad = tmp_path / "bad"
