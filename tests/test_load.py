@@ -185,7 +185,8 @@ def test_a_pair_holding_the_centre_of_mass_between_its_hands_is_better():
 def test_the_planner_holds_the_hand_broom_nearer_its_centre_of_mass():
     """The sweep task (exact depth, no distractors): the planner's choice among the handle's grasps
     (the reasoner's cells, the same for both) moves towards the broom's estimated centre of mass
-    with the load term, against the plain-score choice (``LoadConfig(weight=0)``)."""
+    with the load term, against the plain-score choice (``LoadConfig(weight=0)``); the seating term
+    (``seat_weight``) is off in both, so that only the load's lever decides."""
     from dataclasses import replace
 
     from dualgrasp.planning.plan import PlanConfig, plan_task
@@ -195,7 +196,8 @@ def test_the_planner_holds_the_hand_broom_nearer_its_centre_of_mass():
 
     sc = simulate("sweep", 0, WorldConfig(rig=CameraRig(sensor=EXACT), clutter=0))
     plans = {w: plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(), rng=np.random.default_rng(0),
-                          config=replace(PlanConfig(), load=LoadConfig(weight=w))) for w in (0.0, LoadConfig().weight)}
+                          config=replace(PlanConfig(), load=LoadConfig(weight=w, seat_weight=0.0)))
+             for w in (0.0, LoadConfig().weight)}
     arms = {w: [a for a in p.arms.values() if a is not None] for w, p in plans.items()}
     assert all(len(a) == 1 for a in arms.values())
     plain, loaded = arms[0.0][0], arms[LoadConfig().weight][0]
@@ -212,3 +214,74 @@ def test_the_planner_holds_the_hand_broom_nearer_its_centre_of_mass():
     hand = next(h for h, a in p.arms.items() if a is not None)
     survivors = PANDA.contact_centers(p.candidates[p.survivors[hand]])
     assert lever(loaded) <= np.linalg.norm((survivors - com)[:, :2], axis=1).min() + 0.02
+
+
+def _bar_grasps(yaws_deg, scores, centre, depth=0.02, width=0.06):
+    """Grasps from above at ``centre`` (their contact centre), closing across a bar that lies along
+    x, the closing axis turned about the vertical by each yaw from the bar's face normal (+y)."""
+    from dualgrasp.grasps.graspset import GraspSet
+
+    n = len(yaws_deg)
+    yaw = np.radians(np.asarray(yaws_deg, dtype=float))
+    a = np.tile([0.0, 0.0, -1.0], (n, 1))
+    b = np.c_[-np.sin(yaw), np.cos(yaw), np.zeros(n)]
+    R = np.stack([a, b, np.cross(a, b)], axis=-1)
+    t = np.asarray(centre, dtype=float) - (depth - PANDA.pad_length / 2) * a
+    return GraspSet(scores=np.asarray(scores, dtype=float), widths=np.full(n, width), heights=np.full(n, 0.018),
+                    depths=np.full(n, depth), rotations=R, translations=t, object_ids=np.zeros(n, int))
+
+
+def test_a_face_turned_from_the_pads_is_measured_and_its_grasp_ranked_down():
+    """A lying bar (3.6 x 3.0 cm in section, proportions no simulated handle has) grasped from above
+    at one place, the closing axis turned 0-35 deg about the vertical from its side faces' normal.
+    Flat pads meet a face turned by theta on an edge, and the squeeze turns the object in the fingers
+    by about theta (in physics a hand brush's handle turned by the angle its closing axis was off
+    its faces, docs/planning.md "Pads that seat"). The angle is measured from the points under the
+    pads and their normals: within 2 deg on exact points, within 6 deg with 1.5 mm of depth-like
+    noise on the points and noisy normals. The ranking then prefers the grasp square to the faces
+    over a turned one the generator scored higher (as noisy single-point normals let it); without
+    the normals, or with ``seat_weight`` 0, the turned one stays first, as before."""
+    from dualgrasp.grasps.load import seat_angles, seat_factors, seat_quality
+
+    bar = Box(make_transform(t=[0.5, 0.0, 0.03]), np.array([0.24, 0.036, 0.030]))
+    cloud, props = synthetic.exact_cloud([[bar]], spacing=0.003, table=False)
+    points = np.asarray(props.objects[0].points, dtype=float)
+    normals = np.asarray(cloud.normals, dtype=float)[props.objects[0].indices]
+    yaws = [0.0, 10.0, 20.0, 35.0]
+    grasps = _bar_grasps(yaws, np.ones(4), [0.5, 0.0, 0.03])
+    exact = np.degrees(seat_angles(grasps, points, normals))
+    assert np.allclose(exact, yaws, atol=2.0), exact
+
+    rng = np.random.default_rng(3)
+    noisy_points = points + rng.normal(0.0, 0.0015, points.shape)
+    noisy_normals = normals + rng.normal(0.0, 0.15, normals.shape)
+    noisy_normals /= np.linalg.norm(noisy_normals, axis=1, keepdims=True)
+    noisy = np.degrees(seat_angles(grasps, noisy_points, noisy_normals))
+    assert np.allclose(noisy, yaws, atol=6.0), noisy
+    assert np.all(np.diff(noisy) > 0), noisy
+
+    # The quality is the antipodal one: 1 - tan(theta) / mu; 0 where no face was measured.
+    cfg = LoadConfig()
+    q = seat_quality(np.radians([0.0, 20.0, 40.0, np.nan]), cfg)
+    assert q[0] == pytest.approx(1.0) and q[1] == pytest.approx(1 - np.tan(np.radians(20)) / cfg.friction)
+    assert q[2] == 0.0 and q[3] == 0.0
+
+    # Square (score 0.7) against turned by 20 deg (score 0.8), at the same place (the same load).
+    pair = _bar_grasps([0.0, 20.0], [0.7, 0.8], [0.5, 0.0, 0.03])
+    everything = np.ones(2, dtype=bool)
+    plain = load_scores(pair, {0: noisy_points})
+    assert choose_single(pair, everything, scores=plain) == 1
+    seated = load_scores(pair, {0: noisy_points}, normals={0: noisy_normals})
+    assert choose_single(pair, everything, scores=seated) == 0
+    off = load_scores(pair, {0: noisy_points}, normals={0: noisy_normals}, config=LoadConfig(seat_weight=0.0))
+    assert choose_single(pair, everything, scores=off) == 1
+    # Only a re-ranking, never a raise. A grasp with nothing measured under its pads (above the bar,
+    # its pads past its top) ranks as a face at the friction limit: below the square grasp on the
+    # bar even with a higher score, not above every measured one.
+    factors = seat_factors(pair, {0: noisy_points}, {0: noisy_normals})
+    assert np.all(factors <= 1.0) and np.all(factors >= 1 - cfg.seat_weight)
+    above = _bar_grasps([0.0, 0.0], [0.7, 0.8], [[0.5, 0.0, 0.03], [0.5, 0.0, 0.075]])
+    f = seat_factors(above, {0: noisy_points}, {0: noisy_normals})
+    assert f[1] == pytest.approx(1 - cfg.seat_weight) and f[0] > 0.95
+    assert choose_single(above, everything, scores=load_scores(above, {0: noisy_points},
+                                                                normals={0: noisy_normals})) == 0

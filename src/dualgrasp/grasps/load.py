@@ -40,6 +40,13 @@ right and those between it and the head are not preferred as they should be.
 
 Everything is vectorised over the grasps; the patch radius is measured from the object's points
 between the pads (:func:`patch_radii`).
+
+How the pads seat (:func:`seat_angles`, :func:`seat_quality`, :func:`seat_factors`): a flat pad
+closing on a flat face turned from it by ``theta`` touches it on an edge, and the squeeze turns
+the object in the fingers by about ``theta`` until the face lies on the pad (beyond the friction
+cone the pads slide). The angle is measured from the points under each pad and their normals, and
+ranks the grasps as the antipodal quality does (``1 - tan(theta) / mu``), over the pad's patch
+instead of at one sampled contact.
 """
 
 from __future__ import annotations
@@ -55,7 +62,7 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 
 __all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "load_ratios", "load_quality",
-           "ranking_factor", "load_scores", "pair_load_quality"]
+           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors"]
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +91,16 @@ class LoadConfig:
             on it (its footprint), metres.
         min_patch: Smallest contact-patch radius, metres (an edge or a point contact still has
             some area: about a voxel of the fused cloud).
+        seat_weight: How much the seating quality (0-1, :func:`seat_quality`) counts, as
+            ``weight`` does for the load: ``score * (1 - seat_weight + seat_weight * q_seat)``;
+            0 turns the term off.
+        seat_cone_deg: A measured point under a pad belongs to the face that pad closes on when
+            its normal is within this angle of the pad's closing direction (the top face of a
+            handle grasped from above, at 90 deg, is not that face).
+        seat_min_points: Fewest such points under both pads together for the faces to count as
+            measured (a pad-sized patch of a face seen whole holds about 13 points of the 5 mm
+            fused cloud); with fewer, nothing measured under its pads says it seats, and it
+            ranks as a face at the friction limit does (seating quality 0).
     """
 
     weight: float = 0.8
@@ -94,6 +111,9 @@ class LoadConfig:
     torsion_factor: float = 2.0 / 3.0
     rest_band: float = 0.01
     min_patch: float = 0.002
+    seat_weight: float = 0.8
+    seat_cone_deg: float = 60.0
+    seat_min_points: int = 4
 
 
 @dataclass(frozen=True)
@@ -245,14 +265,20 @@ def ranking_factor(quality: np.ndarray, config: LoadConfig = LoadConfig()) -> np
 
 
 def load_scores(grasps: GraspSet, objects: dict[int, np.ndarray], *, plane: SupportPlane | None = None,
-                mask: np.ndarray | None = None, hand: PandaHand = PANDA,
+                mask: np.ndarray | None = None, hand: PandaHand = PANDA, normals: dict[int, np.ndarray] | None = None,
                 config: LoadConfig = LoadConfig()) -> np.ndarray:
     """(N,) ranking scores: ``score * (1 - weight + weight * q)`` for the grasps (within ``mask``)
-    on an object of ``objects`` (``{proposal id: (M, 3) its points}``), the plain score elsewhere."""
+    on an object of ``objects`` (``{proposal id: (M, 3) its points}``), the plain score elsewhere.
+    With ``normals`` (``{proposal id: (M, 3) the points' unit normals}``), also times the seating
+    factor of :func:`seat_factors`."""
     out = np.array(grasps.scores, dtype=float)
-    if config.weight <= 0 or len(grasps) == 0:
+    if len(grasps) == 0:
         return out
     sel = np.ones(len(grasps), dtype=bool) if mask is None else np.asarray(mask, dtype=bool).copy()
+    if normals:
+        out = out * seat_factors(grasps, objects, normals, mask=sel, hand=hand, config=config)
+    if config.weight <= 0:
+        return out
     for oid, points in objects.items():
         idx = np.flatnonzero(sel & (grasps.object_ids == oid))
         if not len(idx) or not len(points):
@@ -263,6 +289,130 @@ def load_scores(grasps: GraspSet, objects: dict[int, np.ndarray], *, plane: Supp
         out[idx] = out[idx] * ranking_factor(load_quality(rho), config)
         log.debug("object %d: centre of mass %s, %.3f kg; load ratios of %d grasps %.2f-%.2f", oid,
                   np.round(load.com, 3), load.mass, len(idx), float(rho.min()), float(rho.max()))
+    return out
+
+
+def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, hand: PandaHand = PANDA,
+                config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) how far, in radians, the faces under each grasp's pads are turned from its pads: per
+    side of the opening, the mean of the measured unit normals (M, 3) of the object's points
+    (M, 3) under that pad (within the pad's length along the approach, the finger's width across,
+    inside the opening) whose normals face that pad (within ``config.seat_cone_deg`` of its
+    closing direction), its angle to the closing axis; the mean over the two sides weighted by
+    their numbers of such points; NaN where both sides together have fewer than
+    ``config.seat_min_points``.
+
+    A flat pad closing on a flat face turned by ``theta`` from it touches it only along an
+    edge, and the squeeze turns the object in the fingers until the face lies flat on the pad:
+    the object's pose in the hand changes by about ``theta`` (and the edge contacts hold it by
+    little area). One point's normal (the generator's antipodal test) is noisy on depth-camera
+    data; the mean over the pad's patch is what the pad meets. Where a side's points span a
+    patch, the angle is the average of that of their mean normal and that of the plane fitted
+    to them."""
+    n = len(grasps)
+    out = np.full(n, np.nan)
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    if n == 0 or not len(pts):
+        return out
+    centre = hand.contact_centers(grasps)
+    half = np.stack([np.full(n, hand.pad_length / 2), grasps.widths / 2 + config.voxel / 2,
+                     np.full(n, hand.finger_width / 2)], axis=1)  # (approach, closing, height)
+    lists = cKDTree(pts).query_ball_point(centre, np.linalg.norm(half, axis=1))
+    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
+    if not sizes.sum():
+        return out
+    owner = np.repeat(np.arange(n), sizes)
+    idx = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(sizes.sum()))
+    R = grasps.rotations[owner]
+    local = np.einsum("mij,mi->mj", R, pts[idx] - centre[owner])  # (M, 3) grasp frame
+    nl = np.einsum("mij,mi->mj", R, nrm[idx])
+    inside = np.all(np.abs(local) <= half[owner], axis=1)
+    cone = np.cos(np.radians(config.seat_cone_deg))
+    total = np.zeros(n)
+    sides = np.zeros(n)
+    for s in (1.0, -1.0):
+        # The pad on side s closes towards -s along the closing axis: the face it meets has its
+        # outward normal towards +s.
+        keep = inside & (s * local[:, 1] > 0) & (s * nl[:, 1] >= cone)
+        count = np.bincount(owner[keep], minlength=n)
+        mean = np.zeros((n, 3))
+        np.add.at(mean, owner[keep], nl[keep])
+        ok = count > 0
+        norm = np.linalg.norm(mean[ok], axis=1)
+        theta = np.arccos(np.clip(s * mean[ok, 1] / np.maximum(norm, 1e-12), -1.0, 1.0))
+        # The face's plane through the points themselves (the normal of least spread): a second
+        # measure, independent of how the normals were estimated. Where a side's points span a
+        # patch (not a line), the two are averaged.
+        fit = _plane_normals(owner[keep], local[keep], n)
+        plane_ok = np.isfinite(fit[ok, 0])
+        theta_fit = np.arccos(np.clip(np.abs(fit[ok, 1]), 0.0, 1.0))
+        theta = np.where(plane_ok, (theta + theta_fit) / 2, theta)
+        total[ok] += count[ok] * theta
+        sides += count
+    seen = sides >= max(config.seat_min_points, 1)
+    out[seen] = total[seen] / sides[seen]
+    return out
+
+
+def _plane_normals(owner: np.ndarray, local: np.ndarray, n: int, min_points: int = 6,
+                   min_spread: float = 0.003) -> np.ndarray:
+    """(n, 3) unit normal of the plane fitted (least squares) to each owner's points (M, 3), NaN
+    where it has fewer than ``min_points`` or they lie on a line (second spread under
+    ``min_spread`` metres, standard deviation)."""
+    out = np.full((n, 3), np.nan)
+    count = np.bincount(owner, minlength=n).astype(float)
+    ok = count >= min_points
+    if not ok.any():
+        return out
+    s1 = np.zeros((n, 3))
+    np.add.at(s1, owner, local)
+    s2 = np.zeros((n, 3, 3))
+    np.add.at(s2, owner, local[:, :, None] * local[:, None, :])
+    c = np.maximum(count[ok], 1.0)
+    mean = s1[ok] / c[:, None]
+    cov = s2[ok] / c[:, None, None] - mean[:, :, None] * mean[:, None, :]
+    w, v = np.linalg.eigh(cov)
+    good = np.sqrt(np.clip(w[:, 1], 0.0, None)) >= min_spread
+    normal = v[:, :, 0]
+    res = np.full((int(ok.sum()), 3), np.nan)
+    res[good] = normal[good]
+    out[ok] = res
+    return out
+
+
+def seat_quality(theta: np.ndarray, config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) ``max(0, 1 - tan(theta) / friction)`` for face angles ``theta`` (radians; NaN, no
+    measured face under the pads: quality 0): the generator's antipodal quality
+    ``1 - mu_needed / mu`` with the friction a face turned by ``theta`` needs (``tan theta``),
+    measured over the pads' patch. A grasp with no measured face under its pads shows nothing
+    it would seat on (its pads over unseen space or past the object), so it ranks as a face at
+    the friction limit does, not above every measured one."""
+    theta = np.asarray(theta, dtype=float)
+    q = 1.0 - np.tan(np.clip(np.nan_to_num(theta, nan=np.pi / 2), 0.0, np.pi / 2 - 1e-6)) / config.friction
+    return np.clip(q, 0.0, 1.0)
+
+
+def seat_factors(grasps: GraspSet, objects: dict[int, np.ndarray], normals: dict[int, np.ndarray], *,
+                 mask: np.ndarray | None = None, hand: PandaHand = PANDA,
+                 config: LoadConfig = LoadConfig()) -> np.ndarray:
+    """(N,) what each grasp's score is multiplied by for how its pads seat
+    (``1 - seat_weight + seat_weight * seat_quality``) on its object of ``objects`` / ``normals``
+    (``{proposal id: (M, 3)}``, points and unit normals), for the grasps within ``mask``; 1
+    elsewhere and with ``config.seat_weight`` 0."""
+    out = np.ones(len(grasps))
+    if config.seat_weight <= 0 or len(grasps) == 0:
+        return out
+    sel = np.ones(len(grasps), dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    for oid, points in objects.items():
+        idx = np.flatnonzero(sel & (grasps.object_ids == oid))
+        if not len(idx) or not len(points) or oid not in normals:
+            continue
+        theta = seat_angles(grasps[idx], points, normals[oid], hand=hand, config=config)
+        out[idx] = 1.0 - config.seat_weight + config.seat_weight * seat_quality(theta, config)
+        log.debug("object %d: pads' face angles of %d grasps: %d measured, median %.1f deg", oid, len(idx),
+                  int(np.isfinite(theta).sum()), float(np.degrees(np.nanmedian(theta))) if np.isfinite(theta).any()
+                  else float("nan"))
     return out
 
 

@@ -24,7 +24,7 @@ from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
-from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, \
+from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, seat_factors, \
     ranking_factor
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
@@ -646,16 +646,22 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
     # The load-aware ranking: only a re-ranking of the grasps already in the hands' regions (one
     # object in both hands: the pair's own term below).
+    in_pools = np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)])
+    cloud_normals = perception.cloud.normals
     ranking = load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned
-                                       if allocation[n] != "bimanual"}, plane=plane,
-                          mask=np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)]),
-                          config=config.load)
+                                       if allocation[n] != "bimanual"}, plane=plane, mask=in_pools,
+                          normals={plans[n].proposal: cloud_normals[ground[n].indices] for n in planned
+                                   if allocation[n] != "bimanual"}, config=config.load)
     if len(by_hand) == 2:
         pair_factor = None
         if by_hand["left"] == by_hand["right"]:
-            # One object in both hands: the pair shares its weight (the plain scores, times how
-            # well the pair holds the centre of mass between its hands).
-            ranking = None
+            # One object in both hands: the pair shares its weight (the plain scores, each times
+            # how its pads seat, and the pair's times how well it holds the centre of mass
+            # between its hands).
+            name = by_hand["left"]
+            ranking = candidates.scores * seat_factors(
+                candidates, {plans[name].proposal: ground[name].points},
+                {plans[name].proposal: cloud_normals[ground[name].indices]}, mask=in_pools, config=config.load)
             pair_factor = _pair_load(candidates, ground[by_hand["left"]].points, plane, config.load)
         pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
                            config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor)
