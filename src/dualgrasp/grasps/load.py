@@ -208,20 +208,10 @@ def patch_radii(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA
     that region's bounding rectangle (at most the whole pad), at least ``config.min_patch``."""
     n = len(grasps)
     out = np.full(n, config.min_patch)
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
-    if n == 0 or not len(pts):
+    near = _between_pads(grasps, points, hand, config)
+    if near is None:
         return out
-    centre = hand.contact_centers(grasps)
-    half = np.stack([np.full(n, hand.pad_length / 2), grasps.widths / 2 + config.voxel / 2,
-                     np.full(n, hand.finger_width / 2)], axis=1)  # (approach, closing, height)
-    lists = cKDTree(pts).query_ball_point(centre, np.linalg.norm(half, axis=1))
-    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
-    if not sizes.sum():
-        return out
-    owner = np.repeat(np.arange(n), sizes)
-    idx = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(sizes.sum()))
-    local = np.einsum("mij,mi->mj", grasps.rotations[owner], pts[idx] - centre[owner])  # (M, 3) grasp frame
-    inside = np.all(np.abs(local) <= half[owner], axis=1)
+    owner, _, local, inside = near
     owner, local = owner[inside], local[inside]
     if not len(owner):
         return out
@@ -234,6 +224,30 @@ def patch_radii(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA
     span = np.minimum(span, [hand.pad_length, hand.finger_width])
     out[has] = np.maximum(np.sqrt(span[:, 0] * span[:, 1] / np.pi), config.min_patch)
     return out
+
+
+def _between_pads(grasps: GraspSet, points: np.ndarray, hand: PandaHand, config: LoadConfig
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """The object's points near each grasp's pads: ``(owner (M,), index (M,), local (M, 3), inside
+    (M,))``, per (grasp, point) pair within the box around the pads, the grasp, the point's index
+    in ``points`` (N, 3), its position in the grasp frame (approach, closing, height) and whether
+    it lies within the pad's length along the approach, the finger's width across and the opening
+    (plus half a voxel); None when no point is near any grasp."""
+    n = len(grasps)
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    if n == 0 or not len(pts):
+        return None
+    centre = hand.contact_centers(grasps)
+    half = np.stack([np.full(n, hand.pad_length / 2), grasps.widths / 2 + config.voxel / 2,
+                     np.full(n, hand.finger_width / 2)], axis=1)  # (approach, closing, height)
+    lists = cKDTree(pts).query_ball_point(centre, np.linalg.norm(half, axis=1))
+    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
+    if not sizes.sum():
+        return None
+    owner = np.repeat(np.arange(n), sizes)
+    idx = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(sizes.sum()))
+    local = np.einsum("mij,mi->mj", grasps.rotations[owner], pts[idx] - centre[owner])  # (M, 3) grasp frame
+    return owner, idx, local, np.all(np.abs(local) <= half[owner], axis=1)
 
 
 def load_ratios(grasps: GraspSet, load: ObjectLoad, patch: np.ndarray, *, hand: PandaHand = PANDA,
@@ -311,23 +325,12 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     to them."""
     n = len(grasps)
     out = np.full(n, np.nan)
-    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    near = _between_pads(grasps, points, hand, config)
+    if near is None:
+        return out
+    owner, idx, local, inside = near
     nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
-    if n == 0 or not len(pts):
-        return out
-    centre = hand.contact_centers(grasps)
-    half = np.stack([np.full(n, hand.pad_length / 2), grasps.widths / 2 + config.voxel / 2,
-                     np.full(n, hand.finger_width / 2)], axis=1)  # (approach, closing, height)
-    lists = cKDTree(pts).query_ball_point(centre, np.linalg.norm(half, axis=1))
-    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
-    if not sizes.sum():
-        return out
-    owner = np.repeat(np.arange(n), sizes)
-    idx = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(sizes.sum()))
-    R = grasps.rotations[owner]
-    local = np.einsum("mij,mi->mj", R, pts[idx] - centre[owner])  # (M, 3) grasp frame
-    nl = np.einsum("mij,mi->mj", R, nrm[idx])
-    inside = np.all(np.abs(local) <= half[owner], axis=1)
+    nl = np.einsum("mij,mi->mj", grasps.rotations[owner], nrm[idx])  # the normals in the grasp frame
     cone = np.cos(np.radians(config.seat_cone_deg))
     total = np.zeros(n)
     sides = np.zeros(n)
