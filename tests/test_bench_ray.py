@@ -27,7 +27,10 @@ from test_bench import table_without_run, verdicts  # noqa: E402
 from test_secrets import KEY_ENV, leaks, make_key, vlm_handler  # noqa: E402
 
 #: Two scenes (one fails a method: a plan directory and a scene are kept), exact depth, no distractors.
-CONFIG = BenchConfig(tasks=("tray",), seeds=(0, 1), methods=("geometry-only", "ours"), sensor="exact", clutter=0)
+# geometry-only gives the bottle one arm (it is narrower than 0.25 m), where opening it takes two: a
+# failed trial by the method's rule, whose files the backends must keep alike.
+CONFIG = BenchConfig(tasks=("open_bottle",), seeds=(0, 1), methods=("geometry-only", "ours"), sensor="exact",
+                     clutter=0)
 #: A four-scene CLI sweep (one method) for the subprocess tests.
 CLI = ["bench", "--tasks", "pour,tray", "--trials", "2", "--methods", "geometry-only", "--sensor", "exact",
        "--clutter", "0"]
@@ -99,7 +102,7 @@ def test_a_run_resumes_with_the_other_backend(both, tmp_path, first, then):
 
 def test_the_cli_runs_on_ray_and_a_finished_run_needs_no_ray(both, capsys):
     _, _, r_dir, _ = both
-    args = ["bench", "--tasks", "tray", "--seeds", "0,1", "--methods", "geometry-only,ours", "--sensor", "exact",
+    args = ["bench", "--tasks", "open_bottle", "--seeds", "0,1", "--methods", "geometry-only,ours", "--sensor", "exact",
             "--clutter", "0", "--backend", "ray", "--out", r_dir]
     before = (r_dir / "results.jsonl").read_bytes()
     code, out, err = run(capsys, args)
