@@ -335,14 +335,26 @@ def test_the_measured_part_ends_at_a_depth_edge_only_where_the_camera_saw_past_i
     assert not at_edge(top[np.argsort(pts[top, 0])[:8]], [-1.0, 0.0, 0.0]).any()
 
 
+def _seen_only(cloud, props, normals, keep):
+    """The cloud with only its ``keep`` points (as a camera on one side would have measured them),
+    the given ``normals`` (N, 3) as its normals, and its one proposal relabelled to match."""
+    from dataclasses import replace
+
+    labels = props.labels[keep]
+    cloud = replace(cloud, points=cloud.points[keep], normals=normals[keep].astype(np.float32),
+                    colors=cloud.colors[keep], view_ids=cloud.view_ids[keep], pixels=cloud.pixels[keep],
+                    background=cloud.background[keep])
+    idx = np.flatnonzero(labels == 0)
+    p = props.objects[0]
+    return cloud, replace(props, labels=labels, objects=(replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
+
+
 def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_normals():
     """A flat handle (2.4 x 1.4 cm section, 8 cm out of a block's side) seen from above and one
     side only (its bottom and far side unseen: the enclosure grasps' case), with the normals a
     fused cloud estimates at its edges (the mean of the two faces'): the fingers close across the
     handle's axis along one of its faces (horizontal across its width, or vertical), never along
     an edge's blended normal, 45 deg between them, which pinches the bar by two opposite edges."""
-    from dataclasses import replace as _replace
-
     body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
     handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.024, 0.014]))
     cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
@@ -365,14 +377,7 @@ def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_nor
     nrm[top] = np.c_[np.zeros(top.sum()), np.sin(t_top), np.cos(t_top)]
     t_side = np.radians(45.0) * (1 - to_top[side] / band)
     nrm[side] = np.c_[np.zeros(side.sum()), np.cos(t_side), np.sin(t_side)]
-    keep = ~unseen
-    labels = props.labels[keep]
-    cloud = _replace(cloud, points=cloud.points[keep], normals=nrm[keep].astype(np.float32),
-                     colors=cloud.colors[keep], view_ids=cloud.view_ids[keep], pixels=cloud.pixels[keep],
-                     background=cloud.background[keep])
-    idx = np.flatnonzero(labels == 0)
-    p = props.objects[0]
-    props = _replace(props, labels=labels, objects=(_replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
+    cloud, props = _seen_only(cloud, props, nrm, ~unseen)
     # Enough enclosure samples that the handle, a few per cent of the object's surface, gets some.
     grasps, _ = generate_grasps(cloud, props, GraspConfig(enclosure_samples=1000), rng=np.random.default_rng(0))
     c = PANDA.contact_centers(grasps) - handle.T_base_shape[:3, 3]
@@ -395,8 +400,6 @@ def test_enclosure_grasps_hold_a_small_handle_seen_from_both_sides():
     sides both faced the fingers in view was left to the antipodal test, and on the simulated
     cups' and pots' handles that test left no grasp the planner could reach (docs/grasps.md, "A
     pot held by one handle")."""
-    from dataclasses import replace as _replace
-
     body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
     handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.013, 0.013]))
     cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
@@ -415,14 +418,7 @@ def test_enclosure_grasps_hold_a_small_handle_seen_from_both_sides():
         nrm[top] = np.c_[np.zeros(top.sum()), sign * np.sin(t), np.cos(t)]
         t = np.radians(45.0) * (1 - to_top[side] / band)
         nrm[side] = np.c_[np.zeros(side.sum()), sign * np.cos(t), np.sin(t)]
-    keep = ~unseen
-    labels = props.labels[keep]
-    cloud = _replace(cloud, points=cloud.points[keep], normals=nrm[keep].astype(np.float32),
-                     colors=cloud.colors[keep], view_ids=cloud.view_ids[keep], pixels=cloud.pixels[keep],
-                     background=cloud.background[keep])
-    idx = np.flatnonzero(labels == 0)
-    p = props.objects[0]
-    props = _replace(props, labels=labels, objects=(_replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
+    cloud, props = _seen_only(cloud, props, nrm, ~unseen)
     config = GraspConfig(enclosure_samples=1000, samples_per_object=0, completion=False)
     grasps, _ = generate_grasps(cloud, props, config, rng=np.random.default_rng(0))
     c = PANDA.contact_centers(grasps) - handle.T_base_shape[:3, 3]
