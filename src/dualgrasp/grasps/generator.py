@@ -572,10 +572,8 @@ def _at_depth_edge(points: np.ndarray, outward: np.ndarray, step: float, views: 
     ts = np.linspace(0.0, step, max(2, int(np.ceil(step / 0.001)) + 1))
     probes = (points[:, None, :] + ts[None, :, None] * outward[:, None, :]).reshape(-1, 3)
     for view, edge in zip(views.views, edges):
-        T = invert(view.T_base_cam)
-        cam = probes @ T[:3, :3].T + T[:3, 3]
-        u, v, inside = view.camera.project_to_pixels(cam)
-        hit = inside & edge[v, u] & (view.depth[v, u] >= cam[:, 2] - tolerance)
+        z, d, valid, u, v = _measured_depth(probes, view)
+        hit = valid & edge[v, u] & (d >= z - tolerance)  # an edge pixel always has a measurement
         out |= hit.reshape(len(points), len(ts)).any(axis=1)
     return out
 
