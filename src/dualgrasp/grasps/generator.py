@@ -412,7 +412,7 @@ def _enclosure_grasps(pts, normals, labels, cloud, proposals: SceneProposals, id
         # continuously from one face to the other, passed as faces wherever enough of them
         # lay within 15 deg of one another, and an edge sample took one of those (a fork's
         # handle lying on the table, a tray's handle: closings 15-25 deg off its faces).
-        agree = (np.einsum("ski,sli->skl", nn, nn) >= np.cos(np.radians(15.0))) & present[:, None, :]
+        agree = (nn @ nn.transpose(0, 2, 1) >= np.cos(np.radians(15.0))) & present[:, None, :]
         support = np.where(present, agree.sum(axis=2), -1).astype(np.int16)  # at most k_max
         peak = support >= np.where(agree, support[:, None, :], np.int16(-1)).max(axis=2)
         faces = peak & (support >= 0.5 * support.max(axis=1, keepdims=True))
@@ -796,7 +796,12 @@ def generate_grasps(
     normals = cloud.normals.astype(np.float64)
     if not np.all(np.isfinite(normals)) or np.any(np.abs(np.linalg.norm(normals, axis=1) - 1) > 1e-3):
         raise ValueError("generate_grasps needs unit normals on every cloud point")
-    grasps, stats, done = _generate(cloud, normals, proposals, ids, config, rng, hand, views, focus, set())
+    # Which measured points are real surface (not stray, not veil) depends only on the cloud and
+    # the views, not on a pass's samples or completed backs: found once for all passes (each took
+    # 0.1-0.2 s on a real two-camera capture, up to eight passes).
+    real_ok = on_real_surface(cloud.points.astype(np.float64), normals, np.zeros(len(cloud), dtype=bool), config,
+                              views, cloud.voxel_size, proposals.plane, proposals.labels)
+    grasps, stats, done = _generate(cloud, normals, proposals, ids, config, rng, hand, views, focus, set(), real_ok)
     if config.completion and config.completion_min_grasps > 0 and focus is None:
         # (Not for a focused call: a small region holds few grasps whatever the object's back.)
         # Objects still short of grasps (enough visible pairs, but their hand poses reach into
@@ -805,7 +810,7 @@ def generate_grasps(
         retry = [o for o in ids if o not in done and have.get(o, 0) < config.completion_min_grasps]
         if retry:
             extra, extra_stats, again = _generate(cloud, normals, proposals, retry, config, rng, hand, views, focus,
-                                                  set(retry))
+                                                  set(retry), real_ok)
             more = dict(zip(*np.unique(extra.object_ids, return_counts=True)))
             better = [o for o in again if more.get(o, 0) > have.get(o, 0)]
             if better:
@@ -831,7 +836,7 @@ def generate_grasps(
             dense = replace(config, samples_per_object=f * config.samples_per_object,
                             enclosure_samples=f * config.enclosure_samples, orientations=f * config.orientations)
             extra, extra_stats, _ = _generate(cloud, normals, proposals, short, dense, rng, hand, views, focus,
-                                              done & set(short))
+                                              done & set(short), real_ok)
             log.info("denser search on %d objects short of %d grasps: %d more hand poses", len(short),
                      config.densify_min_grasps, len(extra))
             grasps = _nms(GraspSet.concatenate([grasps, extra]), config)
@@ -858,8 +863,9 @@ def _nms(grasps: GraspSet, config: GraspConfig) -> GraspSet:
 
 def _generate(cloud: SceneCloud, normals: np.ndarray, proposals: SceneProposals, ids: list[int], config: GraspConfig,
               rng: np.random.Generator, hand: PandaHand, views: Observation | None, focus: np.ndarray | None,
-              force: set[int]):
-    """One generation pass over ``ids`` (``force``: complete these whatever their visible pairs).
+              force: set[int], real_ok: np.ndarray | None):
+    """One generation pass over ``ids`` (``force``: complete these whatever their visible pairs;
+    ``real_ok``: :func:`on_real_surface` of the cloud's points, None when every point counts).
 
     Returns the grasps before NMS, the statistics ``(hypotheses, collision-free, pairs)``, and
     the ids of the completed objects.
@@ -923,7 +929,8 @@ def _generate(cloud: SceneCloud, normals: np.ndarray, proposals: SceneProposals,
     else:
         virtual = np.zeros(len(pts), dtype=bool)
     casters = _Casters.build(proposals, views, completed, config.collision_margin) if completed else None
-    obstacle_ok = on_real_surface(pts, normals, virtual, config, views, cloud.voxel_size, proposals.plane, labels)
+    # A completed back's virtual points are never stray or veil points.
+    obstacle_ok = None if real_ok is None else np.concatenate([real_ok, np.ones(len(pts) - len(real_ok), dtype=bool)])
 
     if not groups or sum(len(g[1]) for g in groups) == 0:
         log.info("no antipodal contact pair at mu=%.2f on any object", config.friction)
@@ -1082,23 +1089,39 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
             "palm_top": ay <= hand.palm_half[1] + mp,
         }
         # Points of the grasped object inside the opening: how well the fingers are filled.
-        between = (ay < hw - m) & (labels[obstacle_idx[flat]] == oid[owner])
+        between = np.flatnonzero((ay < hw - m) & (labels[obstacle_idx[flat]] == oid[owner]))
         need = max(1, config.collision_min_points)
         weight = np.where(stray[flat], 1, need).astype(np.int64)
+        # Per box, only the points it can hold at some orientation: those in its range along the
+        # closing axis and no farther from that axis than the box's farthest corner at any
+        # insertion (a point at z along the approach blocks insertions in [z + s0, z + s1], so
+        # |z| <= max(|S_min - s1|, |S_max - s0|), and |x| <= the box's half width). The rotation
+        # about the closing axis keeps that distance, so the loop over orientations looks at
+        # these points only: about half of those the search sphere gathers, for the same result.
+        r2 = u1**2 + u2**2
+        s_min, s_max = (float(S.min()), float(S.max())) if P else (0.0, 0.0)
+        box_points = []
+        for name, xmax, (s0, s1), margin in boxes:
+            zfar = max(abs(s_min - s1), abs(s_max - s0))
+            sub = np.flatnonzero(y_ok[name] & (r2 <= zfar**2 + (xmax + margin) ** 2 + 1e-9))
+            box_points.append((u1[sub], u2[sub], owner[sub], weight[sub], xmax + margin, s0, s1))
+        gu1, gu2, og, yg = u1[between], u2[between], owner[between], yb[between]
         for k in range(K):
             ct, st = np.cos(theta[k]), np.sin(theta[k])
-            z = u1 * ct + u2 * st    # along the approach, from the contact centre
-            ax = np.abs(-u1 * st + u2 * ct)  # along the hand x axis
             diff = np.zeros((P, D + 1), dtype=np.int64)
-            for name, xmax, (s0, s1), margin in boxes:
-                sel = y_ok[name] & (ax <= xmax + margin)
-                if not np.any(sel):
+            in_box = []
+            for bu1, bu2, bo, bw, xm, s0, s1 in box_points:
+                z = bu1 * ct + bu2 * st  # along the approach, from the contact centre
+                sel = np.abs(-bu1 * st + bu2 * ct) <= xm  # along the hand x axis
+                zs, os_, ws = z[sel], bo[sel], bw[sel]
+                in_box.append((zs, os_, ws, s0, s1))
+                if not len(zs):
                     continue
-                lo = np.searchsorted(ins, z[sel] + s0, side="left")
-                hi = np.searchsorted(ins, z[sel] + s1, side="right")
+                lo = np.searchsorted(ins, zs + s0, side="left")
+                hi = np.searchsorted(ins, zs + s1, side="right")
                 hit = hi > lo
-                o = owner[sel][hit]
-                wt = weight[sel][hit]
+                o = os_[hit]
+                wt = ws[hit]
                 np.add.at(diff, (o, lo[hit]), wt)
                 np.add.at(diff, (o, hi[hit]), -wt)
             blocked[:, k, :] = np.cumsum(diff, axis=1)[:, :D] >= need
@@ -1109,23 +1132,22 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 sv = np.full(P, np.nan)
                 sv[mp_] = S[mp_, k, moved[mp_, k]]
                 count = np.zeros(P, dtype=np.int64)
-                for name, xmax, (s0, s1), margin in boxes:
-                    sel = y_ok[name] & (ax <= xmax + margin)
-                    so, zs = sv[owner[sel]], z[sel]
+                for zs, os_, ws, s0, s1 in in_box:
+                    so = sv[os_]
                     hit = (zs + s0 <= so) & (so <= zs + s1)
-                    np.add.at(count, owner[sel][hit], weight[sel][hit])
+                    np.add.at(count, os_[hit], ws[hit])
                 blocked[mp_, k, moved[mp_, k]] = count[mp_] >= need
             # The grasped object's points inside the closing region, as indices: the tests
             # below look at these few, not at every nearby point.
-            gi = np.flatnonzero(between & (ax <= hand.finger_width / 2))
-            zg, og = z[gi], owner[gi]
+            gi = np.flatnonzero(np.abs(-gu1 * st + gu2 * ct) <= hand.finger_width / 2)
+            zg, ogk = gu1[gi] * ct + gu2[gi] * st, og[gi]
             for di in range(D):
-                sg = S[og, k, di]
+                sg = S[ogk, k, di]
                 inside = (zg >= sg - hand.finger_length) & (zg <= sg)
                 if np.any(inside):
-                    fill[:, k, di] = np.bincount(og[inside], minlength=P)
+                    fill[:, k, di] = np.bincount(ogk[inside], minlength=P)
             if config.min_engagement > 0:
-                shallow[:, k, :] = _pads_fail(zg, yb[gi], og, S[:, k, :], P, config, hand)
+                shallow[:, k, :] = _pads_fail(zg, yg[gi], ogk, S[:, k, :], P, config, hand)
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
