@@ -106,16 +106,19 @@ class Obstacles:
 
 
 def obstacles(cloud: SceneCloud, proposals: SceneProposals, config: GraspConfig = GraspConfig(), *,
-              views: Observation | None = None) -> Obstacles:
+              views: Observation | None = None, real_surface: np.ndarray | None = None) -> Obstacles:
     """The grasp generator's obstacles for approach tests: every fused point but the table's (on no
     object, within ``table_band`` of the plane) and those under the plane margin, which the plane
-    test covers; stray points marked as the generator marks them (given the views, veil points too)."""
+    test covers; stray points marked as the generator marks them (given the views, veil points too;
+    ``real_surface``: that marking, :func:`~dualgrasp.grasps.generator.on_real_surface`, when found
+    already)."""
     pts = cloud.points.astype(np.float64)
     labels = proposals.labels
     plane = proposals.plane
     keep = possible_obstacles(pts, plane, labels, config)
-    ok = on_real_surface(pts, cloud.normals.astype(np.float64), np.zeros(len(pts), dtype=bool), config, views,
-                         cloud.voxel_size, plane, labels)
+    ok = real_surface if real_surface is not None else on_real_surface(
+        pts, cloud.normals.astype(np.float64), np.zeros(len(pts), dtype=bool), config, views, cloud.voxel_size, plane,
+        labels)
     real = np.ones(len(pts), dtype=bool) if ok is None else ok
     return Obstacles(points=pts[keep], real=real[keep], plane=plane, plane_margin=config.plane_margin,
                      min_points=max(1, config.collision_min_points))

@@ -770,6 +770,7 @@ def generate_grasps(
     objects: list[int] | None = None,
     views: Observation | None = None,
     focus: np.ndarray | None = None,
+    real_surface: np.ndarray | None = None,
 ) -> tuple[GraspSet, GenerationStats]:
     """Antipodal grasps on every (or the given) proposal, collision-checked against the scene.
 
@@ -784,6 +785,9 @@ def generate_grasps(
             space no camera has seen (the shadow behind objects) are rejected.
         focus: Optional (M, 3) points (a grasp region): contacts are sampled only on object
             points within 1 cm of them, so a small region gets the full sample budget.
+        real_surface: (N,) :func:`on_real_surface` of the cloud's points with these ``config``,
+            ``views`` and ``proposals``, when already found (several calls on one cloud, as a plan
+            makes); default: found here.
 
     Returns:
         Grasps in the base frame (best first) and statistics.
@@ -799,8 +803,13 @@ def generate_grasps(
     # Which measured points are real surface (not stray, not veil) depends only on the cloud and
     # the views, not on a pass's samples or completed backs: found once for all passes (each took
     # 0.1-0.2 s on a real two-camera capture, up to eight passes).
-    real_ok = on_real_surface(cloud.points.astype(np.float64), normals, np.zeros(len(cloud), dtype=bool), config,
-                              views, cloud.voxel_size, proposals.plane, proposals.labels)
+    if real_surface is not None:
+        real_ok = np.asarray(real_surface, dtype=bool)
+        if real_ok.shape != (len(cloud),):
+            raise ValueError(f"real_surface has shape {real_ok.shape}; expected ({len(cloud)},), one per cloud point")
+    else:
+        real_ok = on_real_surface(cloud.points.astype(np.float64), normals, np.zeros(len(cloud), dtype=bool), config,
+                                  views, cloud.voxel_size, proposals.plane, proposals.labels)
     grasps, stats, done = _generate(cloud, normals, proposals, ids, config, rng, hand, views, focus, set(), real_ok)
     if config.completion and config.completion_min_grasps > 0 and focus is None:
         # (Not for a focused call: a small region holds few grasps whatever the object's back.)

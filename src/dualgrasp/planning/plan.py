@@ -14,6 +14,7 @@ import re
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from dualgrasp.errors import InputError
 from dualgrasp.geometry.descriptors import rim_rise, side_handle
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_surface, pads_hold
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, seat_factors, \
@@ -465,12 +466,16 @@ class Prepared:
         builtin: The candidates come from the built-in generator (the planner may then sample
             more inside the chosen cells).
         timings_s: Seconds per stage (``perception``, ``grasps``).
+        real_surface: (N,) which cloud points are real surface for the grasp tests
+            (:func:`~dualgrasp.grasps.generator.on_real_surface`), found once for every plan; None:
+            found by the plan.
     """
 
     perception: Perception
     candidates: GraspSet
     builtin: bool
     timings_s: dict[str, float]
+    real_surface: np.ndarray | None = None
 
 
 def prepare(obs: Observation, *, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
@@ -484,16 +489,43 @@ def prepare(obs: Observation, *, config: PlanConfig = PlanConfig(), rng: np.rand
     perception = perceive(obs, config.perception, rng=rng)
     t_perception = time.perf_counter() - t
     t = time.perf_counter()
-    candidates = _candidates(perception, config, rng, grasps)
+    real = _real_surface(perception, config)
+    candidates = _candidates(perception, config, rng, grasps, real)
     return Prepared(perception, candidates, grasps is None,
-                    {"perception": t_perception, "grasps": time.perf_counter() - t})
+                    {"perception": t_perception, "grasps": time.perf_counter() - t}, real)
+
+
+#: ``sampler(object ids, focus (M, 3) or None) -> GraspSet``: more built-in candidates on those objects
+#: (in the focus region, when given), as the plan samples the reasoner's cells densely.
+Sampler = Callable[[list[int], "np.ndarray | None"], GraspSet]
+
+
+def _sampler(perception: Perception, config: PlanConfig, rng: np.random.Generator,
+             real_surface: np.ndarray | None) -> Sampler:
+    """The plan's dense sampling with the built-in generator, sharing the cloud's real-surface marks."""
+    def sample(objects: list[int], focus: np.ndarray | None) -> GraspSet:
+        grasps, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng, objects=objects,
+                                    views=perception.observation, focus=focus, real_surface=real_surface)
+        return grasps
+
+    return sample
+
+
+def _real_surface(perception: Perception, config: PlanConfig) -> np.ndarray | None:
+    """The generator's real-surface marks of the cloud (what every grasp test of a plan shares)."""
+    cloud = perception.cloud
+    if len(cloud) == 0:
+        return None
+    return on_real_surface(cloud.points.astype(np.float64), cloud.normals.astype(np.float64),
+                           np.zeros(len(cloud), dtype=bool), config.grasp, perception.observation, cloud.voxel_size,
+                           perception.proposals.plane, perception.proposals.labels)
 
 
 def _candidates(perception: Perception, config: PlanConfig, rng: np.random.Generator,
-                grasps: GraspSet | None) -> GraspSet:
+                grasps: GraspSet | None, real_surface: np.ndarray | None) -> GraspSet:
     if grasps is None:
         candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                        views=perception.observation)
+                                        views=perception.observation, real_surface=real_surface)
         return candidates
     from dualgrasp.grasps.objects import assign_objects
 
@@ -541,6 +573,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     if prepared is not None:
         perception, candidates, builtin = prepared.perception, prepared.candidates, prepared.builtin
         timings = dict(prepared.timings_s)
+        real = prepared.real_surface if prepared.real_surface is not None else _real_surface(perception, config)
         answers = _ask_reasoner(task, objects, perception, reasoner, config, T_rig_base, pins)
     else:
         if obs is None:
@@ -556,7 +589,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         with ThreadPoolExecutor(max_workers=1) as pool:
             step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base, pins)
             t = time.perf_counter()
-            candidates = _candidates(perception, config, rng, grasps)
+            real = _real_surface(perception, config)
+            candidates = _candidates(perception, config, rng, grasps, real)
             timings["grasps"] = time.perf_counter() - t
             answers = step1.result()
     timings.update(answers.timings)
@@ -584,8 +618,12 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     checker = ArmPairChecker(margin=config.choice.arm_clearance, robot=robot, table_height=table)
     # Each grasp's approach line, checked against the scene (shared by both arms: it is the hand's).
     paths = None if config.approach is None else ApproachPaths(
-        obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation), config.approach)
+        obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation,
+                  real_surface=real), config.approach)
     straight = _straight_enough(robot, config.approach)
+    # Dense sampling of the reasoner's cells, with the built-in generator only (grasps given from
+    # another generator are the user's choice).
+    sampler = _sampler(perception, config, rng, real) if builtin else None
     # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
     # dip into it between two configurations that each clear it).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
@@ -615,7 +653,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 continue
             candidates, pools[name, hand], why = _hand_region(candidates, pools, obj, hand, use_regions, task,
                                                               ground[name], allocation[name], reasoner, perception,
-                                                              config, rng, warnings, builtin, reach, T_rig_base)
+                                                              config, warnings, sampler, reach, T_rig_base)
             if why is not None:
                 warnings.append(why)
                 unreachable.add((name, hand))
@@ -723,29 +761,27 @@ def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConf
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
                  prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
-                 rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach],
+                 warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                  T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray, str | None]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
     cells (method ``ours``), the reasoner is asked again, up to ``max_reasks`` times, told which
     cells failed and in which cells the generator found grasps this hand can reach. The third
     value: why nothing on the whole object can be taken by this arm, when so (with grasps from
     another generator the reasoner is then not asked again), or None."""
-    candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                    warnings, reach, builtin=builtin)
+    candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach, sampler)
     if not (use_regions and obj.grid is not None and config.method == "ours"):
         return candidates, pool, None
-    if not pool.any() and builtin and not _hand_pool(candidates, obj, hand, None, config, reach).any():
+    if not pool.any() and sampler is not None and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # The whole-scene generator left this object without a grasp the hand can reach (thin
         # handles and knobs on a large cluster get few samples): sample the object alone, so the
         # feedback below can say where grasps are.
-        extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                   objects=[obj.proposal], views=perception.observation)
+        extra = sampler([obj.proposal], None)
         candidates = _append(candidates, extra, pools)
     # Grasps from another generator, none on the object that this arm can take: no choice of cells
     # can give one (new cells are not sampled), so the reasoner is not asked again. (With the
     # built-in generator it is: the dense sampling of its new cells may find grasps that the
     # sampling of the whole object missed, on a large pot for one.)
-    hopeless = not builtin and not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any()
+    hopeless = sampler is None and not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any()
     tried: list[str] = []
     for _ in range(0 if hopeless else config.max_reasks):
         if pool.any():
@@ -760,15 +796,15 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
             break
         warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
         obj.cells[hand] = new
-        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                        warnings, reach, builtin=builtin)
+        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
+                                        sampler)
     if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
-                                       perception, config, rng, warnings, builtin, reach, T_rig_base)
+                                       perception, config, warnings, sampler, reach, T_rig_base)
     if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # Nothing on the whole object is one this arm can take: say why in numbers, not "in the
         # chosen region".
-        return candidates, pool, _arm_cannot_take(candidates, obj, hand, config, reach, builtin)
+        return candidates, pool, _arm_cannot_take(candidates, obj, hand, config, reach, sampler is not None)
     return candidates, pool, None
 
 
@@ -823,7 +859,7 @@ def _holding(candidates: GraspSet, obj: ObjectPlan, perception: Perception, conf
 
 def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: ObjectPlan, hand: str, use_regions: bool,
                 task: str, prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
-                rng: np.random.Generator, warnings: list[str], builtin: bool, reach: dict[str, ArmReach],
+                warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
     """The hand's cells hold grasps, but none whose pads hold the object (a round body at the
     opening's limit, taken on its near half; the fingertips on a handle's edge): ask the reasoner
@@ -847,8 +883,8 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
         if not new or all(c in tried for c in new):
             break
         obj.cells[hand] = new
-        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, perception, config, rng,
-                                        warnings, reach, builtin=builtin)
+        candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
+                                        sampler)
         first_pool = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
         held = _holding(candidates, obj, perception, config)
         if (pool & held).any():
@@ -872,8 +908,8 @@ def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
 
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
-                 perception: Perception, config: PlanConfig, rng: np.random.Generator, warnings: list[str],
-                 reach: dict[str, ArmReach], builtin: bool = True) -> tuple[GraspSet, np.ndarray]:
+                 config: PlanConfig, warnings: list[str], reach: dict[str, ArmReach],
+                 sampler: "Sampler | None") -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask in its cells: sampled densely there when few fit, widened
     to the neighbouring cells (with a warning) when none does. ``pools`` of other hands are
     extended in place when candidates are added."""
@@ -881,11 +917,11 @@ def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     pool = _hand_pool(candidates, obj, hand, cells, config, reach)
     shown = pool & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow) \
         if use_regions and obj.grid is not None and cells else pool
-    if builtin and use_regions and obj.grid is not None and cells and shown.sum() < config.min_region_grasps:
+    if sampler is not None and use_regions and obj.grid is not None and cells and \
+            shown.sum() < config.min_region_grasps:
         # Few candidates in the chosen cells: sample the region itself densely (with the built-in
         # generator only: grasps given from another generator are the user's choice).
-        extra, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                   objects=[obj.proposal], views=perception.observation, focus=obj.grid.region(cells))
+        extra = sampler([obj.proposal], obj.grid.region(cells))
         if len(extra):
             candidates = _append(candidates, extra, pools)
             pool = _hand_pool(candidates, obj, hand, cells, config, reach)
