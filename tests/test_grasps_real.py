@@ -11,8 +11,9 @@ from dualgrasp.geometry.camera import look_at
 from dualgrasp.geometry.fusion import fuse
 from dualgrasp.geometry.primitives import Box, Cylinder, Plane, sample_surface
 from dualgrasp.geometry.proposals import propose_objects
+from dualgrasp.geometry.transforms import make_transform
 from dualgrasp.grasps.completion import complete_boxes
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.scene import Observation, make_view
 
@@ -427,3 +428,71 @@ def test_enclosure_grasps_hold_a_small_handle_seen_from_both_sides():
     assert held.sum() >= 10
     across = np.abs(grasps.closings[held][:, 1]) >= np.cos(np.radians(20))
     assert across.all()
+
+
+def _mug_with_body(radius: float, yaw_angle: float):
+    """``synthetic.mug`` with a body of the given radius (the C handle of 1.2 cm bars on its +x side)."""
+    T = synthetic.yaw(yaw_angle, [0.5, 0.0, 0.0])
+    bar = 0.012
+    return [Cylinder(T @ make_transform(t=[0, 0, 0.05]), radius, 0.10),
+            Box(T @ make_transform(t=[radius + 0.015, 0, 0.08]), np.array([0.036, bar, bar])),
+            Box(T @ make_transform(t=[radius + 0.015, 0, 0.025]), np.array([0.036, bar, bar])),
+            Box(T @ make_transform(t=[radius + 0.03, 0, 0.0525]), np.array([bar, bar, 0.067]))]
+
+
+def _seen_from_above(shapes):
+    """The exact cloud of one object as one camera above the robot's base (0, 0, 0.8) measures it:
+    only the surface that faces the camera within 75 deg (the fusion drops grazing pixels), with
+    normals 0.15 rad noisy per component (a fused cloud's estimated normals)."""
+    cloud, props = synthetic.exact_cloud([shapes], spacing=0.003)
+    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float)
+    ray = pts - np.array([0.0, 0.0, 0.8])
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    keep = (props.labels < 0) | (-(nrm * ray).sum(axis=1) > np.cos(np.radians(75.0)))
+    noisy = nrm + np.random.default_rng(0).normal(scale=0.15, size=nrm.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    return _seen_only(cloud, props, noisy, keep)
+
+
+def test_grasps_on_a_round_body_wider_than_the_opening_do_not_hold_and_rank_below_its_handle():
+    """A mug whose body (8.2 cm) is wider than the Panda's 8 cm opening, seen from above on one
+    side (docs/grasps.md, "Round bodies"): its side's footprint gives the full circle (the handle's
+    points left out), and every grasp on the body fails ``pads_hold`` (near-half chords the pads'
+    slope test on the circle rejects, fingers that would land on its unseen side), so the handle's
+    grasps rank first. Before, seven body grasps passed ``pads_hold`` on the measured points and
+    one, an enclosure grasp across the near arc at quality 0.5, ranked second."""
+    from dualgrasp.grasps.completion import fit_round_sections
+
+    shapes = _mug_with_body(0.041, np.pi / 4)
+    cloud, props = _seen_from_above(shapes)
+    pts = np.asarray(cloud.points, float)
+    sections = fit_round_sections(pts, props.labels, [0], up=props.plane.normal, residual=0.003)
+    sec = sections[0]
+    assert abs(sec.radius - 0.041) < 1e-3
+    assert np.linalg.norm(sec.center[:2] - [0.5, 0.0]) < 1e-3
+    assert sec.inliers < 0.9 * sec.side  # the handle is not the body
+    assert sec.span_deg < 200  # one side seen
+    grasps, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
+    cc = PANDA.contact_centers(grasps)
+    on_body = shapes[0].sdf(cc) < np.min([s.sdf(cc) for s in shapes[1:]], axis=0)
+    held = pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane)
+    assert on_body.sum() >= 3 and (held & ~on_body).sum() >= 10
+    assert not held[on_body].any()
+    assert grasps.scores[on_body].max() < grasps.scores[held & ~on_body].max()
+    assert not on_body[:5].any()
+    # A box is no round body (its footprint's corners are centimetres off any circle).
+    c, p = _seen_from_above([Box(synthetic.yaw(0.3, [0.5, 0.0, 0.05]), np.array([0.07, 0.05, 0.10]))])
+    assert fit_round_sections(np.asarray(c.points, float), p.labels, [0], up=p.plane.normal, residual=0.003) == {}
+
+
+def test_a_round_body_the_hand_straddles_keeps_its_grasps():
+    """The same mug with a 6 cm body (a bottle's): the fingers pass its diameter with a centimetre
+    each side, and the round-body tests leave its grasps held and ranked first."""
+    shapes = _mug_with_body(0.03, np.pi / 2)
+    cloud, props = _seen_from_above(shapes)
+    grasps, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
+    cc = PANDA.contact_centers(grasps)
+    on_body = shapes[0].sdf(cc) < np.min([s.sdf(cc) for s in shapes[1:]], axis=0)
+    held = pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane)
+    assert on_body.sum() >= 10 and held[on_body].mean() >= 0.9
+    assert on_body[:5].all()

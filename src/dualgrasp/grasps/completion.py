@@ -14,6 +14,11 @@ completed object *beyond* its box as free space: the box is the object's assumed
 
 Only objects a parallel-jaw hand can hold (the shorter horizontal side fits the opening) are
 completed; larger proposals keep the plain shadow test.
+
+:func:`fit_round_sections` finds the objects whose side is an upright round body whatever its
+size (a circle fits most of its side points' footprint, robustly: a handle or a spout is left
+out), for the grasp tests that need the part's full width where a view saw only its front
+(docs/grasps.md, "Round bodies").
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from dualgrasp.geometry.proposals import ObjectProposal, SupportPlane
 
-__all__ = ["CompletedBox", "fit_box", "complete_boxes"]
+__all__ = ["CompletedBox", "RoundSection", "fit_box", "complete_boxes", "fit_round_sections"]
 
 
 @dataclass(frozen=True)
@@ -178,4 +183,155 @@ def complete_boxes(proposals: list[ObjectProposal], plane: SupportPlane | None, 
         unseen = ~np.isfinite(d)
         out.append(CompletedBox(object_id=prop.id, center=center, axes=prop.axes.copy(), extent=extent,
                                 points=pts[unseen], normals=nrm[unseen], radius=radius))
+    return out
+
+
+@dataclass(frozen=True)
+class RoundSection:
+    """An object whose side is an upright round body (the footprint of most of its side points is
+    a circle), as :func:`fit_round_sections` found it.
+
+    Attributes:
+        object_id: Proposal id.
+        center: (3,) a point on the body's axis, base frame (along ``up`` it is at height 0).
+        up: (3,) the axis (the support plane's normal).
+        radius: The circle's radius, metres.
+        bottom, top: Heights (along ``up``, base frame: ``p @ up``) the round side spans.
+        inliers: Side points within the band of the circle, and ``side`` how many side points
+            were fitted.
+        span_deg: The angle about the axis the inliers cover (one view sees at most 180 deg).
+        residual: The inliers' median distance to the circle, metres (the points' noise about it).
+    """
+
+    object_id: int
+    center: np.ndarray
+    up: np.ndarray
+    radius: float
+    bottom: float
+    top: float
+    inliers: int
+    side: int
+    span_deg: float
+    residual: float = 0.0
+
+
+def _circle3(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Circles (K,) through point triples ``xy`` (K, 3, 2): centres (K, 2), radii (K,) (inf where
+    the three are collinear)."""
+    a, b, c = xy[:, 0], xy[:, 1], xy[:, 2]
+    d = 2 * (a[:, 0] * (b[:, 1] - c[:, 1]) + b[:, 0] * (c[:, 1] - a[:, 1]) + c[:, 0] * (a[:, 1] - b[:, 1]))
+    sa, sb, sc = (a**2).sum(1), (b**2).sum(1), (c**2).sum(1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (sa * (b[:, 1] - c[:, 1]) + sb * (c[:, 1] - a[:, 1]) + sc * (a[:, 1] - b[:, 1])) / d
+        uy = (sa * (c[:, 0] - b[:, 0]) + sb * (a[:, 0] - c[:, 0]) + sc * (b[:, 0] - a[:, 0])) / d
+    centre = np.c_[ux, uy]
+    r = np.linalg.norm(a - centre, axis=1)
+    bad = ~np.isfinite(r)
+    centre[bad], r[bad] = 0.0, np.inf
+    return centre, r
+
+
+def _geometric_circle(xy: np.ndarray, centre: np.ndarray, r: float, iterations: int = 10
+                      ) -> tuple[np.ndarray, float]:
+    """Gauss-Newton on the points' distances to the circle (the geometric fit), from ``centre``, ``r``.
+    The algebraic (Kasa) fit is biased towards a smaller circle on an arc of half a turn or less:
+    what one view sees of a round body."""
+    c = np.asarray(centre, dtype=float).copy()
+    for _ in range(iterations):
+        d = xy - c
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+        J = np.c_[-d / dist[:, None], -np.ones(len(xy))]  # d(dist - r) / d(cx, cy, r)
+        step, *_ = np.linalg.lstsq(J, -(dist - r), rcond=None)
+        c, r = c + step[:2], r + step[2]
+        if np.abs(step).max() < 1e-6:
+            break
+    return c, float(r)
+
+
+def fit_round_sections(points: np.ndarray, labels: np.ndarray, ids, *, up: np.ndarray, residual: float,
+                       min_points: int = 20, min_share: float = 0.5, min_span_deg: float = 90.0,
+                       top_band: float = 0.01, hypotheses: int = 200) -> dict[int, RoundSection]:
+    """The objects among ``ids`` whose side is an upright round body, by a robust circle fit.
+
+    Per object: its points (``labels == id``) more than ``top_band`` below its top (seen from
+    above, the top face fills the circle's inside) are projected along ``up``; a circle is fitted
+    by MSAC (``hypotheses`` triples, a fixed seed: the same cloud gives the same circle; the
+    inliers within ``residual`` of it), refined by geometric least squares on its inliers, the cut
+    tightened to three times their median residual. Accepted when the
+    inliers are at least ``min_share`` of the side points and ``min_points``, their median residual
+    is at most ``residual`` and they cover ``min_span_deg`` about the centre (less is a nearly flat
+    face, whose radius the fit cannot tell). A cup's handle or a jug's spout is left out of the fit
+    (the outliers); a box, whose footprint is a polygon, is not a round body. Known limit: nothing
+    checks that the radius is the same at every height, and a sphere seen from above can pass
+    as a cylinder of about its radius (its band near the equator fits one circle).
+
+    Args:
+        points: (M, 3) the measured points, base frame. labels: (M,) their proposal ids.
+        ids: The proposal ids to fit.
+        up: (3,) unit vertical (the support plane's normal).
+        residual: Accepted median residual, metres (the completion's ``circle_residual``).
+
+    Returns:
+        ``{object_id: RoundSection}`` for the round ones.
+    """
+    up = np.asarray(up, dtype=float)
+    up = up / np.linalg.norm(up)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    band = residual
+    out = {}
+    for oid in ids:
+        pts = np.asarray(points[labels == oid], dtype=float)
+        if len(pts) < min_points:
+            continue
+        h = pts @ up
+        top = float(np.quantile(h, 0.99))
+        side = h <= top - top_band
+        if side.sum() < min_points:
+            continue
+        xy = np.c_[pts[side] @ e1, pts[side] @ e2]
+        hs = h[side]
+        rng = np.random.default_rng(0)
+        tri = xy[np.array([rng.choice(len(xy), 3, replace=False) for _ in range(hypotheses)])]
+        centres, radii = _circle3(tri)
+        ok = np.isfinite(radii)
+        if not ok.any():
+            continue
+        centres, radii = centres[ok], radii[ok]
+        # MSAC: each side point costs its squared residual, capped at the band's (a point off
+        # the circle, on a handle, costs the same however far it is).
+        cost = np.array([np.minimum((np.linalg.norm(xy - c, axis=1) - r) ** 2, band**2).sum()
+                         for c, r in zip(centres, radii)])
+        best = int(np.argmin(cost))
+        c2, r = centres[best], radii[best]
+        cut = band
+        for _ in range(4):  # least squares on the inliers, then their set again
+            res = np.abs(np.linalg.norm(xy - c2, axis=1) - r)
+            inl = res <= cut
+            if inl.sum() < 3:
+                break
+            c2, r = _geometric_circle(xy[inl], c2, r)
+            # Tighten the cut to three times the inliers' median residual: points where a
+            # handle meets the body lie within the band and pull a least-squares circle.
+            res = np.abs(np.linalg.norm(xy[inl] - c2, axis=1) - r)
+            cut = float(np.clip(3 * np.median(res), 0.1 * band, band))
+        res = np.abs(np.linalg.norm(xy - c2, axis=1) - r)
+        inl = res <= band
+        n_in = int(inl.sum())
+        med = float(np.median(res[inl])) if n_in else np.inf
+        if n_in < max(min_points, min_share * len(xy)) or med > residual:
+            continue
+        ang = np.sort(np.arctan2(*(xy[inl] - c2).T[::-1]))
+        gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
+        span = float(np.degrees(2 * np.pi - gaps.max()))
+        if span < min_span_deg:
+            continue
+        # The round side reaches the object's top when its inliers reach the band left out
+        # (a cup's wall up to its rim); else it ends where they do (a bottle's shoulder).
+        hi = float(np.quantile(hs[inl], 0.99))
+        out[int(oid)] = RoundSection(object_id=int(oid), center=c2[0] * e1 + c2[1] * e2, up=up, radius=float(r),
+                                     bottom=float(np.min(hs[inl])),
+                                     top=top if hi >= top - top_band - residual else hi,
+                                     inliers=n_in, side=int(len(xy)), span_deg=span, residual=med)
     return out

@@ -42,14 +42,14 @@ from scipy.spatial import cKDTree
 
 from dualgrasp.geometry.fusion import SceneCloud, depth_edges
 from dualgrasp.geometry.proposals import SceneProposals, SupportPlane
-from dualgrasp.grasps.completion import CompletedBox, complete_boxes
+from dualgrasp.grasps.completion import CompletedBox, RoundSection, complete_boxes, fit_round_sections
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
 __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasps", "antipodal_pairs",
-           "on_real_surface", "possible_obstacles", "pads_hold"]
+           "on_real_surface", "possible_obstacles", "pads_hold", "round_bodies_hold"]
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +132,9 @@ class GraspConfig:
             (the visible points fall short of the true faces).
         completion_circle_residual: Objects whose footprint a circle fits this well (median
             residual, metres) are completed as upright cylinders instead of boxes (0: boxes
-            only).
+            only). The same bound finds the upright round bodies (any size, robust to a handle)
+            on which :func:`round_bodies_hold` runs the pads tests on the fitted circle; 0 turns
+            that off too.
         completion_quality: Factor on the quality for each virtual contact of a pair.
         completion_cone_deg: The contact line must be within this of a virtual contact's
             normal (the completed face is an assumption: no grazing contact on it).
@@ -176,7 +178,9 @@ class GraspConfig:
             fingers on closing. Needs ``min_engagement`` > 0.
         shallow_factor: What failing those tests costs: a hand pose whose collision-free
             insertions all fail them keeps its deepest at this factor of its score, so the
-            grasps that pass rank first (0: it is rejected, stage ``pads``). A preference: as
+            grasps that pass rank first (0: it is rejected, stage ``pads``). A grasp that fails
+            them on a round body's fitted circle (:func:`round_bodies_hold`) pays the same
+            factor again after NMS (0: it is dropped). A preference: as
             a rejection the tests left regions without a grasp (docs/grasps.md, "The pads on
             the object").
     """
@@ -836,6 +840,17 @@ def generate_grasps(
                      config.densify_min_grasps, len(extra))
             grasps = _nms(GraspSet.concatenate([grasps, extra]), config)
             stats = tuple(x + y for x, y in zip(stats, extra_stats))
+    if len(grasps):
+        # Round bodies: the pads tests and the fingers' clearance on the circle the body's side
+        # fits, not only on its measured front (round_bodies_hold); a failure costs what the pads
+        # tests' does (after NMS: the grasps are the same, only their order moves).
+        weak = ~round_bodies_hold(grasps, cloud.points, proposals.labels, config, plane=proposals.plane, hand=hand)
+        if weak.any():
+            log.debug("round bodies: %d of %d grasps do not hold them", int(weak.sum()), len(grasps))
+            if config.shallow_factor > 0:
+                grasps = replace(grasps, scores=np.where(weak, config.shallow_factor * grasps.scores, grasps.scores))
+            else:
+                grasps = grasps[np.flatnonzero(~weak)]
     grasps = grasps.sorted()
     if config.max_grasps is not None:
         grasps = grasps[: config.max_grasps]
@@ -1295,8 +1310,8 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     n = len(grasps)
     if config.min_engagement <= 0 or not n:
         return np.ones(n, dtype=bool)
-    pts = np.asarray(points, dtype=np.float64)
-    labels = np.asarray(labels)
+    all_pts = pts = np.asarray(points, dtype=np.float64)
+    all_labels = labels = np.asarray(labels)
     keep = possible_obstacles(pts, plane, labels, config) & (labels >= 0)
     pts, labels = pts[keep], labels[keep]
     held = np.zeros(n, dtype=bool)
@@ -1321,7 +1336,114 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     fail = _pads_fail(z[inside], y[inside], owner[inside], grasps.depths[:, None], n, config, hand)
     held = ~fail[:, 0]
     held &= grasps.object_ids >= 0
+    # And on an upright round body, the same tests on the circle its side fits (the generator
+    # ranks those that fail at ``shallow_factor`` too).
+    held &= round_bodies_hold(grasps, all_pts, all_labels, config, plane=plane, hand=hand)
     return held
+
+
+def _up(plane: SupportPlane | None) -> np.ndarray:
+    return np.array([0.0, 0.0, 1.0]) if plane is None else np.asarray(plane.normal, dtype=float)
+
+
+def round_bodies_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(),
+                      *, plane: SupportPlane | None = None, hand: PandaHand = PANDA,
+                      sections: dict[int, RoundSection] | None = None) -> np.ndarray:
+    """(N,) False for the grasps that do not hold the upright round body between their fingers
+    (docs/grasps.md, "Round bodies"): the pads tests and the fingers' clearance, run on the
+    circle the body's visible side fits instead of on its measured points.
+
+    One view sees a round body's front, so the measured points between the fingers end at its
+    silhouette: a pair on the body's near half looks held, and a body wider than the opening
+    looks narrower than it is. Where the grasped object's side fits a circle
+    (:func:`~dualgrasp.grasps.completion.fit_round_sections`, ``sections`` if already fitted),
+    its horizontal section is that circle at every height it spans. Along each finger (sampled
+    every millimetre, over its width), the section's chord on the finger's closing line is what
+    the fingers straddle there. A grasp fails when
+
+    - a finger, its box grown by the fit's median residual (the points' scatter about the circle:
+      where the surface may be), meets a chord: the fingers would land on the body (its unseen
+      side is wider than the measured points, or the fingertips pass a diameter the opening does
+      not clear with that margin on each side);
+    - the chords between the pads engage them over less than ``min_engagement`` along the approach;
+    - the chord in the pads' tip half is wider, per side, than in their back half by more than
+      ``friction`` times the half pad (the pads' slope test): closing pads touch the body where it
+      is widest between them, and a body that widens towards the fingertips (a chord of its near
+      half) has its surface normal there outside the friction cone and is squeezed out.
+
+    Only grasps whose closing axis lies within 30 deg of horizontal are tested (the section across
+    a steeper closing is not the circle), and only where a chord lies between the fingers (a
+    handle's grasp beside the body holds the handle). All True with ``min_engagement`` 0; a grasp
+    on no round body passes.
+    """
+    n = len(grasps)
+    ok = np.ones(n, dtype=bool)
+    if config.min_engagement <= 0 or not n or config.completion_circle_residual <= 0:
+        return ok
+    up = _up(plane)
+    if sections is None:
+        ids = [int(o) for o in np.unique(grasps.object_ids) if o >= 0]
+        sections = fit_round_sections(np.asarray(points, dtype=float), np.asarray(labels), ids, up=up,
+                                      residual=config.completion_circle_residual)
+    if not sections:
+        return ok
+    half_pad = hand.pad_length / 2
+    s = np.linspace(-hand.finger_length, 0.0, int(round(hand.finger_length / 0.001)) + 1)  # (S,) from the tips back
+    xs = np.array([-hand.finger_width / 2, 0.0, hand.finger_width / 2])
+    pads = s >= -hand.pad_length - 1e-9
+    front = s >= -half_pad - 1e-9
+    for oid, sec in sections.items():
+        gi = np.flatnonzero(grasps.object_ids == oid)
+        if not len(gi):
+            continue
+        g = grasps[gi]
+        # The circle is a surface, not voxel centres (the half voxel of ``collision_margin`` covers
+        # the gaps between those): its uncertainty is the points' scatter about it.
+        m = sec.residual
+        a, b = g.approaches, g.closings
+        bu = b @ sec.up
+        tested = np.abs(bu) <= np.sin(np.radians(30.0))
+        bh = b - bu[:, None] * sec.up
+        bh_len = np.linalg.norm(bh, axis=1)
+        bh = bh / np.maximum(bh_len, 1e-9)[:, None]
+        u = np.cross(sec.up, bh)  # horizontal, across the closing line
+        xh = np.cross(b, a)
+        tips = g.translations + g.depths[:, None] * a
+        # Sample points on the closing line: (G, S, X, 3).
+        q = tips[:, None, None, :] + s[None, :, None, None] * a[:, None, None, :] \
+            + xs[None, None, :, None] * xh[:, None, None, :]
+        hq = q @ sec.up
+        rel = sec.center - q  # the axis (its point at height 0) from the sample: horizontal part below
+        o = np.einsum("gsxk,gk->gsx", rel, u)
+        yf = np.einsum("gsxk,gk->gsx", rel, bh)  # the chord's middle along the closing axis
+        w = np.sqrt(np.clip(sec.radius**2 - o**2, 0.0, None))
+        present = (np.abs(o) < sec.radius) & (hq >= sec.bottom) & (hq <= sec.top)
+        lo, hi = yf - w, yf + w  # the chord on the closing axis, from the grasp's centre line
+        hw = (g.widths / 2 * bh_len)[:, None, None]
+        ft = hand.finger_thickness * bh_len[:, None, None]
+        between = present & (hi > -hw) & (lo < hw)
+        # A finger meets the chord (grown by the margin): the left finger spans (hw, hw + ft).
+        hits = present & (((lo - m < hw + ft) & (hi + m > hw)) | ((lo - m < -hw) & (hi + m > -hw - ft)))
+        collide = hits.any(axis=(1, 2))
+        # Engagement: how far along the approach the chords between the pads reach.
+        eng_s = np.where((between & pads[None, :, None]).any(axis=2), s[None, :], np.nan)
+        held_any = np.isfinite(eng_s).any(axis=1)
+        span = np.zeros(len(gi))
+        if held_any.any():
+            span[held_any] = np.nanmax(eng_s[held_any], axis=1) - np.nanmin(eng_s[held_any], axis=1)
+        shallow = held_any & (span + 0.001 < config.min_engagement)  # + one sample's spacing
+        # Slope: per side, the chord's reach in the pads' tip half against their back half.
+        slope = np.zeros(len(gi), dtype=bool)
+        if config.pad_slope:
+            for ext in (np.minimum(hi, hw), np.minimum(-lo, hw)):
+                e = np.where(between, ext, -np.inf)
+                ef = e[:, front & pads].max(axis=(1, 2))
+                eb = e[:, pads & ~front].max(axis=(1, 2))
+                both = np.isfinite(ef) & np.isfinite(eb)
+                slope |= both & (ef - np.where(both, eb, 0.0) > config.friction * half_pad)
+        fail = tested & (collide & held_any | shallow | slope)
+        ok[gi] = ~fail
+    return ok
 
 
 def _lowest_corner(plane: SupportPlane, flange, xh, b, a, width, hand: PandaHand) -> np.ndarray:
