@@ -182,10 +182,8 @@ def test_grasps_centred_in_the_cells_win_over_those_of_their_border(plans):
         exact = obj.grid.in_cells(centres, cells, 0.0)
         grown = obj.grid.in_cells(centres, cells, cfg.cell_grow)
         assert pool.any() and grown[pool].all(), hand
-        # The border only when fewer than min_region_grasps reachable grasps are centred in the
-        # cells themselves (then they are among the pool, with the border's).
-        if exact[pool].sum() >= cfg.min_region_grasps:
-            assert exact[pool].all(), hand
+        # The border only when no reachable grasp is centred in the cells themselves.
+        assert exact[pool].all() or not exact[pool].any(), hand
         if exact[pool].all():
             # Reachable grasps of the border alone were there to leave out (so the test can fail).
             border = reach[hand].filter(plan.candidates, (plan.candidates.object_ids == obj.proposal) & grown

@@ -395,15 +395,12 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
     mask = reach[hand].filter(candidates, mask)
     if cells is not None and obj.grid is not None and strict and mask.any():
         centres = PANDA.contact_centers(candidates)
-        # The cells themselves first, when they hold a choice of reachable grasps (as many as
-        # ``min_region_grasps``, below which cells are sampled densely), then with their grown
-        # border: the border admits a thin part whose axis runs along it, but it also admits the
-        # grasp centred just past the part the cell shows (under a 2 cm cap, the neck) when grasps
-        # centred on that part exist. One or two grasps alone are no choice: the other arm may
-        # need one of the border's (a fork's handle along a cell border).
-        for grow, enough in ((0.0, max(1, config.min_region_grasps)), (config.cell_grow, 1)):
+        # The cells themselves first, then their grown border: the border admits a thin part whose
+        # axis runs along it, but it also admits the grasp centred just past the part the cell
+        # shows (under a 2 cm cap, the neck) when grasps centred on that part exist.
+        for grow in (0.0, config.cell_grow):
             shown = mask & obj.grid.in_cells(centres, cells, grow)
-            if shown.sum() >= enough:
+            if shown.any():
                 return shown
     return mask
 
