@@ -163,36 +163,6 @@ def test_the_grasp_shows_in_the_chosen_cells(plans, task):
             assert grid.in_cells(PANDA.contact_centers(g), arm.cells, PlanConfig().cell_grow)[0], (task, hand)
 
 
-def test_grasps_centred_in_the_cells_win_over_those_of_their_border(plans):
-    # A cell's grown border admits the grasp centred just past the part the cell shows (under a
-    # bottle's 2 cm cap, on the neck): when reachable grasps centred in the cells themselves
-    # exist, the hand's pool holds only those.
-    from dualgrasp.grasps.gripper import PANDA
-    from dualgrasp.planning.choose import ArmReach
-    from dualgrasp.planning.plan import _hand_pool
-
-    _, plan = plans["open_bottle"]
-    obj, cfg = plan.objects[0], PlanConfig()
-    reach = {h: ArmReach(plan.robot.arms[h], cfg.choice, np.random.default_rng(0)) for h in ("left", "right")}
-    centres = PANDA.contact_centers(plan.candidates)
-    border_only = 0
-    for hand in ("left", "right"):
-        cells = obj.cells[hand]
-        pool = _hand_pool(plan.candidates, obj, hand, cells, cfg, reach)
-        exact = obj.grid.in_cells(centres, cells, 0.0)
-        grown = obj.grid.in_cells(centres, cells, cfg.cell_grow)
-        assert pool.any() and grown[pool].all(), hand
-        # The border only when no reachable grasp is centred in the cells themselves.
-        assert exact[pool].all() or not exact[pool].any(), hand
-        if exact[pool].all():
-            # Reachable grasps of the border alone were there to leave out (so the test can fail).
-            border = reach[hand].filter(plan.candidates, (plan.candidates.object_ids == obj.proposal) & grown
-                                        & ~exact & in_region(plan.candidates, obj.grid.region(cells),
-                                                             cfg.choice.region_margin))
-            border_only += int(border.sum())
-    assert border_only > 0
-
-
 def test_two_objects_on_one_cluster_never_share_a_grasp(plans):
     # Open the pot: pot and lid are one proposal (the lid touches the pot); the two hands are
     # chosen together, apart and clear of each other.

@@ -394,14 +394,9 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
     # Inverse kinematics last: the most expensive test, on the fewest grasps (memoised).
     mask = reach[hand].filter(candidates, mask)
     if cells is not None and obj.grid is not None and strict and mask.any():
-        centres = PANDA.contact_centers(candidates)
-        # The cells themselves first, then their grown border: the border admits a thin part whose
-        # axis runs along it, but it also admits the grasp centred just past the part the cell
-        # shows (under a 2 cm cap, the neck) when grasps centred on that part exist.
-        for grow in (0.0, config.cell_grow):
-            shown = mask & obj.grid.in_cells(centres, cells, grow)
-            if shown.any():
-                return shown
+        shown = mask & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow)
+        if shown.any():
+            return shown
     return mask
 
 
