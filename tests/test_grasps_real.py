@@ -350,19 +350,27 @@ def _seen_only(cloud, props, normals, keep):
     return cloud, replace(props, labels=labels, objects=(replace(p, indices=idx, points=np.asarray(cloud.points)[idx]),))
 
 
+def _block_with_handle(width: float, height: float):
+    """A 14 x 14 x 10 cm block with an 8 cm bar of ``width`` x ``height`` out of its -x side, as an
+    exact cloud: ``(handle box, cloud, proposals, a copy of the normals to edit, the points in the
+    handle's frame, which points are the handle's)``."""
+    body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
+    handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, width, height]))
+    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
+    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float).copy()
+    local = pts - handle.T_base_shape[:3, 3]
+    on_handle = (props.labels == 0) & np.all(np.abs(local) <= handle.size / 2 + 1e-6, axis=1)
+    return handle, cloud, props, nrm, local, on_handle
+
+
 def test_enclosure_grasps_close_squared_to_a_handle_whose_edges_have_blended_normals():
     """A flat handle (2.4 x 1.4 cm section, 8 cm out of a block's side) seen from above and one
     side only (its bottom and far side unseen: the enclosure grasps' case), with the normals a
     fused cloud estimates at its edges (the mean of the two faces'): the fingers close across the
     handle's axis along one of its faces (horizontal across its width, or vertical), never along
     an edge's blended normal, 45 deg between them, which pinches the bar by two opposite edges."""
-    body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
-    handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.024, 0.014]))
-    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
-    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float).copy()
-    local = pts - handle.T_base_shape[:3, 3]
+    handle, cloud, props, nrm, local, on_handle = _block_with_handle(0.024, 0.014)
     half = handle.size / 2
-    on_handle = (props.labels == 0) & np.all(np.abs(local) <= half + 1e-6, axis=1)
     # Unseen: the handle's bottom face and its -y side.
     unseen = on_handle & ((nrm[:, 2] < -0.5) | (nrm[:, 1] < -0.5))
     # The edge between the two seen faces: within 6 mm of it, an estimated normal turns from the
@@ -401,13 +409,8 @@ def test_enclosure_grasps_hold_a_small_handle_seen_from_both_sides():
     sides both faced the fingers in view was left to the antipodal test, and on the simulated
     cups' and pots' handles that test left no grasp the planner could reach (docs/grasps.md, "A
     pot held by one handle")."""
-    body = Box(synthetic.yaw(0.0, [0.55, 0.0, 0.05]), np.array([0.14, 0.14, 0.10]))
-    handle = Box(synthetic.yaw(0.0, [0.44, 0.0, 0.07]), np.array([0.08, 0.013, 0.013]))
-    cloud, props = synthetic.exact_cloud([[body, handle]], spacing=0.003)
-    pts, nrm = np.asarray(cloud.points, float), np.asarray(cloud.normals, float).copy()
-    local = pts - handle.T_base_shape[:3, 3]
+    handle, cloud, props, nrm, local, on_handle = _block_with_handle(0.013, 0.013)
     half = handle.size / 2
-    on_handle = (props.labels == 0) & np.all(np.abs(local) <= half + 1e-6, axis=1)
     unseen = on_handle & (nrm[:, 2] < -0.5)
     band = 0.005  # within 5 mm of a top edge the normal turns towards the other face, 45 deg at it
     for sign in (1.0, -1.0):
