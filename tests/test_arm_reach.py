@@ -49,3 +49,49 @@ def test_other_configurations_offered_to_the_pair_search_clear_the_table():
             # The first is the solution itself, and every one passes the test.
             assert np.array_equal(configurations[0][0], q_grasp) and np.array_equal(configurations[0][1], q_pre)
             assert all(valid(qg, qp, 0.078) for qg, qp in configurations)
+
+
+def test_lazily_found_configurations_are_those_all_seeds_give():
+    """The other configurations are solved and tested lazily (a quarter of the seeds first, the rest
+    when the pair search asks); in order, the list must be the one solving every seed of a grasp at
+    once and testing each in turn gives, and a filter alone must test fewer of them."""
+    from dualgrasp.robot.kinematics import pose_matrices, solve_ik
+    from scipy.spatial.transform import Rotation
+
+    arm = DEFAULT_ROBOT.arms["left"]
+    grasps = _low_side_grasps()
+    everything = np.ones(len(grasps), dtype=bool)
+    with ArmPairChecker(margin=0.01, table_height=0.0) as checker:
+        calls = []
+
+        def clear(q_grasp, q_pre, width):
+            return checker.clear_of_table("left", q_grasp, width) and checker.clear_of_table("left", q_pre, 0.08)
+
+        def valid(q_grasp, q_pre, width):
+            calls.append(1)
+            return clear(q_grasp, q_pre, width)
+
+        reach = ArmReach(arm, ChoiceConfig(), np.random.default_rng(3), valid=valid)
+        ok = reach.filter(grasps, everything)
+        lazy = {int(i): reach._alternatives[int(i)] for i in np.flatnonzero(ok) if int(i) in reach._alternatives}
+        assert lazy, "no grasp whose first solution failed the test: the case tests nothing"
+        after_filter = len(calls)
+        got = {i: reach.configurations(i) for i in lazy}
+        assert len(calls) > after_filter  # the filter alone left configurations untested
+        for i, state in lazy.items():
+            # All seeds at once, then the same rule in order: differ from every earlier one, and pass.
+            n = len(state.seeds)
+            quat = np.repeat(Rotation.from_matrix(reach.solution(i)[0]).as_quat()[None], n, 0)
+            inv = np.linalg.inv(arm.T_base_robot)
+            T = inv @ pose_matrices(np.repeat(reach._tcp[i][None], n, 0), quat)
+            T_pre = inv @ pose_matrices(np.repeat(reach._pre[i][None], n, 0), quat)
+            g = solve_ik(T, rng=np.random.default_rng(0), q_seed=state.seeds, restarts=0, model=arm.kinematics)
+            p = solve_ik(T_pre, rng=np.random.default_rng(0), q_seed=g.q, restarts=0, model=arm.kinematics)
+            found = [state.found[0]]
+            for k in np.flatnonzero(g.success & p.success):
+                if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2 and clear(g.q[k], p.q[k], reach._width[i]):
+                    found.append((g.q[k], p.q[k]))
+            want = found[1:] if state.drop_first else found
+            assert len(got[i]) == len(want)
+            for (a, b), (c, d) in zip(got[i], want):
+                assert np.allclose(a, c, atol=1e-12) and np.allclose(b, d, atol=1e-12)

@@ -54,6 +54,8 @@ def test_small_sweep_writes_every_output(sweep):
         assert r["success"] == all(r["criteria"].values())
         assert r["error"] is None
         assert r["timings_s"]["plan"] > 0 and r["timings_s"]["prepare"] > 0
+        # The grasp generation inside the plan (the cells sampled densely) is part of its time.
+        assert 0 <= r["timings_s"]["plan_sampling"] <= r["timings_s"]["plan"]
         trial = sweep / "trials" / f"{r['task']}-{r['seed']}"
         # The recorded verdict is the one `dualgrasp score` gives on the saved files.
         again = score_plan(load_truth(trial), load_plan_document(trial / r["method"]))
@@ -67,6 +69,7 @@ def test_small_sweep_writes_every_output(sweep):
     assert "| ours |" in table and "| geometry-only |" in table
     assert "| Ours (GPT-5) (seed) | 80 | 90 |" in table
     assert "## Failures by cause" in table
+    assert "s beyond the grasp generation in the chosen cells)" in table
     assert (sweep / "table.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The default: 2 distractors per scene, recorded, said in the table, listed only in truth.json.
     import json

@@ -13,7 +13,7 @@ from dualgrasp.geometry.primitives import Box, Cylinder, Plane, sample_surface
 from dualgrasp.geometry.proposals import propose_objects
 from dualgrasp.geometry.transforms import make_transform
 from dualgrasp.grasps.completion import complete_boxes
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, pads_hold, round_sections
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.scene import Observation, make_view
 
@@ -483,6 +483,13 @@ def test_grasps_on_a_round_body_wider_than_the_opening_do_not_hold_and_rank_belo
     assert not held[on_body].any()
     assert grasps.scores[on_body].max() < grasps.scores[held & ~on_body].max()
     assert not on_body[:5].any()
+    # Fitted once (as a plan does, for every proposal), the sections give the same grasps and verdicts.
+    fitted = round_sections(cloud.points, props.labels, GraspConfig(), plane=props.plane)
+    assert set(fitted) == {0} and fitted[0].radius == sec.radius
+    again, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0), round_sections=fitted)
+    assert np.array_equal(again.translations, grasps.translations) and np.array_equal(again.scores, grasps.scores)
+    assert np.array_equal(pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane,
+                                    round_sections=fitted), held)
     # A box is no round body (its footprint's corners are centimetres off any circle).
     c, p = _seen_from_above([Box(synthetic.yaw(0.3, [0.5, 0.0, 0.05]), np.array([0.07, 0.05, 0.10]))])
     assert fit_round_sections(np.asarray(c.points, float), p.labels, [0], up=p.plane.normal, residual=0.003) == {}

@@ -414,6 +414,9 @@ def _run_scene(task_id: str, seed: int, methods: list[str], config: BenchConfig,
             record.update(_execution_fields(task_id, seed, None, world, config.frictions, aligned=False))
         record["timings_s"] = {"simulate": round(t_sim, 4), "prepare": round(t_prepare, 4),
                                "plan": round(t_plan, 4)}
+        if plan is not None and "sampling" in plan.timings_s:
+            # Of the plan's time, the grasp generation inside the chosen cells (the rest is the planner's).
+            record["timings_s"]["plan_sampling"] = round(plan.timings_s["sampling"], 4)
         if execution_s is not None:
             record["timings_s"]["execute"] = round(execution_s, 4)
         if append:

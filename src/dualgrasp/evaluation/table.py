@@ -352,6 +352,10 @@ def table_markdown(run) -> str:
                      + " |")
     timings = [r["timings_s"] for r in run.records if "timings_s" in r]
     if timings:
+        # The planner's own time: the plan's less the grasp generation in the chosen cells.
+        timings = [dict(t, plan_beyond=t["plan"] - t.get("plan_sampling", 0.0)) if "plan" in t else t
+                   for t in timings]
+
         def med(key):
             xs = sorted(t[key] for t in timings if key in t)
             return xs[len(xs) // 2] if xs else float("nan")
@@ -360,7 +364,8 @@ def table_markdown(run) -> str:
                   f"- {len(run.records)} trials ({run.resumed} resumed from an earlier run); this run "
                   f"took {run.seconds:.0f} s.",
                   f"- Median per scene: simulate {med('simulate'):.2f} s, perception and grasp candidates "
-                  f"{med('prepare'):.2f} s; median per trial: plan {med('plan'):.2f} s"
+                  f"{med('prepare'):.2f} s; median per trial: plan {med('plan'):.2f} s "
+                  f"({med('plan_beyond'):.2f} s beyond the grasp generation in the chosen cells)"
                   + (f", execute {med('execute'):.2f} s" if cfg.execute else "") + ".",
                   f"- Machine: {platform.machine()}, {_cpus()} CPUs, Python {platform.python_version()}, "
                   f"{platform.system()} {platform.release()}."]

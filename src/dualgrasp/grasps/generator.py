@@ -49,7 +49,8 @@ from dualgrasp.geometry.transforms import invert
 from dualgrasp.scene import Observation
 
 __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasps", "antipodal_pairs",
-           "on_real_surface", "possible_obstacles", "pads_hold", "round_bodies_hold"]
+           "on_real_surface", "possible_obstacles", "pads_hold", "round_bodies_hold",
+           "round_sections"]
 
 log = logging.getLogger(__name__)
 
@@ -775,6 +776,7 @@ def generate_grasps(
     views: Observation | None = None,
     focus: np.ndarray | None = None,
     real_surface: np.ndarray | None = None,
+    round_sections: dict[int, RoundSection] | None = None,
 ) -> tuple[GraspSet, GenerationStats]:
     """Antipodal grasps on every (or the given) proposal, collision-checked against the scene.
 
@@ -792,6 +794,8 @@ def generate_grasps(
         real_surface: (N,) :func:`on_real_surface` of the cloud's points with these ``config``,
             ``views`` and ``proposals``, when already found (several calls on one cloud, as a plan
             makes); default: found here.
+        round_sections: :func:`round_sections` of the cloud's points and these ``proposals`` and
+            ``config``, when already fitted (as for ``real_surface``); default: fitted here.
 
     Returns:
         Grasps in the base frame (best first) and statistics.
@@ -858,7 +862,8 @@ def generate_grasps(
         # Round bodies: the pads tests and the fingers' clearance on the circle the body's side
         # fits, not only on its measured front (round_bodies_hold); a failure costs what the pads
         # tests' does (after NMS: the grasps are the same, only their order moves).
-        weak = ~round_bodies_hold(grasps, cloud.points, proposals.labels, config, plane=proposals.plane, hand=hand)
+        weak = ~round_bodies_hold(grasps, cloud.points, proposals.labels, config, plane=proposals.plane, hand=hand,
+                                  sections=round_sections)
         if weak.any():
             log.debug("round bodies: %d of %d grasps do not hold them", int(weak.sum()), len(grasps))
             if config.shallow_factor > 0:
@@ -1325,7 +1330,8 @@ def _pads_fail(zg: np.ndarray, yg: np.ndarray, og: np.ndarray, ins: np.ndarray, 
 
 
 def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(), *,
-              plane: SupportPlane | None = None, hand: PandaHand = PANDA) -> np.ndarray:
+              plane: SupportPlane | None = None, hand: PandaHand = PANDA,
+              round_sections: dict[int, RoundSection] | None = None) -> np.ndarray:
     """(N,) True for the grasps whose pads hold their object: the hand search's pads tests
     (``min_engagement`` and ``pad_slope``, docs/grasps.md "The pads on the object") on each
     grasp as it is, at its own depth and width, against the measured points (M, 3) of its
@@ -1336,7 +1342,8 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     this tells which they are afterwards, for the generator's grasps (the same points give the
     same answer, except on objects it completed: their assumed back is not among the measured
     points) and for another generator's. All True with ``min_engagement`` 0; a grasp on no
-    object (``object_id`` -1) holds nothing.
+    object (``object_id`` -1) holds nothing. ``round_sections``: :func:`round_sections` of these
+    points, when already fitted.
     """
     n = len(grasps)
     if config.min_engagement <= 0 or not n:
@@ -1369,12 +1376,28 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     held &= grasps.object_ids >= 0
     # And on an upright round body, the same tests on the circle its side fits (the generator
     # ranks those that fail at ``shallow_factor`` too).
-    held &= round_bodies_hold(grasps, all_pts, all_labels, config, plane=plane, hand=hand)
+    held &= round_bodies_hold(grasps, all_pts, all_labels, config, plane=plane, hand=hand, sections=round_sections)
     return held
 
 
 def _up(plane: SupportPlane | None) -> np.ndarray:
     return np.array([0.0, 0.0, 1.0]) if plane is None else np.asarray(plane.normal, dtype=float)
+
+
+def round_sections(points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(), *,
+                   plane: SupportPlane | None = None, ids=None) -> dict[int, RoundSection]:
+    """The upright round bodies among the proposals ``ids`` (default: every labelled one) as
+    :func:`round_bodies_hold` fits them (:func:`~dualgrasp.grasps.completion.fit_round_sections`
+    with ``config``'s circle residual, upright on ``plane``): fitted once, the same sections serve
+    every call on one cloud (a plan's dense sampling and pads tests; each object's fit depends
+    only on its own points). Empty when the round-body test is off."""
+    labels = np.asarray(labels)
+    if config.min_engagement <= 0 or config.completion_circle_residual <= 0:
+        return {}
+    if ids is None:
+        ids = [int(o) for o in np.unique(labels) if o >= 0]
+    return fit_round_sections(np.asarray(points, dtype=float), labels, ids, up=_up(plane),
+                              residual=config.completion_circle_residual)
 
 
 def round_bodies_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(),
@@ -1411,11 +1434,9 @@ def round_bodies_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, 
     ok = np.ones(n, dtype=bool)
     if config.min_engagement <= 0 or not n or config.completion_circle_residual <= 0:
         return ok
-    up = _up(plane)
     if sections is None:
-        ids = [int(o) for o in np.unique(grasps.object_ids) if o >= 0]
-        sections = fit_round_sections(np.asarray(points, dtype=float), np.asarray(labels), ids, up=up,
-                                      residual=config.completion_circle_residual)
+        sections = round_sections(points, labels, config, plane=plane,
+                                  ids=[int(o) for o in np.unique(grasps.object_ids) if o >= 0])
     if not sections:
         return ok
     half_pad = hand.pad_length / 2

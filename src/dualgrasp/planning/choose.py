@@ -225,57 +225,75 @@ class ArmReach:
         index = int(index)
         if index not in self._alternatives:
             self._find_alternatives([index], extra)
-        return self._alternatives[index]
+        return self._alternatives[index].all(self._solve_seeds)
 
-    def _find_alternatives(self, indices: list[int], extra: int = 16) -> None:
-        """Memoise :meth:`configurations` of the grasps ``indices`` in one batched IK (the
-        targets are solved independently and the seeds drawn in the order of ``indices``, so
-        the configurations are those found one grasp at a time, at a fraction of the cost)."""
+    def _find_alternatives(self, indices: list[int], extra: int = 16, first: int | None = None) -> None:
+        """Start :meth:`configurations` of the grasps ``indices``: their ``extra`` seeds each, drawn
+        now in the order of ``indices``; the first ``first`` of them (all by default) solved in one
+        batched IK for all the grasps (the targets are solved independently, so the configurations
+        are those found one grasp at a time, at a fraction of the cost; the rest are solved when
+        asked for)."""
+        model = self.arm.kinematics
+        seeds = self._rng.uniform(model.q_min, model.q_max, size=(len(indices) * extra, 7))
+        for a, index in enumerate(indices):
+            _, q_grasp, q_pre = self._solution[index]
+            self._alternatives[index] = _Configurations((q_grasp, q_pre), index, seeds[a * extra:(a + 1) * extra],
+                                                        self._valid, self._width[index])
+        self._solve_seeds([self._alternatives[i] for i in indices], extra if first is None else first)
+
+    def _solve_seeds(self, states: list["_Configurations"], upto: int) -> None:
+        """Solve the seeds of ``states`` up to ``upto`` each, in one batched IK."""
         from scipy.spatial.transform import Rotation
 
         from dualgrasp.robot.kinematics import pose_matrices, solve_ik
 
-        R = np.stack([self._solution[i][0] for i in indices])
-        quat = np.repeat(Rotation.from_matrix(R).as_quat(), extra, 0)
+        todo = [(st, np.arange(st.solved, min(upto, len(st.seeds)))) for st in states]
+        todo = [(st, k) for st, k in todo if len(k)]
+        if not todo:
+            return
+        counts = [len(k) for _, k in todo]
+        R = np.stack([self._solution[st.index][0] for st, _ in todo])
+        quat = np.repeat(Rotation.from_matrix(R).as_quat(), counts, 0)
         inv = np.linalg.inv(self.arm.T_base_robot)
-        T_grasp = inv @ pose_matrices(np.repeat(np.stack([self._tcp[i] for i in indices]), extra, 0), quat)
-        T_pre = inv @ pose_matrices(np.repeat(np.stack([self._pre[i] for i in indices]), extra, 0), quat)
+        T_grasp = inv @ pose_matrices(np.repeat(np.stack([self._tcp[st.index] for st, _ in todo]), counts, 0), quat)
+        T_pre = inv @ pose_matrices(np.repeat(np.stack([self._pre[st.index] for st, _ in todo]), counts, 0), quat)
         model = self.arm.kinematics
-        seeds = self._rng.uniform(model.q_min, model.q_max, size=(len(indices) * extra, 7))
+        seeds = np.concatenate([st.seeds[k] for st, k in todo])
         g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
         pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
         both = g.success & pr.success
-        for a, index in enumerate(indices):
-            _, q_grasp, q_pre = self._solution[index]
-            found = [(q_grasp, q_pre)]
-            width = self._width[index]
-            for k in a * extra + np.flatnonzero(both[a * extra:(a + 1) * extra]):
-                if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2 and \
-                        (self._valid is None or self._valid(g.q[k], pr.q[k], width)):  # another, usable
-                    found.append((g.q[k], pr.q[k]))
-            self._alternatives[index] = found
+        at = 0
+        for (st, k), n in zip(todo, counts):
+            ok = np.flatnonzero(both[at:at + n])
+            st.queue += [(g.q[at + j], pr.q[at + j]) for j in ok]
+            st.solved = int(k[-1]) + 1
+            at += n
 
     def _usable(self, indices: list[int]) -> dict[int, bool]:
         """Per grasp of ``indices``, whether its solution passes ``valid`` (at its planned width); if
         not, the first other configuration that does becomes its solution (those of all the
-        failing grasps found in one batch)."""
+        failing grasps found in batches: a quarter of the seeds first, the rest for the grasps
+        still without one)."""
         if self._valid is None:
             return {i: True for i in indices}
         out = {i: True for i in indices}
         failing = [i for i in indices if not self._valid(self._solution[i][1], self._solution[i][2], self._width[i])]
         todo = [i for i in failing if i not in self._alternatives]
         if todo:
-            self._find_alternatives(todo)
+            self._find_alternatives(todo, first=_FIRST_SEEDS)
+        short = [self._alternatives[i] for i in failing if not self._alternatives[i].has(2)]
+        if short:
+            self._solve_seeds(short, len(short[0].seeds))
         for i in failing:
-            others = self._alternatives[i][1:]  # each passes valid
-            if not others:
+            configs = self._alternatives[i]
+            if not configs.has(2):  # no other configuration passes valid
                 self._alternatives.pop(i, None)
                 out[i] = False
                 continue
-            # The first becomes the solution, and the list starts with it (the pair search treats the
-            # first configuration as the solution it has checked already).
-            self.select(i, *others[0])
-            self._alternatives[i] = others
+            # The first other becomes the solution, and the list starts with it (the pair search
+            # treats the first configuration as the solution it has checked already).
+            self.select(i, *configs.found[1])
+            configs.drop_first = True
         return out
 
     def select(self, index: int, q_grasp: np.ndarray, q_pre: np.ndarray) -> None:
@@ -317,3 +335,37 @@ class ArmReach:
         for j in pending:
             self._ok[int(idx[j])] = False
 
+
+#: The seeds of a failing grasp's other configurations tried first (of 16): most grasps find one there.
+_FIRST_SEEDS = 4
+
+
+class _Configurations:
+    """One grasp's arm configurations, found lazily in the order of its seeds: ``found`` holds its
+    solution, then the other solved configurations that differ from every earlier one (some joint
+    by more than 0.2 rad) and pass ``valid``; ``queue`` the solved ones not yet checked (the
+    checks are the costly part: each is a collision query). Checking them in order gives the
+    list that checking all at once would."""
+
+    def __init__(self, solution: tuple[np.ndarray, np.ndarray], index: int, seeds: np.ndarray,
+                 valid: Callable[[np.ndarray, np.ndarray, float], bool] | None, width: float):
+        self.index, self.seeds, self.solved = index, seeds, 0
+        self.found: list[tuple[np.ndarray, np.ndarray]] = [solution]
+        self.queue: list[tuple[np.ndarray, np.ndarray]] = []
+        self.drop_first = False  # the solution failed valid: the list starts at the next one
+        self._valid, self._width = valid, width
+
+    def has(self, count: int) -> bool:
+        """Whether ``found`` holds ``count`` configurations, checking queued ones as needed."""
+        while len(self.found) < count and self.queue:
+            q_grasp, q_pre = self.queue.pop(0)
+            if min(np.abs(q_grasp - q).max() for q, _ in self.found) > 0.2 and \
+                    (self._valid is None or self._valid(q_grasp, q_pre, self._width)):  # another, usable
+                self.found.append((q_grasp, q_pre))
+        return len(self.found) >= count
+
+    def all(self, solve: Callable[[list["_Configurations"], int], None]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Every configuration: the remaining seeds solved (``solve(states, upto)``) and checked."""
+        solve([self], len(self.seeds))
+        self.has(len(self.seeds) + 1)
+        return self.found[1:] if self.drop_first else self.found

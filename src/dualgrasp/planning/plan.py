@@ -22,7 +22,7 @@ from dualgrasp.errors import InputError
 from dualgrasp.geometry.descriptors import rim_rise, side_handle
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
-from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_surface, pads_hold
+from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_surface, pads_hold, round_sections
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, seat_factors, \
@@ -158,6 +158,9 @@ class ObjectPlan:
 class Plan:
     """The output of :func:`plan_task` (``plan.json`` content plus in-memory artifacts).
 
+    ``timings_s``: seconds per stage (``perception``, ``grasps``, ``grounding``, ``allocation``,
+    ``cells``, ``choice``; ``sampling``: of ``choice``, the built-in generator's dense sampling of
+    the chosen cells);
     ``candidates``: every grasp considered (whole scene, plus what was sampled inside the cells);
     ``survivors``: per planned hand, the indices into ``candidates`` that passed its filters
     (object, reach by inverse kinematics, region); ``robot``: what it was planned for;
@@ -469,6 +472,9 @@ class Prepared:
         real_surface: (N,) which cloud points are real surface for the grasp tests
             (:func:`~dualgrasp.grasps.generator.on_real_surface`), found once for every plan; None:
             found by the plan.
+        round_sections: The upright round bodies among the proposals
+            (:func:`~dualgrasp.grasps.generator.round_sections`), fitted once for every plan; None:
+            fitted by the plan.
     """
 
     perception: Perception
@@ -476,6 +482,7 @@ class Prepared:
     builtin: bool
     timings_s: dict[str, float]
     real_surface: np.ndarray | None = None
+    round_sections: dict | None = None
 
 
 def prepare(obs: Observation, *, config: PlanConfig = PlanConfig(), rng: np.random.Generator,
@@ -490,9 +497,10 @@ def prepare(obs: Observation, *, config: PlanConfig = PlanConfig(), rng: np.rand
     t_perception = time.perf_counter() - t
     t = time.perf_counter()
     real = _real_surface(perception, config)
-    candidates = _candidates(perception, config, rng, grasps, real)
+    sections = _round_sections(perception, config)
+    candidates = _candidates(perception, config, rng, grasps, real, sections)
     return Prepared(perception, candidates, grasps is None,
-                    {"perception": t_perception, "grasps": time.perf_counter() - t}, real)
+                    {"perception": t_perception, "grasps": time.perf_counter() - t}, real, sections)
 
 
 #: ``sampler(object ids, focus (M, 3) or None) -> GraspSet``: more built-in candidates on those objects
@@ -501,14 +509,54 @@ Sampler = Callable[[list[int], "np.ndarray | None"], GraspSet]
 
 
 def _sampler(perception: Perception, config: PlanConfig, rng: np.random.Generator,
-             real_surface: np.ndarray | None) -> Sampler:
-    """The plan's dense sampling with the built-in generator, sharing the cloud's real-surface marks."""
+             real_surface: np.ndarray | None, sections: dict) -> Sampler:
+    """The plan's dense sampling with the built-in generator, sharing the cloud's real-surface marks
+    and round bodies."""
     def sample(objects: list[int], focus: np.ndarray | None) -> GraspSet:
         grasps, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng, objects=objects,
-                                    views=perception.observation, focus=focus, real_surface=real_surface)
+                                    views=perception.observation, focus=focus, real_surface=real_surface,
+                                    round_sections=sections)
         return grasps
 
     return sample
+
+
+def _timed(sample: Sampler, timings: dict[str, float]) -> Sampler:
+    """``sample``, adding the seconds it takes to ``timings["sampling"]`` (grasp generation inside
+    the choice: the part of a plan's time that is the generator's, not the planner's)."""
+    timings["sampling"] = 0.0
+
+    def timed(objects: list[int], focus: np.ndarray | None) -> GraspSet:
+        t = time.perf_counter()
+        try:
+            return sample(objects, focus)
+        finally:
+            timings["sampling"] += time.perf_counter() - t
+
+    return timed
+
+
+#: ``holds(grasps) -> (N,) bool``: whose pads hold their object (:func:`~dualgrasp.grasps.generator.pads_hold`
+#: against the fused points).
+PadsTest = Callable[[GraspSet], np.ndarray]
+
+
+def _pads_test(perception: Perception, config: PlanConfig, sections: dict) -> PadsTest:
+    """The plan's pads test, sharing the cloud's round bodies."""
+    def holds(grasps: GraspSet) -> np.ndarray:
+        return pads_hold(grasps, perception.cloud.points, perception.proposals.labels, config.grasp,
+                         plane=perception.proposals.plane, round_sections=sections)
+
+    return holds
+
+
+def _round_sections(perception: Perception, config: PlanConfig) -> dict:
+    """The round bodies among the proposals, as the generator's and the pads' tests fit them (each
+    object's fit depends only on its own points: one fit serves every test of a plan)."""
+    if len(perception.cloud) == 0:
+        return {}
+    return round_sections(perception.cloud.points, perception.proposals.labels, config.grasp,
+                          plane=perception.proposals.plane)
 
 
 def _real_surface(perception: Perception, config: PlanConfig) -> np.ndarray | None:
@@ -522,10 +570,11 @@ def _real_surface(perception: Perception, config: PlanConfig) -> np.ndarray | No
 
 
 def _candidates(perception: Perception, config: PlanConfig, rng: np.random.Generator,
-                grasps: GraspSet | None, real_surface: np.ndarray | None) -> GraspSet:
+                grasps: GraspSet | None, real_surface: np.ndarray | None, sections: dict) -> GraspSet:
     if grasps is None:
         candidates, _ = generate_grasps(perception.cloud, perception.proposals, config.grasp, rng=rng,
-                                        views=perception.observation, real_surface=real_surface)
+                                        views=perception.observation, real_surface=real_surface,
+                                        round_sections=sections)
         return candidates
     from dualgrasp.grasps.objects import assign_objects
 
@@ -574,6 +623,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         perception, candidates, builtin = prepared.perception, prepared.candidates, prepared.builtin
         timings = dict(prepared.timings_s)
         real = prepared.real_surface if prepared.real_surface is not None else _real_surface(perception, config)
+        sections = prepared.round_sections if prepared.round_sections is not None \
+            else _round_sections(perception, config)
         answers = _ask_reasoner(task, objects, perception, reasoner, config, T_rig_base, pins)
     else:
         if obs is None:
@@ -590,7 +641,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base, pins)
             t = time.perf_counter()
             real = _real_surface(perception, config)
-            candidates = _candidates(perception, config, rng, grasps, real)
+            sections = _round_sections(perception, config)
+            candidates = _candidates(perception, config, rng, grasps, real, sections)
             timings["grasps"] = time.perf_counter() - t
             answers = step1.result()
     timings.update(answers.timings)
@@ -623,7 +675,8 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     straight = _straight_enough(robot, config.approach)
     # Dense sampling of the reasoner's cells, with the built-in generator only (grasps given from
     # another generator are the user's choice).
-    sampler = _sampler(perception, config, rng, real) if builtin else None
+    sampler = _timed(_sampler(perception, config, rng, real, sections), timings) if builtin else None
+    holds = _pads_test(perception, config, sections)
     # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
     # dip into it between two configurations that each clear it).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
@@ -652,7 +705,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 pools[name, hand] = np.zeros(len(candidates), dtype=bool)
                 continue
             candidates, pools[name, hand], why = _hand_region(candidates, pools, obj, hand, use_regions, task,
-                                                              ground[name], allocation[name], reasoner, perception,
+                                                              ground[name], allocation[name], reasoner, holds,
                                                               config, warnings, sampler, reach, T_rig_base)
             if why is not None:
                 warnings.append(why)
@@ -760,7 +813,7 @@ def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConf
 
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
-                 prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
+                 prop, arm: str, reasoner: Reasoner, holds: PadsTest, config: PlanConfig,
                  warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                  T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray, str | None]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
@@ -800,7 +853,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
                                         sampler)
     if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
-                                       perception, config, warnings, sampler, reach, T_rig_base)
+                                       holds, config, warnings, sampler, reach, T_rig_base)
     if not pool.any() and not _hand_pool(candidates, obj, hand, None, config, reach).any():
         # Nothing on the whole object is one this arm can take: say why in numbers, not "in the
         # chosen region".
@@ -846,19 +899,17 @@ def _reask(reasoner: Reasoner, task: str, obj: ObjectPlan, prop, arm: str, hand:
     return [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
 
 
-def _holding(candidates: GraspSet, obj: ObjectPlan, perception: Perception, config: PlanConfig) -> np.ndarray:
-    """(N,) the candidates on ``obj`` whose pads hold it (:func:`~dualgrasp.grasps.generator.pads_hold`
-    against the fused points); False elsewhere."""
+def _holding(candidates: GraspSet, obj: ObjectPlan, holds: PadsTest) -> np.ndarray:
+    """(N,) the candidates on ``obj`` whose pads hold it (``holds``); False elsewhere."""
     held = np.zeros(len(candidates), dtype=bool)
     on = np.flatnonzero(candidates.object_ids == obj.proposal)
     if len(on):
-        held[on] = pads_hold(candidates[on], perception.cloud.points, perception.proposals.labels, config.grasp,
-                             plane=perception.proposals.plane)
+        held[on] = holds(candidates[on])
     return held
 
 
 def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: ObjectPlan, hand: str, use_regions: bool,
-                task: str, prop, arm: str, reasoner: Reasoner, perception: Perception, config: PlanConfig,
+                task: str, prop, arm: str, reasoner: Reasoner, holds: PadsTest, config: PlanConfig,
                 warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
     """The hand's cells hold grasps, but none whose pads hold the object (a round body at the
@@ -866,7 +917,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
     again, naming the cells where reachable grasps that hold are. The region still wins over the
     score: grasps outside the cells the reasoner names are never taken; its new cells are kept only
     if a grasp there holds, else the first cells and their weak grasps stay."""
-    held = _holding(candidates, obj, perception, config)
+    held = _holding(candidates, obj, holds)
     if (pool & held).any():
         return candidates, pool
     first, first_pool = list(obj.cells[hand]), pool
@@ -886,7 +937,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
                                         sampler)
         first_pool = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
-        held = _holding(candidates, obj, perception, config)
+        held = _holding(candidates, obj, holds)
         if (pool & held).any():
             warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
             return candidates, pool
