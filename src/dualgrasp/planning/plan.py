@@ -917,9 +917,11 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
     again, naming the cells where reachable grasps that hold are. The region still wins over the
     score: grasps outside the cells the reasoner names are never taken; its new cells are kept only
     if a grasp there holds, else the first cells and their weak grasps stay."""
-    held = _holding(candidates, obj, holds)
-    if (pool & held).any():
+    # The pool's own grasps first (the pads test is per grasp: the same verdicts as on the whole
+    # object, at a fraction of the grasps); the whole object's only when none of them holds.
+    if holds(candidates[np.flatnonzero(pool)]).any():
         return candidates, pool
+    held = _holding(candidates, obj, holds)
     first, first_pool = list(obj.cells[hand]), pool
     tried = list(first)
     for _ in range(config.max_reasks):
