@@ -1251,3 +1251,46 @@ def test_ground_prefers_a_side_handle_for_a_handled_kind():
     bottle_a = replace(mark("bottle"), handle_share=0.0)
     bottle_b = replace(mark("bottle"), handle_share=0.2)
     assert ground("open the bottle", ["bottle"], {0: bottle_a, 1: bottle_b}) == {"bottle": 0}
+
+
+def test_ground_weighs_the_height_over_the_horizontal_sides():
+    """Issue 14 (open bottle, seed 13 of the development seeds): the bottle's proposal (23.7 cm tall)
+    held a few points of the can it touched, so its box read 10.5 x 7.2 cm across instead of 7 x 7;
+    the can (7 x 5 x 12 cm) fits a bottle's prior too, and with every side weighed alike its more
+    typical width won "bottle". The height is measured about twice as well as the horizontal sides
+    (docs/planning.md), and counts twice: the tall one is the bottle, in either order."""
+    bottle = mark((0.1054, 0.0718, 0.2365))
+    can = mark((0.0709, 0.0529, 0.1224))
+    assert ground("open the bottle", ["bottle"], {0: bottle, 2: can}) == {"bottle": 0}
+    assert ground("open the bottle", ["bottle"], {0: can, 2: bottle}) == {"bottle": 2}
+    from dualgrasp.reasoning.rules import TYPICAL_SIDE_WEIGHTS
+
+    assert TYPICAL_SIDE_WEIGHTS[2] > TYPICAL_SIDE_WEIGHTS[0] == TYPICAL_SIDE_WEIGHTS[1]
+    # Where the sides agree the typical one still wins: a 16 cm bowl over an 11 cm cup, for "bowl".
+    assert ground("stir the bowl", ["bowl"], {0: mark((0.11, 0.10, 0.09)), 1: mark((0.16, 0.16, 0.07))}) \
+        == {"bowl": 1}
+
+
+def test_ground_prefers_a_measured_handle_over_an_unmeasured_body():
+    """Issue 14 (pour, seed 22 of the development seeds): the cup's proposal (12 x 8 x 12 cm, a side
+    handle measured) lost to a drill's grip and battery, a distractor (8 x 7.5 x 13 cm: not round, so
+    no handle can be measured), whose size is the more typical for a cup. An unmeasured handle is
+    even odds, a measured one is evidence: the mug is the cup, in either order. Against a round body
+    without a handle the unmeasured one still wins, and alone it is still the cup."""
+    from dataclasses import replace
+
+    mug = replace(mark((0.117, 0.084, 0.116)), handle_share=0.086)
+    grip = mark((0.076, 0.075, 0.132))  # handle_share NaN
+    assert np.isnan(grip.handle_share)
+    assert ground("pour into the cup", ["cup"], {0: mug, 1: grip}) == {"cup": 0}
+    assert ground("pour into the cup", ["cup"], {0: grip, 1: mug}) == {"cup": 1}
+    can = replace(mark((0.07, 0.066, 0.11)), handle_share=0.0)
+    assert ground("pour into the cup", ["cup"], {0: can, 1: grip}) == {"cup": 1}
+    assert ground("pour into the cup", ["cup"], {4: grip}) == {"cup": 4}
+    from dualgrasp.reasoning.rules import HANDLE_MISSING_COST, HANDLE_UNMEASURED_COST
+
+    assert 0 < HANDLE_UNMEASURED_COST < HANDLE_MISSING_COST
+    # A handleless name: the handle, measured or not, changes nothing (the typical size decides).
+    plain = replace(mug, handle_share=float("nan"))
+    assert ground("fill the glass", ["glass"], {0: mug, 1: grip}) == ground("fill the glass", ["glass"],
+                                                                             {0: plain, 1: grip})

@@ -323,12 +323,29 @@ CLOSED_RIM_RISE = 0.10
 #: range), as a fraction of the range's half-width in log scale, times this (at most this per side):
 #: of two candidates that both fit, the one of a typical size is taken (a 16 cm bowl over an 11 cm cup).
 TYPICAL_SIZE_WEIGHT = 0.05
+#: ... per box side (longest horizontal, shorter horizontal, height): the height counts twice as much
+#: as each horizontal side, since it is measured about twice as well. The height runs from the
+#: support plane to a top that both cameras see from above; the horizontal sides are a rectangle
+#: around the points, widened by a neighbour's edge points that join the proposal and by sides one
+#: camera alone sees. On the development scenes (sensor model, 2 distractors, seeds 0-29, every
+#: proposal at least 90 % one object and holding 95 % of it) the median |log(measured / true)| is
+#: 0.12 and 0.10 for the horizontal sides, 0.065 for the height (90th percentiles 0.32, 0.44 and
+#: 0.27). Issue 14: a 23 cm bottle whose proposal held 4 % of a touching can (10.5 cm long, not 7)
+#: lost "bottle" to the 12 cm can.
+TYPICAL_SIDE_WEIGHTS = (0.5, 0.5, 1.0)
 #: ... and, for a name of a kind with one side handle (:attr:`Kind.handles` 1: a cup, a kettle, a
 #: pan) other than :data:`HANDLELESS_NAMES`, a candidate whose round body shows no side handle (a
 #: side-handle share below :data:`HANDLE_SHARE`, :func:`dualgrasp.geometry.descriptors.side_handle`;
 #: NaN, not round or not measured, says nothing) costs this much: a can and a mug have one size, and
 #: only the mug has a handle.
 HANDLE_MISSING_COST = 0.4
+#: ... and one whose side handle could not be measured (NaN: a body that is not round, such as a
+#: drill's grip or a box, or no support plane) costs half of it: a measured handle is evidence for
+#: the kind, an unmeasured one is even odds between a handle and none. So of two fitting
+#: candidates, one showing a handle wins over one that cannot show any (issue 14: a cup lost to a
+#: drill's grip of a more typical cup size); an unmeasured one still wins over a round body without
+#: a handle, and alone, or against other unmeasured ones, it is taken as before.
+HANDLE_UNMEASURED_COST = 0.5 * HANDLE_MISSING_COST
 #: A side handle is a part, not noise: at least this share of the round body's side points.
 HANDLE_SHARE = 0.03
 #: Names of a handled kind whose objects have no handle.
@@ -1503,17 +1520,20 @@ class RulesReasoner:
     def _preference(kind: Kind, s: ObjectSummary, name: str | None = None) -> float:
         """What the assignment adds to a fitting candidate's size cost: a contradicting top
         for an open kind (:data:`TOP_MISMATCH_COST`), a round body without the side handle of a
-        handled kind (:data:`HANDLE_MISSING_COST`) and the distance from the typical size
-        (:data:`TYPICAL_SIZE_WEIGHT`). ``name``: the name being grounded (a glass is a handleless cup)."""
+        handled kind (:data:`HANDLE_MISSING_COST`; half of it when the handle cannot be measured,
+        :data:`HANDLE_UNMEASURED_COST`) and the distance from the typical size
+        (:data:`TYPICAL_SIZE_WEIGHT`, the height weighted twice: :data:`TYPICAL_SIDE_WEIGHTS`). ``name``: the name being grounded (a glass is a handleless cup)."""
         cost = 0.0
         if kind.open_top and float(s.rim_rise) < CLOSED_RIM_RISE:
             cost += TOP_MISMATCH_COST  # NaN compares False: an unmeasured top says nothing
         handled = kind.handles == 1 and (name is None or _plain_name(name) not in HANDLELESS_NAMES)
         if handled and float(s.handle_share) < HANDLE_SHARE:
-            cost += HANDLE_MISSING_COST  # NaN compares False: a body that is not round says nothing
-        for v, (lo, hi) in zip(np.asarray(s.extent, dtype=float), kind.prior):
+            cost += HANDLE_MISSING_COST
+        elif handled and math.isnan(float(s.handle_share)):
+            cost += HANDLE_UNMEASURED_COST  # not round, or not measured: even odds
+        for v, (lo, hi), w in zip(np.asarray(s.extent, dtype=float), kind.prior, TYPICAL_SIDE_WEIGHTS):
             half = 0.5 * math.log(hi / lo)
-            cost += TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
+            cost += w * TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
         return cost
 
     @staticmethod
