@@ -142,8 +142,10 @@ Grounding (:meth:`RulesReasoner.ground`)
     factor of 2 off the prior in all); within the margin the assignment also weighs a top that reads
     closed for a kind with an open top (:attr:`Kind.open_top`, :data:`TOP_MISMATCH_COST`), a round body
     without a side handle for a name of a kind with one (:attr:`Kind.handles` 1, not a glass:
-    :data:`HANDLE_MISSING_COST`; a can and a mug have one size) and the
-    distance from the kind's typical size (:data:`TYPICAL_SIZE_WEIGHT`). A name with no mark within the margin, or whose fitting marks
+    :data:`HANDLE_MISSING_COST`; a can and a mug have one size; half of it for a body whose handle
+    cannot be measured, :data:`HANDLE_UNMEASURED_COST`) and the distance from the kind's typical
+    size (:data:`TYPICAL_SIZE_WEIGHT`, the height at twice a horizontal side's weight:
+    :data:`TYPICAL_SIDE_WEIGHTS`). A name with no mark within the margin, or whose fitting marks
     the other names took, is *not found*: its answer has ``mark`` None and a reason naming the closest
     mark and its size, and the planner gives it no arm (a warning says why). A lid/cover whose
     container is also named takes a free mark only if one fits it better than sharing (cost 0.7): a
