@@ -608,3 +608,52 @@ def test_grounding_tells_the_cup_from_a_can_of_its_size():
         pts = p.proposals.objects[got[name]].points
         on = np.mean(np.abs(truth.object(name).sdf(pts)) < 0.01)
         assert on > 0.8, (name, got, on)
+
+
+def test_the_cap_hand_holds_the_cap_not_the_neck_under_the_cap_cells_border():
+    """Open the bottle, development seed 1, as the benchmark plans it (sensor model, distractors).
+    The cap's cell is only the cap; its border, grown by a tenth of a cell, took in grasps centred
+    on the neck 1.2 cm under the cap's lowest point (the contact centre lies inside the bottle,
+    behind the surface the crop shows, and the camera looks down: it projects higher in the crop
+    than the surface at its height), and the pair choice took one. A point in a cell's border
+    counts only if it is not under the cell's lowest point: the cap hand now holds the cap."""
+    from dataclasses import replace
+
+    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
+    from dualgrasp.geometry.proposals import ProposalConfig
+    from dualgrasp.grasps.gripper import PANDA
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.planning.plan import prepare
+    from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    cfg = BenchConfig()
+    robot = cfg.robot_model()
+    sc = simulate("open_bottle", 1, WorldConfig(robot=robot, clutter=cfg.clutter,
+                                                rig=CameraRig(sensor=sensor_model(cfg.sensor))))
+    truth = parse_truth(sc.truth)
+    config = PlanConfig(variant=cfg.variant, perception=PerceptionConfig(
+        measure=False, proposals=ProposalConfig(split=cfg.split)))
+    prepared = prepare(sc.observation, config=config, rng=np.random.default_rng(1))
+    plan = plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), robot=robot,
+                     config=replace(config, method="ours"), rng=np.random.default_rng(1), prepared=prepared)
+    cap = plan.arms["right"]
+    assert cap is not None and cap.object == "bottle"
+    centres = PANDA.contact_centers(plan.candidates)
+    hit = truth.part_at(centres[cap.grasp])
+    assert (hit.object, hit.part) == ("bottle", "cap"), hit
+    # The mechanism: grasps whose contact centre projects into the cap cell's grown border and lies
+    # under the cell's lowest point exist (the old border took them), and none of them counts.
+    grid = plan.objects[0].grid
+    (label,) = cap.cells
+    cell = grid.cells[int(label) - 1]
+    assert cell.num_points and cell.bottom_height > 0.15  # the cap's cell: only the top of the bottle
+    r, c = divmod(int(label) - 1, grid.cols)
+    cr = grid.grid_coords(centres)
+    g = PlanConfig().cell_grow
+    grown = (cr[:, 0] >= c - g) & (cr[:, 0] < c + 1 + g) & (cr[:, 1] >= r - g) & (cr[:, 1] < r + 1 + g)
+    inside = (cr[:, 0] >= c) & (cr[:, 0] < c + 1) & (cr[:, 1] >= r) & (cr[:, 1] < r + 1)
+    under = (grown & ~inside & (grid.plane.height(centres) < cell.bottom_height)
+             & (plan.candidates.object_ids == grid.proposal))
+    assert under.any()
+    assert not grid.in_cells(centres[under], [label], g).any()

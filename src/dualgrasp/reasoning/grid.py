@@ -49,6 +49,8 @@ class ObjectGrid:
         image_right_in_base: (3,) base direction of the image's +u axis.
         camera: The view's pinhole camera; ``T_base_cam``: (4, 4) its pose (to project points
             into the crop, :meth:`cells_of`).
+        plane: The support plane the cells' heights are measured from (None: base z), for the
+            height test of :meth:`in_cells`.
     """
 
     name: str
@@ -65,6 +67,7 @@ class ObjectGrid:
     image_right_in_base: np.ndarray
     camera: PinholeCamera
     T_base_cam: np.ndarray
+    plane: SupportPlane | None = None
 
     @property
     def labels(self) -> list[str]:
@@ -104,14 +107,33 @@ class ObjectGrid:
 
     def in_cells(self, points: np.ndarray, labels: list[str], grow: float = 0.25) -> np.ndarray:
         """(N,) True for base-frame points (N, 3) that project into the union of cells, each cell
-        grown by ``grow`` of a cell on every side (a thin object's axis runs along a cell border)."""
-        cr = self.grid_coords(points)
+        grown by ``grow`` of a cell on every side (a thin object's axis runs along a cell border).
+
+        A point in a cell's grown border, outside the cell itself, counts only if its height above
+        the support plane is not under the lowest of the cell's own points: the border is there
+        for more of the same part beside the cell (a lying handle's other half), not for the part
+        under it. A grasp's contact centre lies inside the object, behind the surface the crop
+        shows, and a camera looking down sees a point behind the surface higher in the image than
+        the surface point at its height: the border below a bottle's cap cell takes in grasps
+        centred on the neck under the cap, whose height says so. Over the cell's highest point the
+        border stays: a grasp closing on a rim or an edge from above centres at its top, and a part
+        above the cell shows in the cells above it, not in this one's border."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 3)
+        cr = self.grid_coords(pts)
         out = np.zeros(len(cr), dtype=bool)
+        height = (self.plane.height(pts) if self.plane is not None else pts[:, 2]) if grow > 0 else None
         with np.errstate(invalid="ignore"):
             for lab in labels:
                 r, c = divmod(int(lab) - 1, self.cols)
-                out |= ((cr[:, 0] >= c - grow) & (cr[:, 0] < c + 1 + grow)
-                        & (cr[:, 1] >= r - grow) & (cr[:, 1] < r + 1 + grow))
+                out |= (cr[:, 0] >= c) & (cr[:, 0] < c + 1) & (cr[:, 1] >= r) & (cr[:, 1] < r + 1)
+                if grow <= 0:
+                    continue
+                border = ((cr[:, 0] >= c - grow) & (cr[:, 0] < c + 1 + grow)
+                          & (cr[:, 1] >= r - grow) & (cr[:, 1] < r + 1 + grow))
+                cell = self.cells[int(lab) - 1]
+                if cell.num_points:
+                    border &= height >= cell.bottom_height
+                out |= border
         return out
 
     def region(self, labels: list[str]) -> np.ndarray:
@@ -194,7 +216,8 @@ def make_grid(name: str, proposal: ObjectProposal, obs: Observation, plane: Supp
             cells.append(geom)
     grid = ObjectGrid(name=name, proposal=proposal.id, view=vi, box=(u0, v0, u1, v1), rows=rows, cols=cols,
                       scale=scale, image=plain, plain=plain, cells=tuple(cells), cell_points=cell_points,
-                      image_right_in_base=right.copy(), camera=view.camera, T_base_cam=view.T_base_cam)
+                      image_right_in_base=right.copy(), camera=view.camera, T_base_cam=view.T_base_cam,
+                      plane=plane)
     return ObjectGrid(**{**grid.__dict__, "image": draw_grid(grid)})
 
 
