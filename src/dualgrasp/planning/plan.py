@@ -553,8 +553,6 @@ def _pads_test(perception: Perception, config: PlanConfig, sections: dict) -> Pa
 def _round_sections(perception: Perception, config: PlanConfig) -> dict:
     """The round bodies among the proposals, as the generator's and the pads' tests fit them (each
     object's fit depends only on its own points: one fit serves every test of a plan)."""
-    if len(perception.cloud) == 0:
-        return {}
     return round_sections(perception.cloud.points, perception.proposals.labels, config.grasp,
                           plane=perception.proposals.plane)
 
@@ -917,11 +915,9 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
     again, naming the cells where reachable grasps that hold are. The region still wins over the
     score: grasps outside the cells the reasoner names are never taken; its new cells are kept only
     if a grasp there holds, else the first cells and their weak grasps stay."""
-    # The pool's own grasps first (the pads test is per grasp: the same verdicts as on the whole
-    # object, at a fraction of the grasps); the whole object's only when none of them holds.
-    if holds(candidates[np.flatnonzero(pool)]).any():
-        return candidates, pool
     held = _holding(candidates, obj, holds)
+    if (pool & held).any():
+        return candidates, pool
     first, first_pool = list(obj.cells[hand]), pool
     tried = list(first)
     for _ in range(config.max_reasks):
