@@ -1,7 +1,7 @@
 """How quick the command line is (issue 16, item 7; and item 3's refused connection).
 
 1. **Start-up**: wall time of ``dualgrasp --help`` and ``dualgrasp plan --help`` (a fresh Python
-   each time, as the console script runs: ``from dualgrasp.cli import main; main()``), median of
+   each time, as the console script runs: ``dualgrasp.cli.console_main()``), median of
    ``--repeats`` runs after one warm-up. Target: under 0.5 s (it was 1.6 s when issue 16 was filed).
 2. **Refused connection**: the OpenAI-compatible reasoner with its default retry settings
    pointed at a port on 127.0.0.1 where nothing listens: seconds until its one-line error.
@@ -9,7 +9,8 @@
 3. **The plan command's overhead** (``--plan``): ``dualgrasp plan`` on the real two-camera
    capture (data/real/arc2017_tote_2cam, imported and placed first) with and without
    ``--no-report``; wall time of the command against the pipeline time it reports in
-   plan.json (``timings_s``, which leaves out untimed steps such as the IK set-up) and against
+   plan.json (``timings_s.total``, plan_task's wall time; checkouts before it: the sum of the
+   stages, which left the frames' checks, ~0.1 s here, untimed) and against
    the same plan from Python with everything imported (``load_scene`` + ``plan_task``).
    Target: at most the pipeline plus one second. ``--against OTHER/src`` adds a side-by-side
    run: ``plan --no-report`` of this tree and of another checkout (e.g. ``git worktree add
@@ -41,7 +42,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-ENTRY = "from dualgrasp.cli import main; main()"
+# The console script's entry (checkouts before it had one run ``main``).
+ENTRY = "import dualgrasp.cli as c; getattr(c, 'console_main', c.main)()"
 
 
 # Where the timed processes keep their bytecode. Python caches compiled modules by default, and
@@ -121,7 +123,10 @@ def _timed_plan(scene: Path, out: Path, extra: list[str], src: Path | None = Non
     if proc.returncode not in (0, 3):
         return seconds, proc, None
     doc = json.loads((out / "plan.json").read_text())
-    return seconds, proc, sum(doc["timings_s"].values())
+    t = doc["timings_s"]
+    # ``total``: plan_task's wall time; checkouts before it: the sum of the stages (``sampling`` is
+    # part of ``choice``; the rules reasoner's stages, which overlap ``grasps``, take milliseconds).
+    return seconds, proc, t["total"] if "total" in t else sum(v for k, v in t.items() if k != "sampling")
 
 
 def plan_overhead(repeats: int) -> list[dict]:

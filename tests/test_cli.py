@@ -104,6 +104,25 @@ def test_error_via_subprocess_has_no_traceback(tmp_path):
     assert_nothing_written(out)
 
 
+
+def test_console_script_keeps_the_exit_status_and_freezes_the_collector_at_the_end():
+    """The ``dualgrasp`` script (``console_main``) exits as ``main`` does, and leaves the objects
+    alive out of the collector's last walks (the shutdown's cost, issue 16)."""
+    code = ("import gc, sys\n"
+            "from dualgrasp.cli import console_main\n"
+            "sys.argv = ['dualgrasp'] + sys.argv[1:]\n"
+            "try:\n    console_main()\n"
+            "finally:\n    print('frozen', gc.get_freeze_count())\n")
+    ok = subprocess.run([sys.executable, "-c", code, "--help"], capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert "Usage" in ok.stdout
+    frozen = int(ok.stdout.split("frozen")[-1])
+    assert frozen > 10_000  # the modules' objects: numpy, typer, rich ...
+    bad = subprocess.run([sys.executable, "-c", code, "fuse", "/nonexistent/scene", "--out", "/nonexistent/out"], capture_output=True, text=True,
+                         timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("error:"), bad.stderr
+
+
 # --------------------------------------------------------------------------- fuse error paths
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+
 import json
+import time
 
 import numpy as np
 import pytest
@@ -27,9 +29,27 @@ def plans():
         # Exact depth: these pin the planner's behaviour; what the sensor model costs is the
         # benchmark's to measure (benchmarks/results/alignment_sensor.md).
         sc = simulate(t, 5, EXACT_WORLD)
+        start = time.perf_counter()
         out[t] = (sc, plan_task(sc.observation, sc.task.sentence, reasoner=RulesReasoner(),
                                 rng=np.random.default_rng(0)))
+        WALL_S[t] = time.perf_counter() - start
     return out
+
+
+WALL_S: dict[str, float] = {}  # plan_task's wall time per task, filled by the fixture
+
+
+def test_the_plans_total_time_holds_its_sequential_stages(plans):
+    # What `dualgrasp plan` reports as its pipeline (benchmarks/cli_speed.py): `total` is
+    # plan_task's wall time; perception, grasps, checks and choice are disjoint spans of it, one
+    # after the other (the reasoner's stages run beside grasps), and sampling is part of choice.
+    for task, (_, plan) in plans.items():
+        t = plan.timings_s
+        assert {"perception", "grasps", "grounding", "allocation", "cells", "checks", "choice", "sampling",
+                "total"} <= set(t)
+        assert 0 <= t["sampling"] <= t["choice"]
+        assert t["perception"] + t["grasps"] + t["checks"] + t["choice"] <= t["total"] <= WALL_S[task], (task, t)
+        assert max(t["grounding"], t["allocation"], t["cells"]) <= t["total"]
 
 
 @pytest.mark.parametrize("task", list(task_ids()))

@@ -6,6 +6,7 @@ are printed as one line and exit with code 2.
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from enum import Enum
@@ -955,5 +956,21 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(1)
 
 
+def console_main() -> None:
+    """The ``dualgrasp`` console script: :func:`main`, then the process ends.
+
+    Before it ends, the objects alive are moved out of the garbage collector's reach
+    (:func:`gc.freeze`): the interpreter's shutdown otherwise walks every object of numpy's and
+    scipy's modules in its last collections, about 0.2 s of each command's wall time on an idle
+    2-core machine (issue 16). Nothing is lost: the command's files are written and closed, and
+    atexit handlers (logging's flush) still run. Not done in :func:`main`, which tests and a
+    user's own code call in a process that goes on.
+    """
+    try:
+        main()
+    finally:
+        gc.freeze()
+
+
 if __name__ == "__main__":
-    main()
+    console_main()

@@ -159,8 +159,11 @@ class Plan:
     """The output of :func:`plan_task` (``plan.json`` content plus in-memory artifacts).
 
     ``timings_s``: seconds per stage (``perception``, ``grasps``, ``grounding``, ``allocation``,
-    ``cells``, ``choice``; ``sampling``: of ``choice``, the built-in generator's dense sampling of
-    the chosen cells);
+    ``cells``, ``checks`` (the frames' warnings: the support plane, the cameras' agreement),
+    ``choice``; ``sampling``: of ``choice``, the built-in generator's dense sampling of the chosen
+    cells) and ``total``, the wall time of the :func:`plan_task` call (the reasoner's stages run
+    beside ``grasps``, so the stages do not add up to it; with ``prepared``, ``perception`` and
+    ``grasps`` are the preparation's and ``total`` leaves them out);
     ``candidates``: every grasp considered (whole scene, plus what was sampled inside the cells);
     ``survivors``: per planned hand, the indices into ``candidates`` that passed its filters
     (object, reach by inverse kinematics, region); ``robot``: what it was planned for;
@@ -613,6 +616,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         InputError: bad options, or nothing to plan on (no object, a task naming nothing).
         ReasonerError: the reasoner gave no usable answer.
     """
+    start = time.perf_counter()
     _check_config(config)
     pins = dict(pins or {})
     warnings: list[str] = []
@@ -647,9 +651,11 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     names, ground, allocation, plans = answers.names, answers.ground, answers.allocation, answers.plans
     warnings += answers.warnings
     use_regions = config.method in ("ours", "region-only", "part-seg")
+    t = time.perf_counter()
     warnings += frame_warnings(perception, config.max_disagreement, refined=config.perception.refine,
                                measured=config.perception.measure,
                                reference=config.perception.reference)
+    timings["checks"] = time.perf_counter() - t
     if len(candidates) == 0:
         warnings.append("no grasp candidate on any object")
 
@@ -788,6 +794,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     wanted = set(by_hand)
     got = {h for h, a in arms.items() if a is not None}
     outcome = "planned" if wanted and got == wanted else ("partial" if got else "no_grasp")
+    timings["total"] = time.perf_counter() - start
     return Plan(task=task, method=config.method, reasoner=reasoner.name, variant=config.variant,
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
