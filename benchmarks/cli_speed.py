@@ -4,8 +4,9 @@
    each time, as the console script runs: ``dualgrasp.cli.console_main()``), median of
    ``--repeats`` runs after one warm-up. Target: under 0.5 s (it was 1.6 s when issue 16 was filed).
 2. **Refused connection**: the OpenAI-compatible reasoner with its default retry settings
-   pointed at a port on 127.0.0.1 where nothing listens: seconds until its one-line error.
-   Target: under 3 s (it was 19.7 s), a loose bound on a shared machine.
+   pointed at a port on 127.0.0.1 where nothing listens: seconds until its one-line error; with
+   ``--plan`` also the whole ``dualgrasp plan`` command on the real capture below (median of
+   ``--plan-repeats``). Target: under 3 s (it was 19.7 s), a loose bound on a shared machine.
 3. **The plan command's overhead** (``--plan``): ``dualgrasp plan`` on the real two-camera
    capture (data/real/arc2017_tote_2cam, imported and placed first) with and without
    ``--no-report``; wall time of the command against the pipeline time it reports in
@@ -129,10 +130,26 @@ def _timed_plan(scene: Path, out: Path, extra: list[str], src: Path | None = Non
     return seconds, proc, t["total"] if "total" in t else sum(v for k, v in t.items() if k != "sampling")
 
 
+def refused_plan(scene: Path, out: Path) -> tuple[float, subprocess.CompletedProcess]:
+    """``dualgrasp plan`` with the OpenAI-compatible reasoner pointed at a port on 127.0.0.1 where
+    nothing listens (default retry settings): wall seconds of the whole command until its one-line
+    error (start-up, the scene, perception: the connection is checked beside it)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    return run_cli(["plan", str(scene), "--task", "pick up the box", "--out", str(out), "--reasoner", "openai",
+                    "--model", "m", "--base-url", f"http://127.0.0.1:{port}/v1"], check=False)
+
+
 def plan_overhead(repeats: int) -> list[dict]:
     rows = []
     with tempfile.TemporaryDirectory(prefix="dg-cli-speed-") as tmp:
         scene = _import_scene(tmp)
+        runs = [refused_plan(scene, Path(tmp) / f"refused-{i}") for i in range(repeats)]
+        rows.append({"options": "refused", "wall_s": statistics.median(w for w, _ in runs),
+                     "returncode": runs[0][1].returncode, "stderr": runs[0][1].stderr.strip()})
         for extra, cached in (([], True), (["--no-report"], True), (["--no-report"], False)):
             options = (" ".join(extra) or "(default)") + ("" if cached else ", no bytecode cache")
             runs = []
@@ -208,6 +225,11 @@ def main(argv: list[str] | None = None) -> None:
                      "(target: overhead <= 1 s):")
         rows = plan_overhead(a.plan_repeats)
         api = rows.pop()["api_s"]
+        refused = rows.pop(0)
+        lines.append(f"  refused connection, the whole `plan --reasoner openai` command: {refused['wall_s']:.2f} s "
+                     f"{'ok' if refused['wall_s'] < 3.0 and refused['returncode'] == 2 else 'SLOW'} (target < 3 s; "
+                     f"exit {refused['returncode']}: {refused['stderr'][:90]}...)")
+        print(lines[-1], flush=True)
         for row in rows:
             row["over_api_s"] = row.get("wall_s", api) - api
             if "error" in row:

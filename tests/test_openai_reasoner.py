@@ -463,6 +463,28 @@ def test_connection_refused():
     assert len(r.transcript.entries) == 2 and all(e["error"] for e in r.transcript.entries)
 
 
+
+def test_the_connection_check_fails_at_once_when_nothing_listens():
+    port = free_port()
+    r = OpenAIReasoner(model=MODEL, base_url=f"http://127.0.0.1:{port}/v1", api_key_env=ENV, max_retries=4,
+                       backoff_s=5.0, timeout_s=30.0)
+    waits = []
+    r._sleep = waits.append
+    with pytest.raises(ReasonerError, match=rf"cannot reach http://127.0.0.1:{port}/v1: connection refused.*"
+                                            r"connection check, after 2 attempt") as err:
+        r.check_connection()
+    assert waits == [pytest.approx(0.25)]  # the one quick retry, not the backoff
+    assert "\n" not in str(err.value) and KEY not in str(err.value)
+
+
+def test_the_connection_check_passes_on_any_http_answer_and_asks_nothing(chat_server):
+    # The loopback server answers GET /v1/models with 404: a server is there. Nothing is asked
+    # (no chat request, no transcript entry).
+    r = make(chat_server)
+    r.check_connection()
+    assert chat_server.requests == [] and r.transcript.entries == []
+
+
 def test_unknown_host_fails_after_one_retry():
     r = OpenAIReasoner(model=MODEL, base_url="http://dualgrasp-test.invalid/v1", api_key_env=ENV, max_retries=4,
                        backoff_s=5.0)

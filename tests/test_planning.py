@@ -266,6 +266,23 @@ def test_plan_cli_with_an_openai_compatible_server(tmp_path, capsys, chat_server
             assert b"sk-test-planning-1234" not in path.read_bytes(), path
 
 
+
+def test_a_reasoner_server_that_is_not_there_fails_the_plan_before_the_grasp_generation(plans, caplog):
+    from chat_server import free_port
+    from dualgrasp.reasoning.base import ReasonerError
+    from dualgrasp.reasoning.openai_reasoner import OpenAIReasoner
+
+    sc, _ = plans["pour"]
+    port = free_port()
+    reasoner = OpenAIReasoner(model="m", base_url=f"http://127.0.0.1:{port}/v1", max_retries=4, backoff_s=5.0)
+    with caplog.at_level("INFO", logger="dualgrasp"), \
+            pytest.raises(ReasonerError, match=r"connection refused.*connection check"):
+        plan_task(sc.observation, sc.task.sentence, reasoner=reasoner, rng=np.random.default_rng(0))
+    assert any(r.name == "dualgrasp.perception" or r.name.startswith("dualgrasp.geometry") for r in caplog.records)
+    # The generator logs one INFO line per call ("grasps: ... returned in ... s"): none ran.
+    assert not [r for r in caplog.records if r.name == "dualgrasp.grasps.generator" and "returned" in r.getMessage()]
+
+
 def test_plan_cli_bad_input(tmp_path, capsys):
     scene = save_simulated(simulate("drill", 0), tmp_path / "scene")
     out = tmp_path / "plan"

@@ -633,13 +633,20 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             raise InputError("plan_task needs an observation or a prepared scene", field="obs")
         timings = {}
         builtin = grasps is None
-        t = time.perf_counter()
-        perception = perceive(obs, config.perception, rng=rng)
-        timings["perception"] = time.perf_counter() - t
-        # The reasoner's questions (objects, grounding, allocation, cells) need only the
-        # proposals: they run in a thread while the grasps are generated, so a VLM's two round
-        # trips overlap with the heaviest local step.
+        # A remote reasoner's connection is checked while perception runs (``check_connection``,
+        # optional on a reasoner): a server that is not there fails the plan now, not after the
+        # grasp generation.
+        check = getattr(reasoner, "check_connection", None)
         with ThreadPoolExecutor(max_workers=1) as pool:
+            checked = pool.submit(check) if callable(check) else None
+            t = time.perf_counter()
+            perception = perceive(obs, config.perception, rng=rng)
+            timings["perception"] = time.perf_counter() - t
+            if checked is not None:
+                checked.result()
+            # The reasoner's questions (objects, grounding, allocation, cells) need only the
+            # proposals: they run in a thread while the grasps are generated, so a VLM's two round
+            # trips overlap with the heaviest local step.
             step1 = pool.submit(_ask_reasoner, task, objects, perception, reasoner, config, T_rig_base, pins)
             t = time.perf_counter()
             real = _real_surface(perception, config)

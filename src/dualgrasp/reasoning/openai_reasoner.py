@@ -54,7 +54,7 @@ from dualgrasp.reasoning.schemas import AllocationAnswer, CellAnswer, GroundingA
 from dualgrasp.reasoning.validate import Reading, read_allocation, read_cells, read_grounding, read_objects
 
 __all__ = ["OpenAIReasoner", "encode_png", "image_digest", "retry_after_seconds", "NO_KEY", "DEFAULT_KEY_ENV",
-           "QUICK_RETRY_S"]
+           "QUICK_RETRY_S", "CHECK_TIMEOUT_S"]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,9 @@ NO_KEY = "not-needed"
 DEFAULT_KEY_ENV = "OPENAI_API_KEY"
 #: The wait before the one retry of a refused connection or an unknown host, seconds.
 QUICK_RETRY_S = 0.25
+#: The longest :meth:`OpenAIReasoner.check_connection` waits for any answer, seconds (a slower
+#: server is not called unreachable: the questions wait for it with their own timeout).
+CHECK_TIMEOUT_S = 3.0
 
 #: Statuses worth sending the same request again for.
 _RETRY_STATUSES = frozenset({408, 429, 500, 502, 503, 504})
@@ -230,6 +233,32 @@ class OpenAIReasoner:
     def close(self) -> None:
         """Close the HTTP connections."""
         self._client.close()
+
+    def check_connection(self) -> None:
+        """Raise :class:`ReasonerError` now when nothing can answer at ``base_url``: a refused
+        connection or an unknown host, after one quick retry (as for a question). One
+        ``GET {base_url}/models``, no prompt and no tokens; any HTTP answer, an error status
+        too, means a server is there, and so does a wait longer than :data:`CHECK_TIMEOUT_S`
+        (the questions then wait with their own timeout and retries). :func:`~dualgrasp.planning.plan.plan_task`
+        calls it while perception runs, so that a server that is not there fails the plan in a
+        second, not after the grasp generation."""
+        client = self._client.with_options(timeout=min(self.timeout_s, CHECK_TIMEOUT_S), max_retries=0)
+        attempts = 1 + min(1, self.max_retries)
+        for attempt in range(attempts):
+            try:
+                client.models.list()
+                return
+            except openai.APIConnectionError as exc:  # includes APITimeoutError
+                unreachable = None if isinstance(exc, openai.APITimeoutError) else _unreachable(exc, self.base_url)
+                if unreachable is None:
+                    return
+                log.debug("connection check: attempt %d: %s", attempt + 1, unreachable)
+                if attempt + 1 == attempts:
+                    raise ReasonerError(self._redact(f"cannot reach {self.base_url}: {unreachable} (connection check, "
+                                                     f"after {attempts} attempt(s))")) from None
+                self._sleep(QUICK_RETRY_S)
+            except openai.APIError:  # an HTTP status, or a body the SDK could not read: a server answered
+                return
 
     def __enter__(self) -> OpenAIReasoner:
         return self
