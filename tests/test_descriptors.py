@@ -109,3 +109,57 @@ def test_side_handle_on_mugs_cans_and_shapes_that_are_not_round():
         assert np.isnan(_handle_share(noise(not_round)))
     assert np.isnan(side_handle(np.zeros((5, 3)), np.zeros(3), np.eye(3), UP, 0.0))
     assert HANDLE_GAP >= 0.01  # a finger's room, not the sensor's noise
+
+
+# ---- grip waist --------------------------------------------------------------------------------
+
+from dualgrasp.geometry.descriptors import grip_waist  # noqa: E402
+
+
+def _waist(points: np.ndarray) -> float:
+    center, axes, _ = oriented_box(points, up=UP)
+    return grip_waist(points, center, axes, UP, 0.0)
+
+
+def _block(rng, lo, hi, n, bottom=False):
+    """Points on the faces of the axis-aligned box from ``lo`` to ``hi`` (3,), its bottom face only if
+    ``bottom`` (standing on the table, the bottom is not seen), about evenly by area."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    size = hi - lo
+    faces = [(a, side) for a in range(3) for side in (0, 1) if bottom or not (a == 2 and side == 0)]
+    area = np.array([np.prod(np.delete(size, a)) for a, _ in faces])
+    pick = rng.choice(len(faces), size=n, p=area / area.sum())
+    pts = lo + rng.uniform(0, 1, (n, 3)) * size
+    for k, (a, side) in enumerate(faces):
+        pts[pick == k, a] = hi[a] if side else lo[a]
+    return pts
+
+
+def test_grip_waist_on_drills_and_prisms():
+    """Proportions the simulator does not make: a corded drill (a 26 cm body over a 5 cm grip that
+    stands on the table, no battery), a compact drill (a 13 cm body, a 5.5 cm grip, a battery base
+    wider than the grip) and one with a small vegetable-sized lump merged at its foot read a waist
+    well under half; a box, a can, a mug with its loop handle and a bottle read about 1 (their
+    profile is about as long at every level); too few points say nothing."""
+    rng = np.random.default_rng(11)
+    noise = lambda p: p + rng.normal(0, 0.0015, p.shape)  # noqa: E731 - the sensor's millimetres
+    corded = np.r_[_block(rng, (-0.13, -0.035, 0.15), (0.13, 0.035, 0.23), 4000),
+                   _block(rng, (-0.11, -0.02, 0.0), (-0.06, 0.02, 0.15), 2000)]
+    compact = np.r_[_block(rng, (-0.05, -0.025, 0.13), (0.08, 0.025, 0.19), 2500),
+                    _block(rng, (-0.05, -0.015, 0.035), (0.005, 0.015, 0.13), 1500),
+                    _block(rng, (-0.06, -0.03, 0.0), (0.03, 0.03, 0.035), 1000)]
+    lump = np.r_[compact, _block(rng, (0.02, 0.03, 0.0), (0.08, 0.05, 0.025), 300)]
+    for drill in (corded, compact, lump):
+        assert _waist(noise(drill)) < 0.5
+    box = _block(rng, (-0.06, -0.045, 0.0), (0.06, 0.045, 0.14), 4000)
+    can = np.r_[_wall(rng, 0.033, 0.0, 0.12, 2000, half=True), _disc(rng, 0.033, 0.12, 600)]
+    R, H = 0.05, 0.095
+    loop = np.r_[_bar(rng, (R - 0.003, 0, 0.07), (R + 0.03, 0, 0.07), 0.005, 250),
+                 _bar(rng, (R - 0.003, 0, 0.025), (R + 0.03, 0, 0.025), 0.005, 250),
+                 _bar(rng, (R + 0.03, 0, 0.025), (R + 0.03, 0, 0.07), 0.005, 300)]
+    mug = np.r_[_wall(rng, R, 0.0, H, 3000), _disc(rng, R, H, 900), loop]
+    bottle = np.r_[_disc(rng, 0.035, 0.20, 800), _wall(rng, 0.035, 0.0, 0.20, 2000, half=True),
+                   _wall(rng, 0.013, 0.20, 0.26, 600), _disc(rng, 0.013, 0.26, 200)]
+    for prism in (box, can, mug, bottle):
+        assert _waist(noise(prism)) > 0.8
+    assert np.isnan(grip_waist(np.zeros((5, 3)), np.zeros(3), np.eye(3), UP, 0.0))

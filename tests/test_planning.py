@@ -610,6 +610,37 @@ def test_grounding_tells_the_cup_from_a_can_of_its_size():
         assert on > 0.8, (name, got, on)
 
 
+def test_grounding_tells_the_drill_from_a_box_of_its_size():
+    """Issue 14: in the benchmark's drill scene at development seed 4 (sensor model, two
+    distractors) the drill's proposal took a few of a vegetable's points (12.5 cm across, a little
+    more than a drill's 10), while a distractor box fits a drill's size prior: the size priors
+    alone grounded "drill" on the box. The drill's side profile narrows to its grip under the body,
+    the box's does not: the measured grip waist decides."""
+    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
+    from dualgrasp.perception import PerceptionConfig, perceive
+    from dualgrasp.planning.plan import _summary
+    from dualgrasp.reasoning.base import GroundingRequest
+    from dualgrasp.reasoning.rules import GRIP_WAIST
+    from dualgrasp.sim.truth import parse_truth
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    cfg = BenchConfig()
+    sc = simulate("drill", 4, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(cfg.sensor))))
+    truth = parse_truth(sc.truth)
+    assert {o.kind for o in truth.distractors} >= {"box"}
+    p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(4))
+    marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane) for o in p.proposals.objects}
+    ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=("drill",),
+                                                  image=np.zeros((4, 4, 3), np.uint8), marks=marks))
+    (got,) = [o.mark for o in ans.objects]
+    pts = p.proposals.objects[got].points
+    assert np.mean(np.abs(truth.object("drill").sdf(pts)) < 0.01) > 0.8
+    assert marks[got].grip_waist < GRIP_WAIST
+    box = truth.object("box")
+    others = [m for m, o in enumerate(p.proposals.objects) if np.mean(np.abs(box.sdf(o.points)) < 0.01) > 0.8]
+    assert others and all(marks[m].grip_waist > GRIP_WAIST for m in others)
+
+
 def test_the_cap_hand_holds_the_cap_not_the_neck_under_the_cap_cells_border():
     """Open the bottle, development seed 1, as the benchmark plans it (sensor model, distractors).
     The cap's cell is only the cap; its border, grown by a tenth of a cell, took in grasps centred

@@ -1294,3 +1294,32 @@ def test_ground_prefers_a_measured_handle_over_an_unmeasured_body():
     plain = replace(mug, handle_share=float("nan"))
     assert ground("fill the glass", ["glass"], {0: mug, 1: grip}) == ground("fill the glass", ["glass"],
                                                                              {0: plain, 1: grip})
+
+
+def test_ground_prefers_a_pistol_grip_for_a_drill():
+    """Issue 14 (drill, seeds 4 and 6 of the development seeds): the drill's proposal was widened by a
+    neighbour's points (a vegetable's: 18 x 12.5 x 21 cm; a bottle's: 20 x 14 x 21 cm), a little off a
+    drill's prior across, while a distractor box (12 x 9 x 14 cm) or a cup (12 x 9 x 9 cm) fit it as
+    well or better, and took "drill". A drill's side profile narrows under its body to the grip
+    (grip waist 0.2-0.3), a box's or a cup's does not (about 0.9-1): the drill wins in either order.
+    An unmeasured profile says nothing, alone the box is still the drill (the shape never makes a
+    name found or not found), and a kind without a grip ignores it."""
+    from dataclasses import replace
+
+    widened = replace(mark((0.180, 0.125, 0.207)), grip_waist=0.24)
+    box = replace(mark((0.123, 0.091, 0.137)), grip_waist=0.96)
+    assert ground("pick up the drill", ["drill"], {0: widened, 1: box}) == {"drill": 0}
+    assert ground("pick up the drill", ["drill"], {0: box, 1: widened}) == {"drill": 1}
+    merged = replace(mark((0.197, 0.141, 0.210)), grip_waist=0.29)
+    cup = replace(mark((0.122, 0.086, 0.094)), grip_waist=0.89, handle_share=0.033)
+    assert ground("pick up the power drill", ["power drill"], {0: merged, 1: cup}) == {"power drill": 0}
+    # Unmeasured: the sizes decide, as before.
+    assert ground("pick up the drill", ["drill"], {0: replace(widened, grip_waist=float("nan")),
+                                                   1: replace(box, grip_waist=float("nan"))}) == {"drill": 1}
+    assert ground("pick up the drill", ["drill"], {5: box}) == {"drill": 5}
+    # A box's name: the waist is no evidence either way.
+    assert ground("lift the box", ["box"], {0: replace(box, grip_waist=0.2), 1: replace(box, grip_waist=1.0)}) \
+        == {"box": 0}
+    from dualgrasp.reasoning.rules import GRIP_MISSING_COST, GRIP_WAIST, _kind
+
+    assert _kind("drill").grip and 0 < GRIP_WAIST < 1 and GRIP_MISSING_COST > 0

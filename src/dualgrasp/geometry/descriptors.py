@@ -1,7 +1,7 @@
 """Shape descriptors of an object proposal, for reasoners that read geometry instead of pixels.
 
 A box says how big an object is, not what it is: a bowl, a pot lid and a drill can share one.
-The descriptor here is measured on the fused points and asks one question whose answer holds for
+Each descriptor here is measured on the fused points and asks one question whose answer holds for
 any object of a kind, whatever the simulator or the lab:
 
 Rim rise (:func:`rim_rise`)
@@ -34,13 +34,36 @@ Side handle (:func:`side_handle`)
 
     Failure modes: a handle behind the body from every camera reads as none; a neighbour merged
     into the proposal reads as a handle; a body that is not round (a square mug) gives NaN.
+
+Grip waist (:func:`grip_waist`)
+    Whether an upright object is a body held over a pistol grip (a drill, a glue gun, a spray
+    bottle's trigger head): its side profile along its longest horizontal axis. The height is cut
+    into :data:`WAIST_LEVELS` levels; at each, the profile's length is how much of the axis its
+    points cover (the sorted positions' steps of at most :data:`WAIST_GAP`: a gap beyond it, such as
+    between the grip and a neighbour merged beside it, is not covered), counting only the points of
+    its sides: a face seen from above (a top, a bottle's shoulder; the points within
+    :data:`WAIST_GAP` of the highest in their column of the footprint) is left out, since the
+    cameras see it whole while they see only the near half of a round body's side. The body is the
+    longest level in the upper half; the waist the shortest level between :data:`WAIST_BASE` of
+    the height (above a base: a battery, a foot, and the band the support plane's removal thins)
+    and the body. The grip waist is the waist's length over the body's. A prism seen from any side (a box, a can, a
+    cup, whose handle only lengthens its middle) reads about 1; a pistol grip is a hand's breadth
+    (3-6 cm fore and aft) under a body that reaches out ahead of the hand to the chuck or nozzle,
+    so it reads well under 1 (at most about a half for a body twice the grip's length). NaN when
+    too few points or levels were seen: nothing is claimed.
+
+    Failure modes: a neighbour merged into the proposal that stands beside the grip fills the
+    waist (one standing beyond the body's ends lengthens the body as well, and leaves it); a grip
+    hidden behind a neighbour from both cameras reads as a gap, thinner than it is; a drill's body
+    alone in its proposal (its grip in another) reads 0, nothing under it; a goblet or a bowl on a
+    narrow foot reads as a waist too.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rim_rise", "side_handle", "HANDLE_GAP", "ROUND_RESIDUAL"]
+__all__ = ["rim_rise", "side_handle", "grip_waist", "HANDLE_GAP", "ROUND_RESIDUAL"]
 
 #: Normalised radius (1 = the box's half-extent) below which a cell is the inside, beyond which the rim.
 INSIDE_RADIUS = 0.4
@@ -55,6 +78,16 @@ HANDLE_GAP = 0.015
 ROUND_RESIDUAL = 0.05
 #: Side points needed for the circle fit.
 MIN_SIDE_POINTS = 30
+#: Levels of the height in the grip waist's side profile: a twelfth of a 12-30 cm drill is 1-2.5
+#: cm, finer than any grip.
+WAIST_LEVELS = 12
+#: Points along the axis closer than this, metres, are one stretch of the profile: two of the
+#: fused cloud's 5 mm voxels, so a missing voxel does not cut a face in two, while the space
+#: between a grip and a neighbour merged beside it does.
+WAIST_GAP = 0.01
+#: The waist is looked for above this share of the height: a base (a drill's battery, a foot) and the
+#: lowest band, which the support plane's removal thins, are not the waist.
+WAIST_BASE = 0.15
 
 
 def rim_rise(points: np.ndarray, center: np.ndarray, axes: np.ndarray, extent: np.ndarray,
@@ -138,3 +171,49 @@ def side_handle(points: np.ndarray, center: np.ndarray, axes: np.ndarray, plane_
     if residual > ROUND_RESIDUAL * r or 2.0 * r > 1.25 * float(np.ptp(xy, axis=0).max()):
         return float("nan")
     return float(np.mean(np.linalg.norm(xy - c, axis=1) - r > HANDLE_GAP))
+
+
+def grip_waist(points: np.ndarray, center: np.ndarray, axes: np.ndarray, plane_normal: np.ndarray,
+               plane_offset: float) -> float:
+    """The grip waist of a proposal (see the module docstring), or NaN.
+
+    Args:
+        points: (M, 3) the object's points, base frame.
+        center: (3,) its box centre; ``axes`` (3, 3) the box axes as columns (longest horizontal,
+            shorter horizontal, up).
+        plane_normal, plane_offset: The support plane ``n . p + offset = 0``, normal up.
+
+    Returns:
+        The shortest level's profile length between :data:`WAIST_BASE` of the height and the
+        longest level of the upper half, over that longest level's: about 1 for a prism, well
+        under 1 for a body over a pistol grip; NaN when too little was seen.
+    """
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < MIN_SIDE_POINTS:
+        return float("nan")
+    h = pts @ np.asarray(plane_normal, dtype=float) + float(plane_offset)
+    height = float(h.max())
+    if height <= WAIST_LEVELS * 1e-3:
+        return float("nan")
+    uv = (pts - np.asarray(center, dtype=float)) @ np.asarray(axes, dtype=float)[:, :2]
+    # The sides only: a face seen from above (a top, a shoulder) is seen whole, while of a round
+    # body's side the cameras see only the near half, so a can's top would be longer than its side.
+    # A point within WAIST_GAP of the highest point of its column (a WAIST_GAP cell of the
+    # footprint) is on such a face.
+    ij = np.floor(uv / WAIST_GAP).astype(np.int64)
+    _, column = np.unique(ij, axis=0, return_inverse=True)
+    column = column.ravel()
+    top = np.full(int(column.max()) + 1, -np.inf)
+    np.maximum.at(top, column, h)
+    side = h < top[column] - WAIST_GAP
+    level = np.clip(np.floor(h / height * WAIST_LEVELS).astype(np.int64), 0, WAIST_LEVELS - 1)
+    length = np.zeros(WAIST_LEVELS)
+    for k in range(WAIST_LEVELS):
+        step = np.diff(np.sort(uv[side & (level == k), 0]))
+        length[k] = float(step[step <= WAIST_GAP].sum())
+    upper = np.arange(WAIST_LEVELS // 2, WAIST_LEVELS)
+    body = int(upper[np.argmax(length[upper])])
+    below = np.arange(int(np.ceil(WAIST_BASE * WAIST_LEVELS)), body)
+    if not len(below) or length[body] <= 0:
+        return float("nan")
+    return float(length[below].min() / length[body])

@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from dualgrasp.errors import InputError
-from dualgrasp.geometry.descriptors import rim_rise, side_handle
+from dualgrasp.geometry.descriptors import grip_waist, rim_rise, side_handle
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_surface, pads_hold, round_sections
@@ -188,14 +188,16 @@ class Plan:
 def _summary(name: str, prop, T_rig_base: np.ndarray, plane: SupportPlane | None = None) -> ObjectSummary:
     """What the reasoner is told of a proposal: its box, the centre in the rig frame (so that left
     and right mean the arms' sides whatever the mount, :attr:`Robot.T_base_rig`), and with the
-    support ``plane`` its rim rise and side-handle share (for grounding)."""
+    support ``plane`` its rim rise, side-handle share and grip waist (for grounding)."""
     center = T_rig_base[:3, :3] @ np.asarray(prop.center, dtype=float) + T_rig_base[:3, 3]
     rise = float("nan") if plane is None else rim_rise(prop.points, prop.center, prop.axes, prop.extent,
                                                          plane.normal, plane.offset)
     handle = float("nan") if plane is None else side_handle(prop.points, prop.center, prop.axes, plane.normal,
                                                               plane.offset)
+    waist = float("nan") if plane is None else grip_waist(prop.points, prop.center, prop.axes, plane.normal,
+                                                            plane.offset)
     return ObjectSummary(name=name, proposal=prop.id, center=center, extent=np.asarray(prop.extent), rim_rise=rise,
-                         handle_share=handle)
+                         handle_share=handle, grip_waist=waist)
 
 
 def _cell_request(task: str, summary: ObjectSummary, arm: str, grid: ObjectGrid, T_rig_base: np.ndarray,

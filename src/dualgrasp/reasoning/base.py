@@ -40,6 +40,9 @@ class ObjectSummary:
         handle_share: The share of its round body's side points that stand out beyond the body's
             outline by a finger's room (a side handle, :func:`dualgrasp.geometry.descriptors.side_handle`);
             NaN where the body is not round or was not measured.
+        grip_waist: Its side profile's narrowest level under the longest of its upper half, over
+            that one's length (about 1 for a prism, well under 1 for a body over a pistol grip,
+            :func:`dualgrasp.geometry.descriptors.grip_waist`); NaN where it was not measured.
     """
 
     name: str
@@ -48,6 +51,7 @@ class ObjectSummary:
     extent: np.ndarray
     rim_rise: float = float("nan")
     handle_share: float = float("nan")
+    grip_waist: float = float("nan")
 
 
 @dataclass(frozen=True)

@@ -352,6 +352,16 @@ HANDLE_UNMEASURED_COST = 0.5 * HANDLE_MISSING_COST
 HANDLE_SHARE = 0.03
 #: Names of a handled kind whose objects have no handle.
 HANDLELESS_NAMES = frozenset({"glass", "tumbler", "beaker"})
+#: ... and, for a name of a kind held by a pistol grip (:attr:`Kind.grip`: a drill), a candidate
+#: whose side profile shows no grip under a body (its grip waist above :data:`GRIP_WAIST`,
+#: :func:`dualgrasp.geometry.descriptors.grip_waist`; NaN says nothing) costs this much: a box or
+#: a cup can have a drill's size, not its shape (issue 14).
+GRIP_MISSING_COST = 0.4
+#: A pistol grip is at most this share of the body's length along it: the grip is a hand's breadth
+#: (3-6 cm fore and aft) and a drill's body reaches ahead of the hand to its chuck (12 cm at the
+#: least, the prior's shortest), while a prism's profile (a box, a can, a cup) is about as long at
+#: every level (about 1).
+GRIP_WAIST = 0.5
 
 _PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
 _VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
@@ -1086,7 +1096,8 @@ def _summary(o: ObjectSummary) -> dict:
             "center": [round(float(v), 4) for v in np.asarray(o.center, dtype=float)],
             "extent": [round(float(v), 4) for v in np.asarray(o.extent, dtype=float)],
             **({"rim_rise": round(float(o.rim_rise), 3)} if math.isfinite(o.rim_rise) else {}),
-            **({"handle_share": round(float(o.handle_share), 3)} if math.isfinite(o.handle_share) else {})}
+            **({"handle_share": round(float(o.handle_share), 3)} if math.isfinite(o.handle_share) else {}),
+            **({"grip_waist": round(float(o.grip_waist), 3)} if math.isfinite(o.grip_waist) else {})}
 
 
 def _side_of(o: ObjectSummary) -> str:
@@ -1523,7 +1534,8 @@ class RulesReasoner:
         """What the assignment adds to a fitting candidate's size cost: a contradicting top
         for an open kind (:data:`TOP_MISMATCH_COST`), a round body without the side handle of a
         handled kind (:data:`HANDLE_MISSING_COST`; half of it when the handle cannot be measured,
-        :data:`HANDLE_UNMEASURED_COST`) and the distance from the typical size
+        :data:`HANDLE_UNMEASURED_COST`), a profile without the pistol grip of a gripped kind
+        (:data:`GRIP_MISSING_COST`) and the distance from the typical size
         (:data:`TYPICAL_SIZE_WEIGHT`, the height weighted twice: :data:`TYPICAL_SIDE_WEIGHTS`). ``name``: the name being grounded (a glass is a handleless cup)."""
         cost = 0.0
         if kind.open_top and float(s.rim_rise) < CLOSED_RIM_RISE:
@@ -1533,6 +1545,8 @@ class RulesReasoner:
             cost += HANDLE_MISSING_COST
         elif handled and math.isnan(float(s.handle_share)):
             cost += HANDLE_UNMEASURED_COST  # not round, or not measured: even odds
+        if kind.grip and float(s.grip_waist) > GRIP_WAIST:
+            cost += GRIP_MISSING_COST  # NaN compares False: an unmeasured profile says nothing
         for v, (lo, hi), w in zip(np.asarray(s.extent, dtype=float), kind.prior, TYPICAL_SIDE_WEIGHTS):
             half = 0.5 * math.log(hi / lo)
             cost += w * TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
