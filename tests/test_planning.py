@@ -657,3 +657,44 @@ def test_the_cap_hand_holds_the_cap_not_the_neck_under_the_cap_cells_border():
              & (plan.candidates.object_ids == grid.proposal))
     assert under.any()
     assert not grid.in_cells(centres[under], [label], g).any()
+
+
+def _bench_plan(task: str, seed: int):
+    """``task`` at ``seed`` planned as the benchmark plans it (sensor model, distractors, rules)."""
+    from dataclasses import replace
+
+    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
+    from dualgrasp.geometry.proposals import ProposalConfig
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.planning.plan import prepare
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    cfg = BenchConfig()
+    robot = cfg.robot_model()
+    sc = simulate(task, seed, WorldConfig(robot=robot, clutter=cfg.clutter,
+                                          rig=CameraRig(sensor=sensor_model(cfg.sensor))))
+    config = PlanConfig(variant=cfg.variant, perception=PerceptionConfig(
+        measure=False, proposals=ProposalConfig(split=cfg.split)))
+    prepared = prepare(sc.observation, config=config, rng=np.random.default_rng(seed))
+    return sc, plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), robot=robot,
+                         config=replace(config, method="ours"), rng=np.random.default_rng(seed), prepared=prepared)
+
+
+def test_no_pair_on_one_object_says_which_filter_left_none():
+    """Open the bottle, development seed 11, as the benchmark plans it: the bottle stands on the
+    right, a can touching it on the left arm's side (its body lower down is behind the can), so the
+    left hand's only reachable body grasp is high on the body, within 10 cm of every cap grasp. The
+    plan has no grasp, and its warning says why in metres (it said only "no collision-free left/right
+    grasp pair"), with the distance measured on the hands' own grasps."""
+    from dualgrasp.grasps.gripper import PANDA
+
+    _, plan = _bench_plan("open_bottle", 11)
+    assert plan.outcome == "no_grasp"
+    (why,) = [w for w in plan.warnings if "left/right grasp pair" in w]
+    assert "the hands need more than 0.10 m" in why, why
+    centres = PANDA.contact_centers(plan.candidates)
+    left, right = centres[plan.survivors["left"]], centres[plan.survivors["right"]]
+    farthest = np.linalg.norm(left[:, None] - right[None], axis=-1).max()
+    assert farthest <= PlanConfig().choice.min_hand_distance
+    assert f"are at most {farthest:.3f} m apart" in why, (why, farthest)
+    assert f"the left hand's {len(left)} grasp" in why and f"the right hand's {len(right)} are" in why, why

@@ -18,8 +18,8 @@ from dualgrasp.grasps.gripper import PANDA, PandaHand
 from dualgrasp.grasps.objects import nearest_held_point
 from dualgrasp.robot.description import Arm
 
-__all__ = ["ChoiceConfig", "ArmReach", "in_region", "reachable", "choose_single",
-           "choose_pair", "clear_of", "fold_wrist", "pregrasp"]
+__all__ = ["ChoiceConfig", "ArmReach", "PairSearch", "in_region", "reachable", "choose_single",
+           "choose_pair", "pair_search", "clear_of", "fold_wrist", "pregrasp"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +101,26 @@ def _key_points(grasps: GraspSet, hand: PandaHand) -> np.ndarray:
     return np.stack([tips + half * b, tips - half * b, flange, flange - 0.06 * a, flange - 0.12 * a], axis=1)
 
 
+def _pair_table(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray, config: ChoiceConfig,
+                hand: PandaHand, max_candidates: int, s: np.ndarray):
+    """The pairs :func:`choose_pair` ranks: the hands' best ``max_candidates`` grasps by ``s``
+    (indices ``li`` (L,), ``ri`` (R,)), their contact-centre distances (L, R), and which pairs
+    are far enough apart (L, R) and, of those, have the hands clear of each other (L, R)."""
+    li, ri = np.flatnonzero(left_mask), np.flatnonzero(right_mask)
+    li = li[np.argsort(-s[li])][:max_candidates]
+    ri = ri[np.argsort(-s[ri])][:max_candidates]
+    if len(li) == 0 or len(ri) == 0:
+        empty = np.zeros((len(li), len(ri)))
+        return li, ri, empty, empty.astype(bool), empty.astype(bool)
+    cl = hand.contact_centers(grasps[li])
+    cr = hand.contact_centers(grasps[ri])
+    dist = np.linalg.norm(cl[:, None] - cr[None], axis=-1)
+    apart = dist > config.min_hand_distance
+    kl, kr = _key_points(grasps[li], hand), _key_points(grasps[ri], hand)
+    gap = np.linalg.norm(kl[:, None, :, None] - kr[None, :, None, :], axis=-1).min(axis=(2, 3))
+    return li, ri, dist, apart, apart & (gap > config.hand_clearance)
+
+
 def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray, config: ChoiceConfig,
                 hand: PandaHand = PANDA, max_candidates: int = 200,
                 compatible: Callable[[int, int], bool] | None = None, max_checks: int = 400,
@@ -111,19 +131,10 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
     (e.g. the arms clear of each other), the best pair it accepts, tried in
     score order (at most ``max_checks`` pairs). ``scores`` (N,) rank instead of the grasps' own;
     ``pair_factor(left indices (L,), right indices (R,))`` -> (L, R) multiplies the summed score
-    (e.g. how well the pair holds one object's weight, :func:`dualgrasp.grasps.load.pair_load_quality`)."""
-    li, ri = np.flatnonzero(left_mask), np.flatnonzero(right_mask)
-    if len(li) == 0 or len(ri) == 0:
-        return None
+    (e.g. how well the pair holds one object's weight, :func:`dualgrasp.grasps.load.pair_load_quality`).
+    :func:`pair_search` says, in counts, why there is none."""
     s = grasps.scores if scores is None else np.asarray(scores)
-    li = li[np.argsort(-s[li])][:max_candidates]
-    ri = ri[np.argsort(-s[ri])][:max_candidates]
-    cl = hand.contact_centers(grasps[li])
-    cr = hand.contact_centers(grasps[ri])
-    apart = np.linalg.norm(cl[:, None] - cr[None], axis=-1) > config.min_hand_distance
-    kl, kr = _key_points(grasps[li], hand), _key_points(grasps[ri], hand)
-    gap = np.linalg.norm(kl[:, None, :, None] - kr[None, :, None, :], axis=-1).min(axis=(2, 3))
-    ok = apart & (gap > config.hand_clearance)
+    li, ri, _, _, ok = _pair_table(grasps, left_mask, right_mask, config, hand, max_candidates, s)
     if not ok.any():
         return None
     total = s[li][:, None] + s[ri][None]
@@ -139,6 +150,38 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
         if compatible(int(li[a]), int(ri[b])):
             return int(li[a]), int(ri[b])
     return None
+
+
+@dataclass(frozen=True)
+class PairSearch:
+    """What :func:`choose_pair` had to choose from, in counts (to say why it found no pair).
+
+    Attributes:
+        left, right: The grasps of each hand it ranked (its best ``max_candidates``).
+        farthest: The largest contact-centre distance between a left and a right grasp, metres
+            (nan when a hand has none).
+        apart: Pairs whose contact centres are more than ``min_hand_distance`` apart.
+        clear: Of those, the pairs whose hands' key points are ``hand_clearance`` apart.
+        checked: Of those, how many ``compatible`` was asked about (at most ``max_checks``).
+    """
+
+    left: int
+    right: int
+    farthest: float
+    apart: int
+    clear: int
+    checked: int
+
+
+def pair_search(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray, config: ChoiceConfig,
+                hand: PandaHand = PANDA, max_candidates: int = 200, max_checks: int = 400,
+                scores: np.ndarray | None = None) -> PairSearch:
+    """The counts of :class:`PairSearch` for :func:`choose_pair` with the same arguments (the
+    same candidates and filters: the pairs it ranks are these)."""
+    s = grasps.scores if scores is None else np.asarray(scores)
+    li, ri, dist, apart, ok = _pair_table(grasps, left_mask, right_mask, config, hand, max_candidates, s)
+    return PairSearch(left=len(li), right=len(ri), farthest=float(dist.max()) if dist.size else float("nan"),
+                      apart=int(apart.sum()), clear=int(ok.sum()), checked=min(max_checks, int(ok.sum())))
 
 
 def clear_of(grasps: GraspSet, index: int, config: ChoiceConfig, hand: PandaHand = PANDA) -> np.ndarray:

@@ -29,8 +29,8 @@ from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_l
     ranking_factor
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
-from dualgrasp.planning.choose import ArmReach, ChoiceConfig, choose_pair, choose_single, clear_of, \
-    in_region, reachable
+from dualgrasp.planning.choose import ArmReach, ChoiceConfig, PairSearch, choose_pair, choose_single, clear_of, \
+    in_region, pair_search, reachable
 from dualgrasp.planning.diagnostics import frame_warnings, out_of_reach, reach_warning
 from dualgrasp.reasoning.base import AllocationRequest, CellRequest, GroundingRequest, ObjectSummary, Reasoner, \
     ReasonerError
@@ -762,7 +762,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         elif any((n, h) in unreachable for h, n in by_hand.items()):
             pass  # the reach warning says why
         elif by_hand["left"] == by_hand["right"]:
-            warnings.append(f"{by_hand['left']}: no collision-free left/right grasp pair in the chosen regions")
+            # Say which filter left no pair, in counts and metres (the same candidates and
+            # filters as the search): the fix differs (other cells, other grasps, the arms).
+            name = by_hand["left"]
+            search = pair_search(candidates, pools[name, "left"], pools[name, "right"], config.choice,
+                                 scores=ranking)
+            warnings.append(f"{name}: no collision-free left/right grasp pair in the chosen regions: "
+                            f"{_no_pair_reason(search, plans[name], config.choice)}")
         else:
             warnings.append("no collision-free left/right pair: each arm takes its best grasp alone, in turn")
     for hand, name in by_hand.items():
@@ -792,6 +798,30 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
                 robot=robot, outcome=outcome)
+
+
+def _no_pair_reason(search: PairSearch, obj: ObjectPlan, config: ChoiceConfig) -> str:
+    """Why the pair search on one object held by both hands found nothing, in counts and metres:
+    a hand without a grasp in its cells, the hands' grasps all too close together, the hands
+    meeting, or the arms meeting in every pair tried."""
+    if not search.left or not search.right:
+        if not search.left and not search.right:
+            return (f"neither hand has a reachable grasp in its cells (left {obj.cells['left']}, "
+                    f"right {obj.cells['right']})")
+        hand, other, n = ("left", "right", search.right) if not search.left else ("right", "left", search.left)
+        return f"the {hand} hand has no reachable grasp in its cells {obj.cells[hand]} (the {other} hand has {n})"
+    grasps = (f"the left hand's {search.left} grasp{'s' * (search.left != 1)} and the right hand's "
+              f"{search.right}")
+    if not search.apart:
+        return (f"{grasps} are at most {search.farthest:.3f} m apart (contact centres), and the hands need more "
+                f"than {config.min_hand_distance:.2f} m")
+    if not search.clear:
+        return (f"{search.apart} pairs of {grasps} are more than {config.min_hand_distance:.2f} m apart, and in each "
+                f"the hands come within {config.hand_clearance:.2f} m of each other (fingertips, flange, wrist)")
+    tried = f"the best {search.checked}" if search.checked < search.clear else f"all {search.checked}"
+    return (f"{search.clear} pairs of {grasps} are more than {config.min_hand_distance:.2f} m apart with the hands "
+            f"clear, and in {tried} the arms come within {config.arm_clearance:.2f} m of each other (at the grasps, "
+            f"the pre-grasps or on the way between) in every configuration found")
 
 
 def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConfig):
