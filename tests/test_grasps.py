@@ -378,6 +378,48 @@ def test_a_pose_approaching_the_table_goes_as_deep_as_the_table_allows():
     assert off.any()
 
 
+def _grasps_from_above(x: float, fingertips_z: list[float], width: float = 0.06) -> GraspSet:
+    """Grasps straight down at (x, 0), closing along x, their fingertips at the given heights."""
+    n = len(fingertips_z)
+    a, b = np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])
+    R = np.repeat(np.stack([a, b, np.cross(a, b)], axis=1)[None], n, axis=0)
+    depth = 0.009
+    t = np.array([[x, 0.0, z + depth] for z in fingertips_z])
+    return GraspSet(np.ones(n), np.full(n, width), np.full(n, 0.02), np.full(n, depth), R, t, np.zeros(n, int))
+
+
+def test_pads_hold_nothing_across_a_gap_in_the_measured_surface():
+    """The engagement is the measured surface between the pads, not the span from the object's
+    lowest to its highest point between the fingers: a flying pixel of the object behind the pads
+    and its top face beyond the fingertips are nothing to hold (pour, development seed 3: the cup's
+    hand closed on air, its grasp 1.8 cm outside the body, and passed). A verdict does not depend
+    on the other grasps tested with it."""
+    box = [Box(make_transform(t=[0.5, 0.0, 0.02]), np.array([0.04, 0.04, 0.04]))]
+    cloud, props = synthetic.exact_cloud([box])
+    cfg = GraspConfig()
+    # Fingertips 5 mm above the top face (nothing between the pads), and 12 mm below it.
+    above, into = 0.045, 0.028
+    g = _grasps_from_above(0.5, [above, into])
+    assert pads_hold(g, cloud.points, props.labels, cfg, plane=props.plane).tolist() == [False, True]
+    # One flying pixel of the box between the fingers, level with the back of the pads.
+    stray = np.array([[0.5, 0.0, above + PANDA.pad_length]])
+    pts = np.concatenate([cloud.points, stray])
+    labels = np.concatenate([props.labels, [0]])
+    assert pads_hold(g, pts, labels, cfg, plane=props.plane).tolist() == [False, True]
+    # Measured surface through the pads (its points a voxel apart, down to the top face): held.
+    side = np.array([[0.5, 0.0, above + PANDA.pad_length - k * cloud.voxel_size] for k in range(1, 6)])
+    bridged = pads_hold(g, np.concatenate([pts, side]), np.concatenate([labels, np.zeros(5, int)]), cfg,
+                        plane=props.plane)
+    assert bridged.tolist() == [True, True]
+    # Alone or beside a deep grasp elsewhere (a wider neighbourhood): the same verdicts.
+    deep = GraspSet(np.ones(1), np.full(1, 0.06), np.full(1, 0.02), np.full(1, 0.027), g.rotations[:1],
+                    np.array([[0.3, 0.2, 0.1]]), np.zeros(1, int))
+    for i in range(len(g)):
+        alone = pads_hold(g[i:i + 1], pts, labels, cfg, plane=props.plane)[0]
+        beside = pads_hold(GraspSet.concatenate([g[i:i + 1], deep]), pts, labels, cfg, plane=props.plane)[0]
+        assert alone == beside
+
+
 @pytest.mark.parametrize("shapes", [BAR, synthetic.mug(0.5, 0.0, 0.3)], ids=["bar", "mug"])
 def test_pads_hold_tells_which_grasps_the_generator_ranked_down(shapes):
     """``pads_hold`` on the generator's own grasps, afterwards, is the hand search's pads tests:

@@ -1176,7 +1176,7 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
                 if np.any(inside):
                     fill[:, k, di] = np.bincount(ogk[inside], minlength=P)
             if config.min_engagement > 0:
-                shallow[:, k, :] = _pads_fail(zg, yg[gi], ogk, S[:, k, :], P, config, hand)
+                shallow[:, k, :] = _pads_fail(zg, yg[gi], ogk, S[:, k, :], P, config, hand, cloud.voxel_size)
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
@@ -1283,26 +1283,42 @@ def _search_radius(hand: PandaHand, config: GraspConfig, deepest: float) -> floa
 
 
 def _pads_fail(zg: np.ndarray, yg: np.ndarray, og: np.ndarray, ins: np.ndarray, P: int, config: GraspConfig,
-               hand: PandaHand) -> np.ndarray:
+               hand: PandaHand, voxel: float) -> np.ndarray:
     """(P, D) True where the pads do not hold the object (docs/grasps.md, "The pads on the object").
 
     ``zg``, ``yg`` (M,) are the grasped object's measured points inside the closing region (between
     the fingers, within a finger's width), along the approach from the contact centre and along
     the closing axis; ``og`` (M,) the pose (0..P-1) each belongs to; ``ins`` (P, D) each pose's
-    insertions (the fingertips at ``z = s``). All False with ``min_engagement`` 0.
+    insertions (the fingertips at ``z = s``); ``voxel`` the fused cloud's voxel size, metres.
+    All False with ``min_engagement`` 0.
     """
     D = ins.shape[1]
     shallow = np.zeros((P, D), dtype=bool)
     if config.min_engagement <= 0:
         return shallow
     # Where along the approach the object lies between the fingers: the pads, the last
-    # ``pad_length`` up to the fingertips at z = s, must overlap that span by ``min_engagement``.
-    zlo = np.full(P, np.inf)
-    zhi = np.full(P, -np.inf)
-    np.minimum.at(zlo, og, zg)
-    np.maximum.at(zhi, og, zg)
-    overlap = np.minimum(ins, zhi[:, None]) - np.maximum(ins - hand.pad_length, zlo[:, None])
-    shallow |= overlap < config.min_engagement
+    # ``pad_length`` up to the fingertips at z = s, must overlap that extent by ``min_engagement``.
+    # The extent is the object's surface, not the span from its lowest to its highest point: the
+    # points between the fingers, sorted along the approach, form runs where consecutive points
+    # lie at most a voxel diagonal apart (the largest gap between adjacent voxels of one measured
+    # surface); a gap wider than that has no measured surface in it, and the pads hold nothing
+    # there. Before, a point behind the pads and the object's points beyond the fingertips passed
+    # as 18 mm of engagement with nothing between the pads (pour, development seed 3), and the
+    # verdict depended on how far the neighbourhood reached (the deepest grasp of a batch).
+    order = np.lexsort((zg, og))
+    zs, os_ = zg[order], og[order]
+    start = np.ones(len(zs), dtype=bool)
+    start[1:] = (os_[1:] != os_[:-1]) | (np.diff(zs) > np.sqrt(3.0) * voxel)
+    first = np.flatnonzero(start)
+    run_lo = zs[first]
+    run_hi = np.maximum.reduceat(zs, first) if len(first) else zs[:0]
+    run_owner = os_[first]
+    best = np.full((P, D), -np.inf)
+    if len(first):
+        ri = ins[run_owner]
+        per_run = np.minimum(ri, run_hi[:, None]) - np.maximum(ri - hand.pad_length, run_lo[:, None])
+        np.maximum.at(best, run_owner, per_run)
+    shallow |= best < config.min_engagement
     if config.pad_slope:
         # Closing parallel pads touch the object first where it is widest across the
         # closing axis inside them, not at the sampled contacts. Where the object keeps
@@ -1331,7 +1347,7 @@ def _pads_fail(zg: np.ndarray, yg: np.ndarray, og: np.ndarray, ins: np.ndarray, 
 
 def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: GraspConfig = GraspConfig(), *,
               plane: SupportPlane | None = None, hand: PandaHand = PANDA,
-              round_sections: dict[int, RoundSection] | None = None) -> np.ndarray:
+              round_sections: dict[int, RoundSection] | None = None, voxel: float | None = None) -> np.ndarray:
     """(N,) True for the grasps whose pads hold their object: the hand search's pads tests
     (``min_engagement`` and ``pad_slope``, docs/grasps.md "The pads on the object") on each
     grasp as it is, at its own depth and width, against the measured points (M, 3) of its
@@ -1343,7 +1359,10 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     same answer, except on objects it completed: their assumed back is not among the measured
     points) and for another generator's. All True with ``min_engagement`` 0; a grasp on no
     object (``object_id`` -1) holds nothing. ``round_sections``: :func:`round_sections` of these
-    points, when already fitted.
+    points, when already fitted. ``voxel``: the points' voxel size, metres (what the engagement
+    test takes as the largest gap within one measured surface); None: the voxel whose half
+    ``collision_margin`` is. A grasp's verdict depends only on its own pose, depth and width, not
+    on the other grasps tested with it.
     """
     n = len(grasps)
     if config.min_engagement <= 0 or not n:
@@ -1360,7 +1379,9 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     hw = grasps.widths / 2
     m = config.collision_margin
     tree = cKDTree(pts)
-    # The search's neighbourhood (the engagement span is taken over all of it).
+    # The search's neighbourhood. The batch's deepest grasp sets its radius, but a verdict does
+    # not depend on it: the tests look at the points between the pads and the runs of surface
+    # through them, which lie well within any grasp's own neighbourhood.
     radius = _search_radius(hand, config, float(np.max(grasps.depths)))
     near = cKDTree(c).sparse_distance_matrix(tree, radius, output_type="ndarray")
     owner, flat = near["i"].astype(np.int64), near["j"].astype(np.int64)
@@ -1371,7 +1392,8 @@ def pads_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, config: 
     # The same selection as the search: the grasped object's points inside the closing region.
     inside = (np.abs(y) < hw[owner] - m) & (np.abs(x) <= hand.finger_width / 2) \
         & (labels[flat] == grasps.object_ids[owner])
-    fail = _pads_fail(z[inside], y[inside], owner[inside], grasps.depths[:, None], n, config, hand)
+    voxel = 2 * config.collision_margin if voxel is None else float(voxel)
+    fail = _pads_fail(z[inside], y[inside], owner[inside], grasps.depths[:, None], n, config, hand, voxel)
     held = ~fail[:, 0]
     held &= grasps.object_ids >= 0
     # And on an upright round body, the same tests on the circle its side fits (the generator

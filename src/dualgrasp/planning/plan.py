@@ -545,7 +545,8 @@ def _pads_test(perception: Perception, config: PlanConfig, sections: dict) -> Pa
     """The plan's pads test, sharing the cloud's round bodies."""
     def holds(grasps: GraspSet) -> np.ndarray:
         return pads_hold(grasps, perception.cloud.points, perception.proposals.labels, config.grasp,
-                         plane=perception.proposals.plane, round_sections=sections)
+                         plane=perception.proposals.plane, round_sections=sections,
+                         voxel=perception.cloud.voxel_size)
 
     return holds
 
