@@ -584,6 +584,48 @@ def test_a_region_whose_grasps_do_not_hold_re_asks_the_reasoner():
     assert not pads_hold(g_off, per.cloud.points, per.proposals.labels, base.grasp, plane=per.proposals.plane).any()
 
 
+def test_a_region_whose_grasps_do_not_hold_is_sampled_densely():
+    """Stir, seed 3, as the benchmark sees it: the rules reasoner puts the fork's hand on the
+    handle's end, and of the whole-scene candidates there (7) none has its pads on the lying
+    handle (the fingertips stop on or above its top edge). The dense re-sampling of a region ran
+    only when fewer than 5 candidates showed there, so the weak grasp was taken and the fork
+    slipped; now only grasps that hold count, the cells are sampled densely, and the grasp taken
+    there holds, its pads on the true handle (it lifts the fork in physics). The region stays."""
+    from dataclasses import replace
+
+    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
+    from dualgrasp.geometry.proposals import ProposalConfig
+    from dualgrasp.grasps.generator import pads_hold
+    from dualgrasp.grasps.gripper import PANDA
+    from dualgrasp.perception import PerceptionConfig
+    from dualgrasp.planning.plan import prepare
+    from dualgrasp.sim.world import CameraRig, WorldConfig
+
+    cfg = BenchConfig()
+    sc = simulate("stir", 3, WorldConfig(clutter=cfg.clutter, rig=CameraRig(sensor=sensor_model(cfg.sensor))))
+    base = PlanConfig(variant=cfg.variant, grounding=cfg.grounding, perception=PerceptionConfig(
+        measure=False, proposals=ProposalConfig(split=cfg.split)))
+    prepared = prepare(sc.observation, config=base, rng=np.random.default_rng(3))
+    plan = plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), config=replace(base, method="ours"),
+                     rng=np.random.default_rng(3), prepared=prepared)
+    fork = plan.arms["right"]
+    assert fork is not None and fork.object == "fork" and fork.cells == ["7"]
+    per = plan.perception
+    g = plan.candidates[fork.grasp]
+    assert pads_hold(g, per.cloud.points, per.proposals.labels, base.grasp, plane=per.proposals.plane,
+                     voxel=per.cloud.voxel_size).all()
+    # Of the whole-scene candidates in those cells, none held (what was taken before).
+    assert fork.grasp >= len(prepared.candidates)
+    # The true handle between the pads, along the approach through the grasp (before: nowhere,
+    # the fingertips stopped 0.5 mm above it).
+    handle = truth_parts(sc.truth)["fork", "handle"]
+    step = 0.0005
+    z = np.arange(g.depths[0] - PANDA.pad_length, g.depths[0] + step / 2, step)
+    line = g.translations[0] + z[:, None] * g.approaches[0]
+    inside = np.min([shape.sdf(line) for shape in handle], axis=0) < 0
+    assert inside.any()
+
+
 def test_grounding_tells_the_cup_from_a_can_of_its_size():
     """Issue 14: in the benchmark's pour scene at seed 10 (sensor model, two distractors) a can
     stands beside the cup, both within a cup's size prior, and the can's size is the more typical

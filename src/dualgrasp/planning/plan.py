@@ -820,7 +820,8 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
     cells failed and in which cells the generator found grasps this hand can reach. The third
     value: why nothing on the whole object can be taken by this arm, when so (with grasps from
     another generator the reasoner is then not asked again), or None."""
-    candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach, sampler)
+    candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach, sampler,
+                                    holds)
     if not (use_regions and obj.grid is not None and config.method == "ours"):
         return candidates, pool, None
     if not pool.any() and sampler is not None and not _hand_pool(candidates, obj, hand, None, config, reach).any():
@@ -849,7 +850,7 @@ def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, 
         warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
         obj.cells[hand] = new
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
-                                        sampler)
+                                        sampler, holds)
     if pool.any() and config.reask_weak and config.grasp.min_engagement > 0:
         candidates, pool = _reask_weak(candidates, pools, pool, obj, hand, use_regions, task, prop, arm, reasoner,
                                        holds, config, warnings, sampler, reach, T_rig_base)
@@ -934,7 +935,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
             break
         obj.cells[hand] = new
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
-                                        sampler)
+                                        sampler, holds)
         first_pool = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
         held = _holding(candidates, obj, holds)
         if (pool & held).any():
@@ -959,14 +960,19 @@ def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
                  config: PlanConfig, warnings: list[str], reach: dict[str, ArmReach],
-                 sampler: "Sampler | None") -> tuple[GraspSet, np.ndarray]:
-    """The hand's candidate mask in its cells: sampled densely there when few fit, widened
-    to the neighbouring cells (with a warning) when none does. ``pools`` of other hands are
-    extended in place when candidates are added."""
+                 sampler: "Sampler | None", holds: "PadsTest | None" = None) -> tuple[GraspSet, np.ndarray]:
+    """The hand's candidate mask in its cells: sampled densely there when few fit (with ``holds``,
+    few whose pads hold the object), widened to the neighbouring cells (with a warning) when none
+    does. ``pools`` of other hands are extended in place when candidates are added."""
     cells = obj.cells[hand] if use_regions else None
     pool = _hand_pool(candidates, obj, hand, cells, config, reach)
     shown = pool & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow) \
         if use_regions and obj.grid is not None and cells else pool
+    if holds is not None and config.grasp.min_engagement > 0 and shown.any():
+        # Grasps whose pads do not hold the object are no grasps for the hand (a fork's handle
+        # whose every grasp stops its fingertips on the top edge): only those that hold count
+        # towards enough, so a region full of weak ones is sampled densely too.
+        shown = shown & _holding(candidates, obj, holds)
     if sampler is not None and use_regions and obj.grid is not None and cells and \
             shown.sum() < config.min_region_grasps:
         # Few candidates in the chosen cells: sample the region itself densely (with the built-in
