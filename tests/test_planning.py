@@ -663,10 +663,10 @@ def test_a_region_whose_grasps_do_not_hold_is_sampled_densely():
     assert inside.any()
 
 
-def test_grounding_tells_the_cup_from_a_can_of_its_size():
-    """Issue 14: in the benchmark's pour scene at seed 10 (sensor model, two distractors) a can
-    stands beside the cup, both within a cup's size prior, and the can's size is the more typical
-    one: the size priors alone grounded "cup" on the can. The cup's side handle decides."""
+def _bench_marks(task: str, seed: int, names: tuple[str, ...]):
+    """The benchmark's scene of ``task`` at ``seed`` (sensor model, two distractors), its
+    proposals' summaries and the rules reasoner's grounding of ``names`` on them:
+    ``(truth, perception, marks, {name: mark})``."""
     from dualgrasp.evaluation.bench import BenchConfig, sensor_model
     from dualgrasp.perception import PerceptionConfig, perceive
     from dualgrasp.planning.plan import _summary
@@ -674,15 +674,20 @@ def test_grounding_tells_the_cup_from_a_can_of_its_size():
     from dualgrasp.sim.truth import parse_truth
     from dualgrasp.sim.world import CameraRig, WorldConfig
 
-    cfg = BenchConfig()
-    sc = simulate("pour", 10, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(cfg.sensor))))
-    truth = parse_truth(sc.truth)
-    assert {o.kind for o in truth.distractors} >= {"can"}
-    p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(10))
+    sc = simulate(task, seed, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(BenchConfig().sensor))))
+    p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(seed))
     marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane) for o in p.proposals.objects}
-    ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=("bottle", "cup"),
+    ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=names,
                                                   image=np.zeros((4, 4, 3), np.uint8), marks=marks))
-    got = {o.name: o.mark for o in ans.objects}
+    return parse_truth(sc.truth), p, marks, {o.name: o.mark for o in ans.objects}
+
+
+def test_grounding_tells_the_cup_from_a_can_of_its_size():
+    """Issue 14: in the benchmark's pour scene at seed 10 (sensor model, two distractors) a can
+    stands beside the cup, both within a cup's size prior, and the can's size is the more typical
+    one: the size priors alone grounded "cup" on the can. The cup's side handle decides."""
+    truth, p, _, got = _bench_marks("pour", 10, ("bottle", "cup"))
+    assert {o.kind for o in truth.distractors} >= {"can"}
     for name in ("bottle", "cup"):
         pts = p.proposals.objects[got[name]].points
         on = np.mean(np.abs(truth.object(name).sdf(pts)) < 0.01)
@@ -695,23 +700,11 @@ def test_grounding_tells_the_drill_from_a_box_of_its_size():
     more than a drill's 10), while a distractor box fits a drill's size prior: the size priors
     alone grounded "drill" on the box. The drill's side profile narrows to its grip under the body,
     the box's does not: the measured grip waist decides."""
-    from dualgrasp.evaluation.bench import BenchConfig, sensor_model
-    from dualgrasp.perception import PerceptionConfig, perceive
-    from dualgrasp.planning.plan import _summary
-    from dualgrasp.reasoning.base import GroundingRequest
     from dualgrasp.reasoning.rules import GRIP_WAIST
-    from dualgrasp.sim.truth import parse_truth
-    from dualgrasp.sim.world import CameraRig, WorldConfig
 
-    cfg = BenchConfig()
-    sc = simulate("drill", 4, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(cfg.sensor))))
-    truth = parse_truth(sc.truth)
+    truth, p, marks, grounded = _bench_marks("drill", 4, ("drill",))
     assert {o.kind for o in truth.distractors} >= {"box"}
-    p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(4))
-    marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane) for o in p.proposals.objects}
-    ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=("drill",),
-                                                  image=np.zeros((4, 4, 3), np.uint8), marks=marks))
-    (got,) = [o.mark for o in ans.objects]
+    got = grounded["drill"]
     pts = p.proposals.objects[got].points
     assert np.mean(np.abs(truth.object("drill").sdf(pts)) < 0.01) > 0.8
     assert marks[got].grip_waist < GRIP_WAIST
