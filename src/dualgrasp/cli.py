@@ -31,6 +31,11 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    # Plain help text (click's): typer's rich help imports rich's markdown and panels, about 0.1 s
+    # of each `--help` (0.53 -> 0.41 s for `plan --help` at load 1; the target is 0.5 s, issue 16).
+    rich_markup_mode=None,
+    # Click wraps at 80 columns at most: a wider terminal shows the commands' summaries whole.
+    context_settings={"max_content_width": 120},
 )
 console = Console(stderr=False)
 err_console = Console(stderr=True)
