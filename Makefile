@@ -32,8 +32,9 @@ bench-real: $(STAMP)
 	$(BIN)/python benchmarks/real_tasks.py --write
 	$(BIN)/python benchmarks/real_frames.py --write
 
+# One worker per core; a test file stays on one worker, so its module fixtures are built once.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[bench]"
