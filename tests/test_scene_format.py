@@ -796,3 +796,40 @@ def test_save_scene_picks_a_depth_scale_that_fits(tiny_observation, tmp_path):
     with pytest.raises(InputError, match="depth_format='npy'"):
         save_scene(tiny_observation(depth=deep), tmp_path / "deep")
     assert load_scene(save_scene(tiny_observation(depth=deep), tmp_path / "npy", depth_format="npy")).views[0].depth[0, 0] == 900.0
+
+
+def test_concurrent_writes_run_on_threads_finish_all_and_raise_the_first_failure(tmp_path):
+    import threading
+
+    from dualgrasp.io.atomic import concurrent_writes
+    from dualgrasp.io.images import read_color, write_color_png
+
+    threads = []
+
+    def write(path, rgb):
+        threads.append(threading.current_thread().name)
+        write_color_png(path, rgb)
+
+    rgb = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    with pytest.raises(TypeError):
+        with concurrent_writes(workers=2) as submit:
+            for i in range(5):
+                submit(write, tmp_path / f"{i}.png", rgb)
+            submit(write, tmp_path / "bad.png", rgb.astype(np.complex64))  # Pillow cannot encode it
+    assert all(name.startswith("dualgrasp-write") for name in threads) and len(threads) == 6
+    for i in range(5):  # every other write finished, whole
+        assert np.array_equal(read_color(tmp_path / f"{i}.png"), rgb)
+    assert not (tmp_path / "bad.png").exists()
+
+
+def test_concurrent_writes_wait_for_their_writes_when_the_body_fails(tmp_path):
+    from dualgrasp.io.atomic import concurrent_writes
+    from dualgrasp.io.images import write_color_png
+
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    with pytest.raises(KeyError):
+        with concurrent_writes() as submit:
+            for i in range(4):
+                submit(write_color_png, tmp_path / f"{i}.png", rgb)
+            raise KeyError("the body's own error wins")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["0.png", "1.png", "2.png", "3.png"]

@@ -508,23 +508,28 @@ def plan(
     """
     import numpy as np
 
-    from dualgrasp.grasps.graspset import load_graspnet_npy
     from dualgrasp.io.atomic import check_output_dir
-    from dualgrasp.plan_directory import write_plan
     from dualgrasp.io.scene_format import load_scene
-    from dualgrasp.planning.plan import PlanConfig, plan_task
-    from dualgrasp.reasoning.factory import make_reasoner
 
     check_output_dir(out, force=force)
     if not task.strip():
         raise InputError("the task sentence is empty", field="--task")
     names, pins = (None, {}) if objects is None else _objects_option(objects)
+    # The scene's images decode on a thread (PNG decoding releases the GIL) while the planner's
+    # modules import here: about 0.1 s of the command's start-up (issue 16).
+    loading = _Background(load_scene, scene)
+
+    from dualgrasp.grasps.graspset import load_graspnet_npy
+    from dualgrasp.plan_directory import write_plan
+    from dualgrasp.planning.plan import PlanConfig, plan_task
+    from dualgrasp.reasoning.factory import make_reasoner
+
     rsn = make_reasoner(reasoner, model=model, base_url=base_url, api_key_env=api_key_env, transcript=transcript,
                         fallback=fallback)
     loaded = None if external is None else load_graspnet_npy(external)
     rig = _load_robot(robot)
     with err_console.status("loading scene"):
-        obs = load_scene(scene)
+        obs = loading.result()
     if masks is not None:
         obs = _with_mask_dir(obs, masks)
     if grounding is None:
@@ -835,6 +840,30 @@ def report(
     with err_console.status("writing the report"):
         page = write_bench_report(run_dir) if (run_dir / "bench.json").is_file() else write_plan_report(run_dir)
     console.print(f"report -> {page} ({page.stat().st_size / 1e6:.1f} MB)")
+
+
+class _Background:
+    """``fn(*args)`` on a daemon thread (a command that fails before it needs the value exits
+    without waiting); ``result()`` waits and returns its value or raises its exception."""
+
+    def __init__(self, fn, *args) -> None:
+        import threading
+
+        self._value = self._error = None
+        self._thread = threading.Thread(target=self._run, args=(fn, *args), daemon=True)
+        self._thread.start()
+
+    def _run(self, fn, *args) -> None:
+        try:
+            self._value = fn(*args)
+        except BaseException as exc:  # re-raised in the caller's thread by result()
+            self._error = exc
+
+    def result(self):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
 
 
 def _run_reasoner(fn):

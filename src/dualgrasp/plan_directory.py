@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dualgrasp.io.atomic import atomic_output_dir, safe_stem, write_json
+from dualgrasp.io.atomic import atomic_output_dir, concurrent_writes, safe_stem, write_json
 from dualgrasp.io.images import write_color_png
 from dualgrasp.planning.document import plan_document
 from dualgrasp.planning.plan import Plan
@@ -30,18 +30,22 @@ def write_plan(plan: Plan, out: str | Path, *, transcript: list[dict] | None = N
     :data:`dualgrasp.report.data.MAX_POINTS`) and, with ``report``, ``report.html``, atomically."""
     out = Path(out)
     with atomic_output_dir(out, force=force, kind="plan") as tmp:
-        write_json(tmp / "plan.json", plan_document(plan))
-        (tmp / "crops").mkdir()
-        for o in plan.objects:
-            if o.grid is not None:
-                write_color_png(tmp / "crops" / f"{safe_stem(o.name)}.png", o.grid.image)
-                write_color_png(tmp / "crops" / f"{safe_stem(o.name)}.chosen.png",
-                                mark_cells(o.grid, o.cells["left"], o.cells["right"]))
-        with open(tmp / "transcript.jsonl", "w", encoding="utf-8") as f:
-            for entry in transcript or []:
-                f.write(json.dumps(entry, default=_json_default) + "\n")
-        plan.candidates.save_npy(tmp / "candidates.npy")
-        write_report_data(plan, tmp, max_points=MAX_POINTS if cloud_points is None else cloud_points)
+        # The images are encoded on two threads while the rest is written (the user waits for
+        # this before the summary; issue 16).
+        with concurrent_writes() as submit:
+            (tmp / "crops").mkdir()
+            for o in plan.objects:
+                if o.grid is not None:
+                    submit(write_color_png, tmp / "crops" / f"{safe_stem(o.name)}.png", o.grid.image)
+                    submit(write_color_png, tmp / "crops" / f"{safe_stem(o.name)}.chosen.png",
+                           mark_cells(o.grid, o.cells["left"], o.cells["right"]))
+            write_report_data(plan, tmp, max_points=MAX_POINTS if cloud_points is None else cloud_points,
+                              submit=submit)
+            write_json(tmp / "plan.json", plan_document(plan))
+            with open(tmp / "transcript.jsonl", "w", encoding="utf-8") as f:
+                for entry in transcript or []:
+                    f.write(json.dumps(entry, default=_json_default) + "\n")
+            plan.candidates.save_npy(tmp / "candidates.npy")
         if report:
             from dualgrasp.report.plan_report import write_plan_report
 

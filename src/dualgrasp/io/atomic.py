@@ -12,14 +12,15 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 from dualgrasp.errors import OutputError
 
-__all__ = ["MARKER", "atomic_output_dir", "check_output_dir", "write_bytes", "write_json", "write_text",
-           "safe_stem"]
+__all__ = ["MARKER", "atomic_output_dir", "check_output_dir", "concurrent_writes", "write_bytes", "write_json",
+           "write_text", "safe_stem"]
 
 #: Marker file that identifies a directory written by dualgrasp (safe to replace with --force).
 MARKER = ".dualgrasp"
@@ -75,6 +76,29 @@ def atomic_output_dir(out: str | Path, *, force: bool = False, kind: str = "outp
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+@contextlib.contextmanager
+def concurrent_writes(workers: int = 2) -> Iterator[Callable[..., None]]:
+    """Context manager yielding ``submit(fn, *args, **kwargs)``, which runs a write on one of
+    ``workers`` threads; on exit every submitted write has finished.
+
+    For writes whose time is spent in C code that releases the GIL (PNG and zlib encoding): a
+    plan's images take about half the time on two threads. The first write that failed raises
+    its exception on exit, after the others have finished; an exception in the ``with`` body
+    also waits for them (none writes into a directory being removed) and wins.
+    """
+    futures: list[Future] = []
+    with ThreadPoolExecutor(max_workers=max(1, workers), thread_name_prefix="dualgrasp-write") as pool:
+        def submit(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+            futures.append(pool.submit(fn, *args, **kwargs))
+
+        yield submit
+    # Leaving the executor's block waited for every write.
+    for f in futures:
+        exc = f.exception()
+        if exc is not None:
+            raise exc
 
 
 def write_bytes(path: Path, data: bytes) -> None:

@@ -19,6 +19,7 @@ Format:
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -65,10 +66,11 @@ def _save_npz(path: Path, **arrays: np.ndarray) -> None:
     write_bytes(path, buf.getvalue())
 
 
-def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS) -> Path:
+def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS,
+                      submit: Callable[..., None] | None = None) -> Path:
     """Write ``overview/<NN>_<camera>.png`` and ``scene3d.npz`` for ``plan`` into ``out_dir``.
 
-    Call it from inside the plan's atomic output directory (``write_plan``), after
+    Call it from inside the plan's atomic output directory (``write_plan``), beside
     ``candidates.npy``: the survivor indices (``plan.survivors``) refer to ``plan.candidates``,
     the array written there.
 
@@ -76,6 +78,9 @@ def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS
         plan: A :class:`~dualgrasp.planning.plan.Plan`.
         out_dir: The plan directory (exists).
         max_points: Cloud points kept (evenly subsampled).
+        submit: Runs the image writes, ``submit(fn, *args)``: the plan's
+            :func:`~dualgrasp.io.atomic.concurrent_writes`, whose exit waits for them; by
+            default each is written before this returns.
 
     Returns:
         ``out_dir``.
@@ -91,7 +96,7 @@ def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS
     proposals = tuple(perception.proposals.objects)
     for i, view in enumerate(perception.observation.views):
         img = draw_proposals(view, proposals, i, labels=labels)
-        write_color_png(overview / f"{i:02d}_{safe_stem(view.name)}.png", img)
+        (submit or _now)(write_color_png, overview / f"{i:02d}_{safe_stem(view.name)}.png", img)
 
     cloud = perception.cloud
     idx = subsample_indices(len(cloud.points), max_points)
@@ -103,5 +108,9 @@ def write_report_data(plan, out_dir: str | Path, *, max_points: int = MAX_POINTS
         # Regions are drawn over the cloud: no denser than a third of its budget.
         arrays[f"region_{hand}"] = _region_points(plan, hand, min(MAX_REGION_POINTS, max(max_points // 3, 1)))
         arrays[f"survivors_{hand}"] = np.asarray(plan.survivors.get(hand, []), dtype=np.int64).reshape(-1)
-    _save_npz(out_dir / SCENE3D, **arrays)
+    (submit or _now)(_save_npz, out_dir / SCENE3D, **arrays)
     return out_dir
+
+
+def _now(fn: Callable[..., None], *args, **kwargs) -> None:
+    fn(*args, **kwargs)
