@@ -801,3 +801,58 @@ def test_no_pair_on_one_object_says_which_filter_left_none():
     assert farthest <= PlanConfig().choice.min_hand_distance
     assert f"are at most {farthest:.3f} m apart" in why, (why, farthest)
     assert f"the left hand's {len(left)} grasp" in why and f"the right hand's {len(right)} are" in why, why
+
+
+def test_a_pair_on_two_objects_takes_grasps_that_both_hold():
+    """Open the pot, development seed 15, as the benchmark plans it: the left hand holds the pot
+    by a handle, the right lifts the lid by its knob (two objects on one cluster). The pot's
+    grasps rank about a tenth of the knob's (its weight's torque on a handle), and the best pot
+    grasps are not clear of the knob's best grasp. Summed, the pair search kept the knob's best
+    grasp and went down the pot's list to one whose pads do not hold the handle (it slipped in
+    physics); ranked by the product, pairs whose two grasps hold first, both hands' grasps hold
+    and the pot's is the best of its region (the knob's second best beside it)."""
+    from dualgrasp.grasps.generator import pads_hold
+    from dualgrasp.grasps.load import load_scores
+
+    _, plan = _bench_plan("open_pot", 15)
+    assert plan.outcome == "planned" and plan.allocation == {"pot": "left", "lid": "right"}
+    per = plan.perception
+    chosen = np.array([plan.arms["left"].grasp, plan.arms["right"].grasp])
+    held = pads_hold(plan.candidates[chosen], per.cloud.points, per.proposals.labels, PlanConfig().grasp,
+                     plane=per.proposals.plane, voxel=per.cloud.voxel_size)
+    assert held.all(), held
+    # The pot hand's grasp is the best its region offers by the plan's own ranking.
+    pot = next(o for o in plan.objects if o.name == "pot")
+    prop = next(p for p in per.proposals.objects if p.id == pot.proposal)
+    pool = np.zeros(len(plan.candidates), dtype=bool)
+    pool[plan.survivors["left"]] = True
+    ranking = load_scores(plan.candidates, {prop.id: prop.points}, plane=per.proposals.plane, mask=pool,
+                          normals={prop.id: per.cloud.normals[prop.indices]})
+    assert plan.arms["left"].grasp == plan.survivors["left"][np.argmax(ranking[plan.survivors["left"]])]
+
+
+@pytest.mark.parametrize("seed", [17, 19])
+def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed):
+    """Open the pot, development seeds 17 and 19, as the benchmark plans them: no handle is seen
+    in the crop, so the rules reasoner's hand holding the pot takes the cell at the pot's extreme on
+    its side, the body's edge, whose grasps do not hold it (the pot slipped out of the hand in
+    physics). Told so, with the cells where reachable grasps that hold are, it kept its cell ("no
+    other cell serves the task"): the handle on its side shares its cell with the lid's rim seen
+    beyond the pot, and the cell read as lid. Any offered cell but the lid's middle holds the pot:
+    now the hand moves to its own side's handle, and its pads hold it."""
+    from dualgrasp.evaluation.score import score_plan
+    from dualgrasp.grasps.generator import pads_hold
+    from dualgrasp.sim.truth import parse_truth
+
+    sc, plan = _bench_plan("open_pot", seed)
+    assert plan.outcome == "planned" and plan.allocation == {"pot": "left", "lid": "right"}
+    moved = [w for w in plan.warnings
+             if w.startswith("pot: the grasps for the left hand") and "the reasoner chose" in w]
+    assert moved, plan.warnings
+    score = score_plan(parse_truth(sc.truth), plan_document(plan)).to_json()["grasps"]
+    assert (score["left"]["object"], score["left"]["part"]) == ("pot", "left_handle"), score
+    assert (score["right"]["object"], score["right"]["part"]) == ("lid", "knob"), score
+    per = plan.perception
+    pot = plan.candidates[np.array([plan.arms["left"].grasp])]
+    assert pads_hold(pot, per.cloud.points, per.proposals.labels, PlanConfig().grasp, plane=per.proposals.plane,
+                     voxel=per.cloud.voxel_size).all()

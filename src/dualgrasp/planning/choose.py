@@ -125,26 +125,49 @@ def choose_pair(grasps: GraspSet, left_mask: np.ndarray, right_mask: np.ndarray,
                 hand: PandaHand = PANDA, max_candidates: int = 200,
                 compatible: Callable[[int, int], bool] | None = None, max_checks: int = 400,
                 scores: np.ndarray | None = None,
-                pair_factor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> tuple[int, int] | None:
-    """The (left, right) pair maximising the summed score with the contact centres at least
+                pair_factor: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                joint: str = "sum", holds: np.ndarray | None = None) -> tuple[int, int] | None:
+    """The (left, right) pair maximising the joint score with the contact centres at least
     ``min_hand_distance`` apart and the hands clear of each other; with ``compatible``
     (e.g. the arms clear of each other), the best pair it accepts, tried in
     score order (at most ``max_checks`` pairs). ``scores`` (N,) rank instead of the grasps' own;
-    ``pair_factor(left indices (L,), right indices (R,))`` -> (L, R) multiplies the summed score
+    ``pair_factor(left indices (L,), right indices (R,))`` -> (L, R) multiplies the joint score
     (e.g. how well the pair holds one object's weight, :func:`dualgrasp.grasps.load.pair_load_quality`).
+    ``joint``: ``"sum"`` (the two scores added: one object in both hands, whose pair term weighs
+    them together) or ``"product"`` (multiplied, ties broken by the sum: two objects, each of which
+    must hold in its own hand, so a pair is worth what both its grasps are worth together and one
+    hand's grasp is never given up for a slightly better one of the other's; the order of the pairs
+    then does not depend on how the two hands' scores compare in scale). ``holds`` (N,) bool: which
+    grasps' pads hold their object; the pairs whose two grasps both hold are tried first.
     :func:`pair_search` says, in counts, why there is none."""
+    if joint not in ("sum", "product"):
+        raise ValueError(f"joint must be 'sum' or 'product', got {joint!r}")
     s = grasps.scores if scores is None else np.asarray(scores)
     li, ri, _, _, ok = _pair_table(grasps, left_mask, right_mask, config, hand, max_candidates, s)
     if not ok.any():
         return None
     total = s[li][:, None] + s[ri][None]
+    if joint == "product":
+        summed = total
+        total = np.clip(s[li], 0.0, None)[:, None] * np.clip(s[ri], 0.0, None)[None]
     if pair_factor is not None:
         total = total * pair_factor(li, ri)
     total = np.where(ok, total, -np.inf)
+    # Keys, most significant last: the sum (ties of the product: a hand's scores all 0), the joint
+    # score, with ``holds`` whether both grasps hold, and whether the pair passes the filters (only
+    # those are ever tried).
+    keys = [-total.ravel()]
+    if joint == "product":
+        keys.insert(0, -np.where(ok, summed, -np.inf).ravel())
+    if holds is not None:
+        h = np.asarray(holds, dtype=bool)
+        keys.append(~(h[li][:, None] & h[ri][None]).ravel())
+    keys.append(~ok.ravel())
+    flat_order = np.lexsort(keys)
     if compatible is None:
-        a, b = np.unravel_index(int(np.argmax(total)), total.shape)
+        a, b = np.unravel_index(int(flat_order[0]), total.shape)
         return int(li[a]), int(ri[b])
-    order = np.argsort(-total, axis=None, kind="stable")[:min(max_checks, int(ok.sum()))]
+    order = flat_order[:min(max_checks, int(ok.sum()))]
     for flat in order:
         a, b = np.unravel_index(int(flat), total.shape)
         if compatible(int(li[a]), int(ri[b])):

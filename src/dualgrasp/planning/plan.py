@@ -769,8 +769,15 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 candidates, {plans[name].proposal: ground[name].points},
                 {plans[name].proposal: cloud_normals[ground[name].indices]}, mask=in_pools, config=config.load)
             pair_factor = _pair_load(candidates, ground[by_hand["left"]].points, plane, config.load)
+        # Two objects: each must hold in its own hand, so the pair is ranked by the product of the
+        # hands' rankings (a sum let the hand with the larger scores decide alone: a pot's handle
+        # grasps, their ranking a tenth of the lid knob's, were given up down to one that does not
+        # hold to keep the knob's best grasp). One object in both hands: the sum, with its pair term.
+        two = by_hand["left"] != by_hand["right"]
         pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
-                           config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor)
+                           config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor,
+                           joint="product" if two else "sum",
+                           holds=_pool_holds(candidates, pools, by_hand, plans, holds) if two else None)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
@@ -815,6 +822,19 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
                 robot=robot, outcome=outcome)
+
+
+def _pool_holds(candidates: GraspSet, pools: dict, by_hand: dict[str, str], plans: dict[str, ObjectPlan],
+                holds: PadsTest) -> np.ndarray:
+    """(N,) which grasps in the hands' pools have pads that hold their object (``holds``); False
+    elsewhere. The pair search tries pairs whose two grasps hold first: a grasp whose pads do not
+    hold is no grasp for its hand while the other hand can take another."""
+    out = np.zeros(len(candidates), dtype=bool)
+    for hand, name in by_hand.items():
+        idx = np.flatnonzero(pools[name, hand] & (candidates.object_ids == plans[name].proposal))
+        if len(idx):
+            out[idx] = holds(candidates[idx])
+    return out
 
 
 def _no_pair_reason(search: PairSearch, obj: ObjectPlan, config: ChoiceConfig) -> str:

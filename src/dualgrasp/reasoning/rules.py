@@ -77,7 +77,11 @@ Cells (:meth:`RulesReasoner.select_cells`)
       lower 35 %) and, when a knob shows a lid on it (the highest cell nearer the axis than the
       median cell and above the typical cell top by more than 5 % of the object's radius, half its
       shorter side), no cell whose points crowd at its top
-      (mean height past 65 % of the cell's span): with a lid on, those are the lid.
+      (mean height past 65 % of the cell's span): with a lid on, those are the lid. When no
+      handle is seen there and the planner says the side cell's grasps do not hold the pot, naming
+      the cells where reachable grasps that hold are, the hand takes the one of those most to its
+      side that is not the lid's middle (a handle seen beyond the pot shares its cell with the
+      lid's rim and reads as "only top").
     - **tool handle end** (fork, spoon, knife, spatula, broom/brush, hammer, screwdriver lying on
       the table): the long axis from the cell centres; the two end thirds are compared: the working
       end is the wider one (for a screwdriver the thinner one: its handle is the thick end) and, for
@@ -871,8 +875,16 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
         # When the filters relax (feedback: grasps only elsewhere), a cell that is mostly lid
         # still beats one that is only lid (the knob the other hand lifts).
         score = score - 2.0 * only_top - 1.0 * crowded
-    return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + (", below the lid" if under_lid else ""),
-                   required=required)
+        # No handle was seen, so the side's cell is a guess at where the pot can be held. When the
+        # planner says no grasp there holds it and names the cells where reachable grasps that hold
+        # are, any of those but the lid's middle (``required``) holds the pot: the hand's own side
+        # first (the far side puts the arm across the object, into the other arm's way). The
+        # only-top test is not applied there: a handle seen from beyond the pot shares its cell
+        # with the lid's rim, and the cell reads as lid (its points span from the handle up to the
+        # lid's top), while the planner's grasps there hold the handle.
+        return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule + ", below the lid",
+                       required=required, alternative=(cs.n >= 0.05 * cs.nmax, ch.score))
+    return _Choice(score, ch.allowed & keep, "no thin handle; " + ch.rule, required=required)
 
 
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
