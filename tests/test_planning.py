@@ -193,6 +193,45 @@ def test_two_objects_on_one_cluster_never_share_a_grasp(plans):
     assert np.linalg.norm(left.center - right.center) > PlanConfig().choice.min_hand_distance
 
 
+def test_pads_verdicts_test_each_candidate_once_and_agree_with_the_pads_test(plans):
+    """The plan's memoised pads test (the region pool and every re-ask ask it about the same
+    candidates): each candidate is tested once, also after candidates are appended (dense
+    re-sampling), and its verdicts are those of ``pads_hold`` on all the object's candidates at once."""
+    from dualgrasp.grasps.generator import pads_hold, round_sections
+    from dualgrasp.grasps.graspset import GraspSet
+    from dualgrasp.planning.plan import PadsVerdicts
+
+    _, plan = plans["pour"]
+    per, config = plan.perception, PlanConfig()
+    sections = round_sections(per.cloud.points, per.proposals.labels, config.grasp, plane=per.proposals.plane)
+
+    def pads(grasps):
+        return pads_hold(grasps, per.cloud.points, per.proposals.labels, config.grasp, plane=per.proposals.plane,
+                         round_sections=sections, voxel=per.cloud.voxel_size)
+
+    tested = []
+    verdicts = PadsVerdicts(lambda grasps: tested.append(len(grasps)) or pads(grasps))
+    cands = plan.candidates
+    for obj in plan.objects:
+        on = np.flatnonzero(cands.object_ids == obj.proposal)
+        expected = np.zeros(len(cands), dtype=bool)
+        expected[on] = pads(cands[on])
+        assert expected.any() and not expected.all()  # a real test: some hold, some do not
+        before = sum(tested)
+        assert np.array_equal(verdicts.holding(cands, obj.proposal), expected)
+        assert sum(tested) - before == len(on)
+        assert np.array_equal(verdicts.holding(cands, obj.proposal), expected)  # asked again: not tested
+        assert sum(tested) - before == len(on)
+    # Appended candidates (copies of the first object's): only they are tested, with the same verdicts.
+    first = plan.objects[0].proposal
+    on = np.flatnonzero(cands.object_ids == first)[:7]
+    more = GraspSet.concatenate([cands, cands[on]])
+    before = sum(tested)
+    held = verdicts.holding(more, first)
+    assert sum(tested) - before == len(on)
+    assert np.array_equal(held[len(cands):], held[on])
+
+
 def test_clear_of():
     from dualgrasp.grasps.graspset import GraspSet
     from dualgrasp.planning.choose import ChoiceConfig, clear_of

@@ -546,6 +546,36 @@ def _timed(sample: Sampler, timings: dict[str, float]) -> Sampler:
 PadsTest = Callable[[GraspSet], np.ndarray]
 
 
+class PadsVerdicts:
+    """A plan's pads test (``holds``) of its candidates, memoised by candidate index.
+
+    The region pool and every re-ask of a hand ask which candidates on an object hold it, over
+    the same candidates again and again (a few hundred, each a neighbourhood search): each is
+    tested once. Indices stay valid within one plan (the planner only ever appends candidates,
+    as :class:`~dualgrasp.planning.choose.ArmReach` relies on too), and a grasp's verdict
+    depends on its own pose, depth and width only (:func:`~dualgrasp.grasps.generator.pads_hold`),
+    so testing it alone or with others gives the same answer. Make one per plan.
+    """
+
+    def __init__(self, holds: PadsTest):
+        self._holds = holds
+        self._known = np.zeros(0, dtype=bool)  # (N,) tested already
+        self._held = np.zeros(0, dtype=bool)  # (N,) its verdict, where known
+
+    def holding(self, candidates: GraspSet, proposal: int) -> np.ndarray:
+        """(N,) the candidates on ``proposal`` whose pads hold it; False elsewhere."""
+        n = len(candidates)
+        if len(self._known) < n:  # candidates appended since (dense sampling): not tested yet
+            grow = np.zeros(n - len(self._known), dtype=bool)
+            self._known, self._held = np.r_[self._known, grow], np.r_[self._held, grow]
+        on = candidates.object_ids == proposal
+        new = np.flatnonzero(on & ~self._known[:n])
+        if len(new):
+            self._held[new] = self._holds(candidates[new])
+            self._known[new] = True
+        return on & self._held[:n]
+
+
 def _pads_test(perception: Perception, config: PlanConfig, sections: dict) -> PadsTest:
     """The plan's pads test, sharing the cloud's round bodies."""
     def holds(grasps: GraspSet) -> np.ndarray:
@@ -690,7 +720,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # Dense sampling of the reasoner's cells, with the built-in generator only (grasps given from
     # another generator are the user's choice).
     sampler = _timed(_sampler(perception, config, rng, real, sections), timings) if builtin else None
-    holds = _pads_test(perception, config, sections)
+    holds = PadsVerdicts(_pads_test(perception, config, sections))  # each candidate tested once
     # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
     # dip into it between two configurations that each clear it).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
@@ -858,7 +888,7 @@ def _pair_load(candidates: GraspSet, points: np.ndarray, plane, config: LoadConf
 
 
 def _hand_region(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool, task: str,
-                 prop, arm: str, reasoner: Reasoner, holds: PadsTest, config: PlanConfig,
+                 prop, arm: str, reasoner: Reasoner, holds: PadsVerdicts, config: PlanConfig,
                  warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                  T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray, str | None]:
     """The hand's candidate mask on ``obj`` (see :func:`_region_pool`); when nothing fits its
@@ -945,17 +975,13 @@ def _reask(reasoner: Reasoner, task: str, obj: ObjectPlan, prop, arm: str, hand:
     return [str(c) for c in (again.cell_robot_left if hand == "left" else again.cell_robot_right)]
 
 
-def _holding(candidates: GraspSet, obj: ObjectPlan, holds: PadsTest) -> np.ndarray:
+def _holding(candidates: GraspSet, obj: ObjectPlan, holds: "PadsVerdicts") -> np.ndarray:
     """(N,) the candidates on ``obj`` whose pads hold it (``holds``); False elsewhere."""
-    held = np.zeros(len(candidates), dtype=bool)
-    on = np.flatnonzero(candidates.object_ids == obj.proposal)
-    if len(on):
-        held[on] = holds(candidates[on])
-    return held
+    return holds.holding(candidates, obj.proposal)
 
 
 def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: ObjectPlan, hand: str, use_regions: bool,
-                task: str, prop, arm: str, reasoner: Reasoner, holds: PadsTest, config: PlanConfig,
+                task: str, prop, arm: str, reasoner: Reasoner, holds: PadsVerdicts, config: PlanConfig,
                 warnings: list[str], sampler: "Sampler | None", reach: dict[str, ArmReach],
                 T_rig_base: np.ndarray) -> tuple[GraspSet, np.ndarray]:
     """The hand's cells hold grasps, but none whose pads hold the object (a round body at the
@@ -1006,7 +1032,7 @@ def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
 
 def _region_pool(candidates: GraspSet, pools: dict, obj: ObjectPlan, hand: str, use_regions: bool,
                  config: PlanConfig, warnings: list[str], reach: dict[str, ArmReach],
-                 sampler: "Sampler | None", holds: "PadsTest | None" = None) -> tuple[GraspSet, np.ndarray]:
+                 sampler: "Sampler | None", holds: "PadsVerdicts | None" = None) -> tuple[GraspSet, np.ndarray]:
     """The hand's candidate mask in its cells: sampled densely there when few fit (with ``holds``,
     few whose pads hold the object), widened to the neighbouring cells (with a warning) when none
     does. ``pools`` of other hands are extended in place when candidates are added."""
