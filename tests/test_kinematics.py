@@ -135,6 +135,27 @@ def test_jacobian_matches_finite_differences():
         np.testing.assert_allclose(J[:, 3:, i], w, atol=1e-6)
 
 
+def test_the_ik_rotation_error_is_the_rotation_vector_near_zero_and_near_pi():
+    """The IK's rotation log (its own, cheaper than scipy's per call) against scipy: random
+    rotations, tiny ones, and ones within 1e-6 rad of pi about every kind of axis (each branch of
+    the largest quaternion component)."""
+    from dualgrasp.robot.kinematics import _log_rotation
+
+    rng = np.random.default_rng(7)
+    axes = np.r_[np.eye(3), -np.eye(3), rng.normal(size=(30, 3))]
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    axes = np.r_[axes, axes[:6], axes]
+    angles = np.r_[rng.uniform(0, np.pi, 36), np.full(6, 1e-9), np.pi - rng.uniform(0, 1e-6, 36)]
+    rv = axes * angles[:, None]
+    got = _log_rotation(Rotation.from_rotvec(rv).as_matrix())
+    want = Rotation.from_rotvec(rv).as_rotvec()  # the same, or its antipode at pi
+    near_pi = angles > np.pi - 1e-5
+    np.testing.assert_allclose(got[~near_pi], want[~near_pi], atol=1e-9)
+    err = np.minimum(np.linalg.norm(got - want, axis=1), np.linalg.norm(got + want, axis=1))
+    assert err[near_pi].max() < 1e-6
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), angles, atol=1e-9)
+
+
 # -- inverse kinematics -------------------------------------------------------------------------
 
 

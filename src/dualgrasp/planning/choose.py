@@ -303,12 +303,20 @@ class ArmReach:
         model = self.arm.kinematics
         seeds = np.concatenate([st.seeds[k] for st, k in todo])
         g = solve_ik(T_grasp, rng=self._rng, q_seed=seeds, restarts=0, model=model)
-        pr = solve_ik(T_pre, rng=self._rng, q_seed=g.q, restarts=0, model=model)
-        both = g.success & pr.success
+        # The pre-grasps of the grasps that solved only: a seed whose grasp failed gives no
+        # configuration whatever its pre-grasp does (and those, from an unsolved start, are the
+        # slowest to give up). Each target of a batch iterates on its own, and without restarts
+        # solve_ik draws nothing, so the others solve as they would in the full batch.
+        solved = np.flatnonzero(g.success)
+        both = np.zeros(len(seeds), dtype=bool)
+        q_pre = np.zeros_like(g.q)
+        if len(solved):
+            pr = solve_ik(T_pre[solved], rng=self._rng, q_seed=g.q[solved], restarts=0, model=model)
+            both[solved], q_pre[solved] = pr.success, pr.q
         at = 0
         for (st, k), n in zip(todo, counts):
             ok = np.flatnonzero(both[at:at + n])
-            st.queue += [(g.q[at + j], pr.q[at + j]) for j in ok]
+            st.queue += [(g.q[at + j], q_pre[at + j]) for j in ok]
             st.solved = int(k[-1]) + 1
             at += n
 

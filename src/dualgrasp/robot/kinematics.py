@@ -185,13 +185,16 @@ def _jacobian_from_frames(frames: list[np.ndarray], p: np.ndarray) -> np.ndarray
 
     A revolute joint turning about axis ``z_i`` through ``o_i`` moves ``p`` at ``z_i x (p - o_i)``
     and turns the hand at ``z_i``."""
-    z = np.stack([T[..., :3, 2] for T in frames], axis=-1)  # (..., 3, 7)
-    o = np.stack([T[..., :3, 3] for T in frames], axis=-1)
+    zo = np.stack([T[..., :3, 2:] for T in frames], axis=-1)  # (..., 3, 2, 7): the axes z_i, origins o_i
+    z, o = zo[..., 0, :], zo[..., 1, :]  # (..., 3, 7)
     r = p[..., :, None] - o
-    lin = np.stack([z[..., 1, :] * r[..., 2, :] - z[..., 2, :] * r[..., 1, :],
-                    z[..., 2, :] * r[..., 0, :] - z[..., 0, :] * r[..., 2, :],
-                    z[..., 0, :] * r[..., 1, :] - z[..., 1, :] * r[..., 0, :]], axis=-2)  # z x r
+    # z x r, its three rows at once: (z1 r2 - z2 r1, z2 r0 - z0 r2, z0 r1 - z1 r0)
+    lin = z[..., _NEXT, :] * r[..., _AFTER, :] - z[..., _AFTER, :] * r[..., _NEXT, :]
     return np.concatenate([lin, z], axis=-2)
+
+
+#: Row indices of a cross product's terms: (1, 2, 0) and (2, 0, 1).
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def jacobian(q: np.ndarray, model: PandaArm = PANDA_ARM) -> np.ndarray:
@@ -244,23 +247,33 @@ def _log_rotation(R: np.ndarray) -> np.ndarray:
     Through the quaternion (Shepperd's method: from the largest of w, x, y, z, which is never
     small), so it stays accurate near 0 and near pi; scipy's ``Rotation`` does the same but costs
     several times more per call on small batches, and this runs twice per iteration."""
-    r00, r11, r22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
-    tr = r00 + r11 + r22
-    d21, d02, d10 = R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]
-    s21, s02, s10 = R[:, 2, 1] + R[:, 1, 2], R[:, 0, 2] + R[:, 2, 0], R[:, 1, 0] + R[:, 0, 1]
-    cand = np.stack([tr, r00, r11, r22], axis=1)
-    k = np.argmax(cand, axis=1)
-    quat = np.empty((len(R), 4))  # (w, x, y, z), times 4 * the chosen component
-    quat[:, 0] = np.choose(k, [1.0 + tr, d21, d02, d10])
-    quat[:, 1] = np.choose(k, [d21, 1.0 + 2 * r00 - tr, s10, s02])
-    quat[:, 2] = np.choose(k, [d02, s10, 1.0 + 2 * r11 - tr, s21])
-    quat[:, 3] = np.choose(k, [d10, s02, s21, 1.0 + 2 * r22 - tr])
+    m = len(R)
+    diag = R[:, _DIAG, _DIAG]  # (M, 3): r00, r11, r22
+    tr = diag[:, 0] + diag[:, 1] + diag[:, 2]
+    lower, upper = R[:, _LOWER_I, _LOWER_J], R[:, _LOWER_J, _LOWER_I]  # (r21, r02, r10), (r12, r20, r01)
+    # The symmetric 4 x 4 matrix whose k-th column is the quaternion (w, x, y, z) times 4 * its
+    # k-th component: [[1 + tr, d21, d02, d10], [d21, 1 + 2 r00 - tr, s10, s02], [d02, s10,
+    # 1 + 2 r11 - tr, s21], [d10, s02, s21, 1 + 2 r22 - tr]] (d: differences, s: sums of the
+    # off-diagonal pairs); the column of the largest of w, x, y, z (never small) is taken.
+    K = np.empty((m, 4, 4))
+    K[:, 0, 0] = 1.0 + tr
+    K[:, 0, 1:] = K[:, 1:, 0] = lower - upper  # d21, d02, d10
+    K[:, _OFF_I, _OFF_J] = K[:, _OFF_J, _OFF_I] = lower + upper  # s21 at (2, 3), s02 at (1, 3), s10 at (1, 2)
+    K[:, _DIAG + 1, _DIAG + 1] = 1.0 + 2 * diag - tr[:, None]
+    k = np.argmax(np.concatenate([tr[:, None], diag], axis=1), axis=1)
+    quat = K[np.arange(m), :, k]  # (M, 4): (w, x, y, z), times 4 * the chosen component
     quat *= np.where(quat[:, :1] < 0, -1.0, 1.0)  # w >= 0: the angle in [0, pi]
     v = quat[:, 1:]
-    vn = np.linalg.norm(v, axis=1)
+    vn = np.sqrt(np.add.reduce(v * v, axis=1))  # = np.linalg.norm(v, axis=1), without its overhead
     angle = 2.0 * np.arctan2(vn, quat[:, 0])
     return v * (angle / np.maximum(vn, 1e-300))[:, None]
 
+
+#: Index arrays of :func:`_log_rotation`: the diagonal; the lower off-diagonal entries (2, 1), (0, 2),
+#: (1, 0) (their transposes the upper ones); where the sums s21, s02, s10 go in its 4 x 4 matrix.
+_DIAG = np.array([0, 1, 2])
+_LOWER_I, _LOWER_J = np.array([2, 0, 1]), np.array([1, 2, 0])
+_OFF_I, _OFF_J = np.array([2, 1, 1]), np.array([3, 3, 2])
 
 _REACH: dict[int, tuple[PandaArm, tuple[float, float]]] = {}
 
@@ -342,6 +355,7 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
     first = np.clip(np.broadcast_to(first, (n, 7)), lo, hi)
 
     w = np.array([1.0, 1.0, 1.0, rotation_weight, rotation_weight, rotation_weight])
+    eye = np.eye(7)
     tol = np.array([tol_pos, tol_rot])
     best_q = first.copy()
     best_cost = np.full(n, np.inf)
@@ -357,7 +371,10 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
 
     def record(idx, q, err, cost):
         """Keep each target's best configuration; return (solved, accurate) masks."""
-        e = np.stack([np.linalg.norm(err[:, :3], axis=1), np.linalg.norm(err[:, 3:], axis=1) / rotation_weight], 1)
+        # np.linalg.norm(..., axis=1), without its overhead (twice per iteration)
+        sq = err * err
+        e = np.stack([np.sqrt(np.add.reduce(sq[:, :3], axis=1)),
+                      np.sqrt(np.add.reduce(sq[:, 3:], axis=1)) / rotation_weight], 1)
         solved = (e <= tol).all(axis=1)
         # A solved state beats any unsolved one (a lower weighted cost may hide a position error over
         # the tolerance); within each kind the lower cost wins.
@@ -395,7 +412,7 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
                     break
             # LM step: (J^T J + lambda I) dq = J^T e.
             g = np.einsum("mji,mj->mi", J, err)
-            A = np.swapaxes(J, 1, 2) @ J + lam[:, None, None] * np.eye(7)
+            A = np.swapaxes(J, 1, 2) @ J + lam[:, None, None] * eye
             dq = np.linalg.solve(A, g[..., None])[..., 0]
             # Active set: a joint at its limit pushed outwards is frozen (huge diagonal), the rest re-solved.
             blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
@@ -410,7 +427,10 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
             q_new = np.clip(q + dq, lo, hi)
             frames, T_new, err_new, cost_new = evaluate(q_new, Tt)
             acc = cost_new < cost
-            if acc.any():
+            if acc.all():  # (most steps: no copies of the accepted rows needed)
+                J = _jacobian_from_frames(frames, T_new[:, :3, 3]) * w[:, None]
+                q, err, cost = q_new, err_new, cost_new
+            elif acc.any():
                 J[acc] = _jacobian_from_frames([f[acc] for f in frames], T_new[acc, :3, 3]) * w[:, None]
                 q[acc], err[acc], cost[acc] = q_new[acc], err_new[acc], cost_new[acc]
             lam = np.where(acc, np.maximum(lam / 3.0, 1e-6), lam * 4.0)
