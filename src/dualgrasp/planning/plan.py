@@ -855,15 +855,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
 
 def _pool_holds(candidates: GraspSet, pools: dict, by_hand: dict[str, str], plans: dict[str, ObjectPlan],
-                holds: PadsTest) -> np.ndarray:
+                holds: PadsVerdicts) -> np.ndarray:
     """(N,) which grasps in the hands' pools have pads that hold their object (``holds``); False
     elsewhere. The pair search tries pairs whose two grasps hold first: a grasp whose pads do not
     hold is no grasp for its hand while the other hand can take another."""
     out = np.zeros(len(candidates), dtype=bool)
     for hand, name in by_hand.items():
-        idx = np.flatnonzero(pools[name, hand] & (candidates.object_ids == plans[name].proposal))
-        if len(idx):
-            out[idx] = holds(candidates[idx])
+        out |= pools[name, hand] & _holding(candidates, plans[name], holds)
     return out
 
 
