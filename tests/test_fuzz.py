@@ -458,6 +458,7 @@ def test_grasp_files(tmp_path, kind, n, column, value, cut, flips):
         assert isinstance(g, GraspSet)
         assert np.all(np.isfinite(g.to_array()))
         assert np.all(g.widths <= 0.08 + 1e-9) and np.all(g.widths >= 0)
+        assert np.all(g.object_ids >= -1)
     if kind in ("object", "pickle", "npz", "structured", "complex", "wrong_columns", "3d", "scalar", "text",
                 "huge_header", "not_rotation", "negative_width") and not (kind == "negative_width" and n == 0) \
             and not (kind == "not_rotation" and n == 0):

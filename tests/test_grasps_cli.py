@@ -81,3 +81,10 @@ def test_bad_grasp_file_and_frame_are_clean_errors(scene, tmp_path, capsys):
     code, stdout, err = run(capsys, ["grasps", scene, "--out", out, "--grasps", tmp_path / "missing.npy"])
     assert_input_error(code, stdout, err, "missing.npy")
     assert_nothing_written(out)
+    # An object id no int64 holds (found by the fuzz test: it was cast with a RuntimeWarning).
+    row = np.zeros(17)
+    row[1], row[4:13], row[16] = 0.05, np.eye(3).ravel(), 1e30
+    np.save(bad, row[None])
+    code, stdout, err = run(capsys, ["grasps", scene, "--out", out, "--grasps", bad])
+    assert_input_error(code, stdout, err, bad, "column 16 (the object id) is 1e+30")
+    assert_nothing_written(out)

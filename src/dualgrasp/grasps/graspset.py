@@ -233,6 +233,12 @@ def load_graspnet_npy(path: str | Path, *, T_base_frame: np.ndarray | None = Non
     bad = ~np.all(np.isfinite(arr), axis=1)
     if np.any(bad):
         raise InputError(f"row {int(np.flatnonzero(bad)[0])} has NaN or infinity", path=path, field="grasps")
+    ids = arr[:, 16]
+    bad = (np.abs(ids - np.rint(ids)) > 1e-6) | (ids < -1) | (ids > np.iinfo(np.int32).max)
+    if np.any(bad):
+        row = int(np.flatnonzero(bad)[0])
+        raise InputError(f"row {row}: column 16 (the object id) is {ids[row]:.6g}; expected a whole number, -1 for "
+                         "unknown", path=path, field="grasps")
     grasps = GraspSet.from_array(arr)
     if len(grasps) == 0:
         log.warning("%s holds no grasps", path)
