@@ -193,21 +193,24 @@ def test_two_objects_on_one_cluster_never_share_a_grasp(plans):
     assert np.linalg.norm(left.center - right.center) > PlanConfig().choice.min_hand_distance
 
 
+def _plan_pads_test(plan):
+    """The pads test ``plan_task`` ran for ``plan`` (with the cloud's round bodies, as it fits
+    them): ``holds(grasps) -> (N,) bool``."""
+    from dualgrasp.planning import plan as planning
+
+    config = PlanConfig()
+    return planning._pads_test(plan.perception, config, planning._round_sections(plan.perception, config))
+
+
 def test_pads_verdicts_test_each_candidate_once_and_agree_with_the_pads_test(plans):
     """The plan's memoised pads test (the region pool and every re-ask ask it about the same
     candidates): each candidate is tested once, also after candidates are appended (dense
     re-sampling), and its verdicts are those of ``pads_hold`` on all the object's candidates at once."""
-    from dualgrasp.grasps.generator import pads_hold, round_sections
     from dualgrasp.grasps.graspset import GraspSet
     from dualgrasp.planning.plan import PadsVerdicts
 
     _, plan = plans["pour"]
-    per, config = plan.perception, PlanConfig()
-    sections = round_sections(per.cloud.points, per.proposals.labels, config.grasp, plane=per.proposals.plane)
-
-    def pads(grasps):
-        return pads_hold(grasps, per.cloud.points, per.proposals.labels, config.grasp, plane=per.proposals.plane,
-                         round_sections=sections, voxel=per.cloud.voxel_size)
+    pads = _plan_pads_test(plan)
 
     tested = []
     verdicts = PadsVerdicts(lambda grasps: tested.append(len(grasps)) or pads(grasps))
@@ -850,15 +853,13 @@ def test_a_pair_on_two_objects_takes_grasps_that_both_hold():
     grasp and went down the pot's list to one whose pads do not hold the handle (it slipped in
     physics); ranked by the product, pairs whose two grasps hold first, both hands' grasps hold
     and the pot's is the best of its region (the knob's second best beside it)."""
-    from dualgrasp.grasps.generator import pads_hold
     from dualgrasp.grasps.load import load_scores
 
     _, plan = _bench_plan("open_pot", 15)
     assert plan.outcome == "planned" and plan.allocation == {"pot": "left", "lid": "right"}
     per = plan.perception
     chosen = np.array([plan.arms["left"].grasp, plan.arms["right"].grasp])
-    held = pads_hold(plan.candidates[chosen], per.cloud.points, per.proposals.labels, PlanConfig().grasp,
-                     plane=per.proposals.plane, voxel=per.cloud.voxel_size)
+    held = _plan_pads_test(plan)(plan.candidates[chosen])
     assert held.all(), held
     # The pot hand's grasp is the best its region offers by the plan's own ranking.
     pot = next(o for o in plan.objects if o.name == "pot")
@@ -880,7 +881,6 @@ def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed)
     beyond the pot, and the cell read as lid. Any offered cell but the lid's middle holds the pot:
     now the hand moves to its own side's handle, and its pads hold it."""
     from dualgrasp.evaluation.score import score_plan
-    from dualgrasp.grasps.generator import pads_hold
     from dualgrasp.sim.truth import parse_truth
 
     sc, plan = _bench_plan("open_pot", seed)
@@ -891,7 +891,5 @@ def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed)
     score = score_plan(parse_truth(sc.truth), plan_document(plan)).to_json()["grasps"]
     assert (score["left"]["object"], score["left"]["part"]) == ("pot", "left_handle"), score
     assert (score["right"]["object"], score["right"]["part"]) == ("lid", "knob"), score
-    per = plan.perception
     pot = plan.candidates[np.array([plan.arms["left"].grasp])]
-    assert pads_hold(pot, per.cloud.points, per.proposals.labels, PlanConfig().grasp, plane=per.proposals.plane,
-                     voxel=per.cloud.voxel_size).all()
+    assert _plan_pads_test(plan)(pot).all()
