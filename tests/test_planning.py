@@ -233,6 +233,11 @@ def test_pads_verdicts_test_each_candidate_once_and_agree_with_the_pads_test(pla
     held = verdicts.holding(more, first)
     assert sum(tested) - before == len(on)
     assert np.array_equal(held[len(cands):], held[on])
+    # Verdicts are by index: a set that does not extend the one tested (shorter, or reordered) is refused.
+    with pytest.raises(ValueError, match="do not extend"):
+        verdicts.holding(cands, first)
+    with pytest.raises(ValueError, match="do not extend"):
+        verdicts.holding(more[::-1], first)
 
 
 def test_clear_of():

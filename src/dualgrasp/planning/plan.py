@@ -561,19 +561,33 @@ class PadsVerdicts:
         self._holds = holds
         self._known = np.zeros(0, dtype=bool)  # (N,) tested already
         self._held = np.zeros(0, dtype=bool)  # (N,) its verdict, where known
+        self._poses = np.zeros((0, 12))  # (N, 12) the candidates' rotations and translations, to check the indices
 
     def holding(self, candidates: GraspSet, proposal: int) -> np.ndarray:
-        """(N,) the candidates on ``proposal`` whose pads hold it; False elsewhere."""
-        n = len(candidates)
-        if len(self._known) < n:  # candidates appended since (dense sampling): not tested yet
-            grow = np.zeros(n - len(self._known), dtype=bool)
+        """(N,) the candidates on ``proposal`` whose pads hold it; False elsewhere.
+
+        Raises ValueError when ``candidates`` is not the set asked about before, or that set with
+        candidates appended: the memoised verdicts are by index and would belong to other grasps.
+        """
+        n, seen = len(candidates), len(self._poses)
+        if n < seen or not np.array_equal(_pose_rows(candidates[:seen]), self._poses):
+            raise ValueError(f"PadsVerdicts: asked about {n} candidates that do not extend the {seen} it "
+                             "tested (make one PadsVerdicts per candidate set; append, never reorder)")
+        if seen < n:  # candidates appended since (dense sampling): not tested yet
+            grow = np.zeros(n - seen, dtype=bool)
             self._known, self._held = np.r_[self._known, grow], np.r_[self._held, grow]
+            self._poses = _pose_rows(candidates)
         on = candidates.object_ids == proposal
         new = np.flatnonzero(on & ~self._known[:n])
         if len(new):
             self._held[new] = self._holds(candidates[new])
             self._known[new] = True
         return on & self._held[:n]
+
+
+def _pose_rows(grasps: GraspSet) -> np.ndarray:
+    """(N, 12) each grasp's rotation and translation in a row."""
+    return np.c_[grasps.rotations.reshape(len(grasps), 9), grasps.translations].astype(np.float64)
 
 
 def _pads_test(perception: Perception, config: PlanConfig, sections: dict) -> PadsTest:
