@@ -95,3 +95,41 @@ def test_lazily_found_configurations_are_those_all_seeds_give():
             assert len(got[i]) == len(want)
             for (a, b), (c, d) in zip(got[i], want):
                 assert np.allclose(a, c, atol=1e-12) and np.allclose(b, d, atol=1e-12)
+
+
+def _link_origins(q: np.ndarray, hand: str = "left") -> np.ndarray:
+    """(11, 3) the world positions of the Panda's links at joints ``q``, from pybullet itself."""
+    from dualgrasp.robot.bullet import pybullet_client
+    from dualgrasp.robot.collision import load_panda
+
+    with pybullet_client() as (p, cid):
+        body = load_panda(p, cid, DEFAULT_ROBOT.arms[hand].T_base_robot, visual=False)
+        for j, qj in enumerate(q):
+            p.resetJointState(body, j, float(qj), physicsClientId=cid)
+        return np.array([p.getLinkState(body, k, physicsClientId=cid)[4] for k in range(11)])
+
+
+def test_the_arm_is_checked_against_the_objects_it_passes_over():
+    """An arm reaching across the table must not sweep an object standing in its way (found in
+    physics: a left forearm, reaching for a bowl on the right, stopped 11 mm short on a bottle's cap
+    the hand's own approach test never looked at). The upper arm to the wrist is checked against the
+    solid voxels of the scene's points; a lone stray point is no obstacle; without points, nothing is."""
+    q = np.array([0.4, 0.3, 0.0, -1.9, 0.0, 2.2, 0.8])
+    links = _link_origins(q)
+    rng = np.random.default_rng(5)
+    elbow = links[3]  # panda_link4, between the upper arm and the forearm
+    column = elbow + rng.uniform(-0.015, 0.015, size=(40, 3))
+    far = column + [0.0, 0.0, 0.6]  # the same column well above the arm
+    with ArmPairChecker(margin=0.01, obstacles=column) as checker:
+        assert not checker.clear_of_scene("left", q)
+        assert checker.clear_of_scene("right", q)  # the other arm, at its own mount, is nowhere near
+    with ArmPairChecker(margin=0.01, obstacles=far) as checker:
+        assert checker.clear_of_scene("left", q)
+    with ArmPairChecker(margin=0.01, obstacles=elbow[None]) as checker:  # one stray point
+        assert checker.clear_of_scene("left", q)
+    with ArmPairChecker(margin=0.01) as checker:
+        assert checker.clear_of_scene("left", q)
+    # The hand is not the scene check's (the approach test covers it): points at the hand only pass.
+    hand = links[8] + rng.uniform(-0.01, 0.01, size=(40, 3))
+    with ArmPairChecker(margin=0.01, obstacles=hand) as checker:
+        assert checker.clear_of_scene("left", q)

@@ -725,22 +725,27 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # The arms' own collision geometry: against each other (pairs) and the table (the support plane).
     plane = perception.proposals.plane
     table = None if plane is None or plane.tilt_deg > 5 else float(-plane.offset / plane.normal[2])
-    checker = ArmPairChecker(margin=config.choice.arm_clearance, robot=robot, table_height=table)
+    scene = obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation,
+                      real_surface=real)
+    # The arms against each other, the table and the objects (their real points: an elbow is not
+    # stopped by a veil of flying pixels).
+    checker = ArmPairChecker(margin=config.choice.arm_clearance, robot=robot, table_height=table,
+                             obstacles=scene.points[scene.real])
     # Each grasp's approach line, checked against the scene (shared by both arms: it is the hand's).
-    paths = None if config.approach is None else ApproachPaths(
-        obstacles(perception.cloud, perception.proposals, config.grasp, views=perception.observation,
-                  real_surface=real), config.approach)
+    paths = None if config.approach is None else ApproachPaths(scene, config.approach)
     straight = _straight_enough(robot, config.approach)
     # Dense sampling of the reasoner's cells, with the built-in generator only (grasps given from
     # another generator are the user's choice).
     sampler = _timed(_sampler(perception, config, rng, real, sections), timings) if builtin else None
     holds = PadsVerdicts(_pads_test(perception, config, sections))  # each candidate tested once
     # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
-    # dip into it between two configurations that each clear it).
+    # dip into it between two configurations that each clear it), and its upper arm and wrist clear
+    # of the objects at the grasp and the pre-grasp (an arm reaching across must pass over them).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
                          valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
                          checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp) and
-                         all(checker.clear_of_table(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS),
+                         all(checker.clear_of_table(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS) and
+                         checker.clear_of_scene(h, qg, w) and checker.clear_of_scene(h, qp, 0.08),
                          approach=paths)
              for k, h in enumerate(HANDS)}
     planned: list[str] = []
@@ -796,12 +801,17 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
     # The load-aware ranking: only a re-ranking of the grasps already in the hands' regions (one
     # object in both hands: the pair's own term below).
-    in_pools = np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)])
     cloud_normals = perception.cloud.normals
-    ranking = load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned
-                                       if allocation[n] != "bimanual"}, plane=plane, mask=in_pools,
-                          normals={plans[n].proposal: cloud_normals[ground[n].indices] for n in planned
-                                   if allocation[n] != "bimanual"}, config=config.load)
+
+    def rank() -> np.ndarray:
+        """(N,) the load-aware ranking of the grasps in the hands' pools (as they are now)."""
+        in_pools = np.logical_or.reduce([m for m in pools.values()] or [np.zeros(len(candidates), bool)])
+        return load_scores(candidates, {plans[n].proposal: ground[n].points for n in planned
+                                        if allocation[n] != "bimanual"}, plane=plane, mask=in_pools,
+                           normals={plans[n].proposal: cloud_normals[ground[n].indices] for n in planned
+                                    if allocation[n] != "bimanual"}, config=config.load)
+
+    ranking = rank()
     if len(by_hand) == 2:
         pair_factor = None
         if by_hand["left"] == by_hand["right"]:
@@ -809,6 +819,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             # how its pads seat, and the pair's times how well it holds the centre of mass
             # between its hands).
             name = by_hand["left"]
+            in_pools = pools[name, "left"] | pools[name, "right"]
             ranking = candidates.scores * seat_factors(
                 candidates, {plans[name].proposal: ground[name].points},
                 {plans[name].proposal: cloud_normals[ground[name].indices]}, mask=in_pools, config=config.load)
@@ -818,10 +829,44 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
         # grasps, their ranking a tenth of the lid knob's, were given up down to one that does not
         # hold to keep the knob's best grasp). One object in both hands: the sum, with its pair term.
         two = by_hand["left"] != by_hand["right"]
-        pair = choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
-                           config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor,
-                           joint="product" if two else "sum",
-                           holds=_pool_holds(candidates, pools, by_hand, plans, holds) if two else None)
+
+        def best_pair() -> tuple[int, int] | None:
+            return choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
+                               config.choice, compatible=compatible, scores=ranking, pair_factor=pair_factor,
+                               joint="product" if two else "sum",
+                               holds=_pool_holds(candidates, pools, by_hand, plans, holds) if two else None)
+
+        pair = best_pair()
+        if pair is None and two and use_regions and config.method == "ours" and not any(
+                (n, h) in unreachable for h, n in by_hand.items()):
+            # Two objects, and the arms meet at every pair of their grasps (each object lies on
+            # the other arm's side, so the arms cross over the table): ask the reasoner again for
+            # one hand, naming the cells whose grasps clear the other arm's best grasps. The region
+            # still wins: the reasoner's new cells are kept only if they give a pair.
+            for hand in HANDS:
+                other = "right" if hand == "left" else "left"
+                name = by_hand[hand]
+                obj = plans[name]
+                feedback = _clash_feedback(candidates, obj, hand, pools[by_hand[other], other], ranking,
+                                           compatible, config, reach)
+                if feedback is None:
+                    continue
+                first, first_pool = list(obj.cells[hand]), pools[name, hand]
+                new = _reask(reasoner, task, obj, ground[name], allocation[name], hand, config, T_rig_base,
+                             feedback, warnings)
+                if not new or set(new) == set(first):
+                    continue
+                obj.cells[hand] = new
+                candidates, pools[name, hand] = _region_pool(candidates, pools, obj, hand, use_regions, config,
+                                                             warnings, reach, sampler, holds)
+                ranking = rank()
+                pair = best_pair()
+                if pair is not None:
+                    warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
+                    break
+                obj.cells[hand] = first
+                pools[name, hand] = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
+                ranking = rank()
         if pair is not None:
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
@@ -866,6 +911,45 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 objects=[plans[n] for n in names], allocation=allocation, mode=mode, arms=arms, timings_s=timings,
                 warnings=warnings, candidates=candidates, perception=perception, survivors=survivors,
                 robot=robot, outcome=outcome)
+
+
+def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np.ndarray, ranking: np.ndarray,
+                    compatible: Callable[[int, int], bool], config: PlanConfig, reach: dict[str, ArmReach],
+                    max_tests: int = 36, per_cell: int = 3, partners: int = 3) -> str | None:
+    """The feedback for re-asking ``hand``'s cells on ``obj`` when no pair of the two hands' grasps
+    (each hand on its own object) has the arms clear of each other: the cells outside its present
+    ones where a reachable grasp of this hand clears the other arm at one of its ``partners`` best
+    grasps (``theirs``, (N,) the other hand's pool), or None when there is no such cell. At most
+    ``max_tests`` grasps are tried, the best first and ``per_cell`` per cell (each try solves the
+    arm's inverse kinematics and checks the two arms against each other: costly)."""
+    if obj.grid is None or not theirs.any():
+        return None
+    centres = PANDA.contact_centers(candidates)
+    mine = _hand_pool(candidates, obj, hand, None, config, reach)
+    mine &= ~obj.grid.in_cells(centres, obj.cells[hand], config.cell_grow)
+    idx = np.flatnonzero(mine)
+    if not len(idx):
+        return None
+    best = np.flatnonzero(theirs)
+    best = best[np.argsort(-ranking[best], kind="stable")][:partners]
+    labels = obj.grid.cells_of(centres[idx])
+    tried: dict[str, int] = {}
+    clear: dict[str, int] = {}  # cell -> grasps there that clear the other arm
+    for k in np.argsort(-candidates.scores[idx], kind="stable"):
+        cell = str(labels[k])
+        if not cell or tried.get(cell, 0) >= per_cell or sum(tried.values()) >= max_tests:
+            continue
+        tried[cell] = tried.get(cell, 0) + 1
+        i = int(idx[k])
+        if any(compatible(i, int(o)) if hand == "left" else compatible(int(o), i) for o in best):
+            clear[cell] = clear.get(cell, 0) + 1
+    if not clear:
+        return None
+    cells = sorted(clear, key=lambda c: -clear[c])
+    # Each clause names one hand only: the reasoner reads a clause's cells as that hand's.
+    return (f"the {hand} hand's grasps in cell(s) {list(obj.cells[hand])} leave the two arms no pair clear of "
+            f"each other (the arms would meet); choose other cells; reachable grasps exist in cell(s) {cells} "
+            f"for the {hand} hand that clear the other arm")
 
 
 def _pool_holds(candidates: GraspSet, pools: dict, by_hand: dict[str, str], plans: dict[str, ObjectPlan],

@@ -25,6 +25,11 @@ __all__ = ["ArmPairChecker", "load_panda"]
 #: Arm links checked against the table: not the base and link 1 (they stand on it), nor the
 #: hand and fingers (8-10: the grasp generator keeps them above the support plane).
 _TABLE_LINKS = frozenset(range(2, 8))
+#: Arm links checked against the scene's objects: the upper arm to the wrist (panda_link3 to
+#: panda_link6). Not the hand and the flange just above it (panda_link7): the approach check tests
+#: the hand's swept volume against the cloud at the grasp's own object, where these links' test
+#: against the same points would refuse grasps deep in a bowl or a pot.
+_SCENE_LINKS = tuple(range(2, 6))
 
 log = logging.getLogger(__name__)
 
@@ -53,13 +58,21 @@ class ArmPairChecker:
         margin: Required distance between any two links of the two arms, metres.
         robot: The arms and their mounts (default: :data:`dualgrasp.robot.description.DEFAULT_ROBOT`).
         table_height: z of the table plane in the base frame; None: no table check.
+        obstacles: (M, 3) points of the scene's objects in the base frame (the fused cloud less the
+            table), for :meth:`clear_of_scene`; None: no scene check. Each ``obstacle_voxel``
+            cube that holds at least ``obstacle_min_points`` of them is solid (a few stray depth
+            points do not stop an arm).
     """
 
     def __init__(self, *, margin: float = 0.01, robot: Robot = DEFAULT_ROBOT,
-                 table_height: float | None = None):
+                 table_height: float | None = None, obstacles: np.ndarray | None = None,
+                 obstacle_voxel: float = 0.02, obstacle_min_points: int = 2):
         self.margin = margin
         self.robot = robot
         self.table_height = table_height
+        self.obstacles = None if obstacles is None else np.asarray(obstacles, dtype=float).reshape(-1, 3)
+        self.obstacle_voxel = obstacle_voxel
+        self.obstacle_min_points = obstacle_min_points
         self._stack = None
         self._p = None
 
@@ -80,6 +93,21 @@ class ArmPairChecker:
             shape = self._p.createCollisionShape(self._p.GEOM_PLANE, physicsClientId=self._cid)
             self._table = self._p.createMultiBody(0, shape, basePosition=[0, 0, float(self.table_height)],
                                                   physicsClientId=self._cid)
+        self._scene = self._scene_body()
+
+    def _scene_body(self) -> int | None:
+        """One static body of boxes, a voxel each where the obstacle points are (None: none)."""
+        if self.obstacles is None or not len(self.obstacles):
+            return None
+        keys, counts = np.unique(np.floor(self.obstacles / self.obstacle_voxel).astype(np.int64), axis=0,
+                                 return_counts=True)
+        centres = (keys[counts >= self.obstacle_min_points] + 0.5) * self.obstacle_voxel
+        if not len(centres):
+            return None
+        half = [self.obstacle_voxel / 2] * 3
+        shape = self._p.createCollisionShapeArray([self._p.GEOM_BOX] * len(centres), halfExtents=[half] * len(centres),
+                                                  collisionFramePositions=centres.tolist(), physicsClientId=self._cid)
+        return self._p.createMultiBody(0, shape, physicsClientId=self._cid)
 
     def _set(self, hand: str, q: np.ndarray, width: float) -> None:
         # One call for the arm and the fingers (the same state as a resetJointState per joint, in a
@@ -110,6 +138,20 @@ class ArmPairChecker:
         self._set(hand, q, width)
         near = self._p.getClosestPoints(self._robots[hand], self._table, self.margin, physicsClientId=self._cid)
         return not any(c[3] in _TABLE_LINKS for c in near)
+
+    def clear_of_scene(self, hand: str, q: np.ndarray, width: float = 0.08) -> bool:
+        """The arm's upper arm, elbow and wrist (panda_link3 to panda_link6) at joints ``q`` are at
+        least ``margin`` from the solid voxels of the obstacle points: an arm reaching across the
+        table must not sweep a bottle standing in its way. True without obstacles."""
+        if self.obstacles is None:
+            return True
+        if self._p is None:
+            self._open()
+        if self._scene is None:
+            return True
+        self._set(hand, q, width)
+        return not any(self._p.getClosestPoints(self._robots[hand], self._scene, self.margin, linkIndexA=link,
+                                                physicsClientId=self._cid) for link in _SCENE_LINKS)
 
     def close(self) -> None:
         """Disconnect the pybullet client (a later check opens a new one)."""
