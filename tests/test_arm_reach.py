@@ -120,10 +120,13 @@ def test_the_arm_is_checked_against_the_objects_it_passes_over():
     elbow = links[3]  # panda_link4, between the upper arm and the forearm
     column = elbow + rng.uniform(-0.015, 0.015, size=(40, 3))
     far = column + [0.0, 0.0, 0.6]  # the same column well above the arm
-    with ArmPairChecker(margin=0.01, obstacles=column) as checker:
+    # Other objects low on the table, far under both arms: hundreds of voxels, many before the
+    # column's in their order (more than a pybullet compound shape holds: the column must count).
+    table = rng.uniform([0.0, -0.1, 0.0], [0.7, 0.1, 0.08], size=(3000, 3))
+    with ArmPairChecker(margin=0.01, obstacles=np.r_[table, column]) as checker:
         assert not checker.clear_of_scene("left", q)
         assert checker.clear_of_scene("right", q)  # the other arm, at its own mount, is nowhere near
-    with ArmPairChecker(margin=0.01, obstacles=far) as checker:
+    with ArmPairChecker(margin=0.01, obstacles=np.r_[table, far]) as checker:
         assert checker.clear_of_scene("left", q)
     with ArmPairChecker(margin=0.01, obstacles=elbow[None]) as checker:  # one stray point
         assert checker.clear_of_scene("left", q)

@@ -740,12 +740,13 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     holds = PadsVerdicts(_pads_test(perception, config, sections))  # each candidate tested once
     # The arm clear of the table at the grasp, the pre-grasp and on the way between (an elbow can
     # dip into it between two configurations that each clear it), and its upper arm and wrist clear
-    # of the objects at the grasp and the pre-grasp (an arm reaching across must pass over them).
+    # of the objects there too (an arm reaching across must pass over them).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
                          valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
                          checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp) and
                          all(checker.clear_of_table(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS) and
-                         checker.clear_of_scene(h, qg, w) and checker.clear_of_scene(h, qp, 0.08),
+                         checker.clear_of_scene(h, qg, w) and checker.clear_of_scene(h, qp, 0.08) and
+                         all(checker.clear_of_scene(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS),
                          approach=paths)
              for k, h in enumerate(HANDS)}
     planned: list[str] = []

@@ -95,19 +95,21 @@ class ArmPairChecker:
                                                   physicsClientId=self._cid)
         self._scene = self._scene_body()
 
-    def _scene_body(self) -> int | None:
-        """One static body of boxes, a voxel each where the obstacle points are (None: none)."""
+    def _scene_body(self) -> frozenset[int]:
+        """Static boxes, one per voxel where the obstacle points are: their body ids (one body per
+        voxel: pybullet's compound shapes hold at most 16 children, and the broadphase then finds
+        the few near a link)."""
         if self.obstacles is None or not len(self.obstacles):
-            return None
+            return frozenset()
         keys, counts = np.unique(np.floor(self.obstacles / self.obstacle_voxel).astype(np.int64), axis=0,
                                  return_counts=True)
         centres = (keys[counts >= self.obstacle_min_points] + 0.5) * self.obstacle_voxel
         if not len(centres):
-            return None
-        half = [self.obstacle_voxel / 2] * 3
-        shape = self._p.createCollisionShapeArray([self._p.GEOM_BOX] * len(centres), halfExtents=[half] * len(centres),
-                                                  collisionFramePositions=centres.tolist(), physicsClientId=self._cid)
-        return self._p.createMultiBody(0, shape, physicsClientId=self._cid)
+            return frozenset()
+        box = self._p.createCollisionShape(self._p.GEOM_BOX, halfExtents=[self.obstacle_voxel / 2] * 3,
+                                           physicsClientId=self._cid)
+        ids = self._p.createMultiBody(0, box, batchPositions=centres.tolist(), physicsClientId=self._cid)
+        return frozenset(ids if isinstance(ids, (tuple, list)) else [ids])
 
     def _set(self, hand: str, q: np.ndarray, width: float) -> None:
         # One call for the arm and the fingers (the same state as a resetJointState per joint, in a
@@ -147,11 +149,19 @@ class ArmPairChecker:
             return True
         if self._p is None:
             self._open()
-        if self._scene is None:
+        if not self._scene:
             return True
         self._set(hand, q, width)
-        return not any(self._p.getClosestPoints(self._robots[hand], self._scene, self.margin, linkIndexA=link,
-                                                physicsClientId=self._cid) for link in _SCENE_LINKS)
+        robot = self._robots[hand]
+        for link in _SCENE_LINKS:
+            lo, hi = self._p.getAABB(robot, link, physicsClientId=self._cid)
+            near = self._p.getOverlappingObjects(np.subtract(lo, self.margin).tolist(),
+                                                 np.add(hi, self.margin).tolist(), physicsClientId=self._cid)
+            for body, _ in near or ():
+                if body in self._scene and self._p.getClosestPoints(robot, body, self.margin, linkIndexA=link,
+                                                                    physicsClientId=self._cid):
+                    return False
+        return True
 
     def close(self) -> None:
         """Disconnect the pybullet client (a later check opens a new one)."""
