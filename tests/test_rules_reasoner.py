@@ -589,6 +589,25 @@ def test_cells_bowl_held_by_its_wall(camera):
     assert cell_y(req, left) > float(req.obj.center[1])
 
 
+def test_a_bowls_wall_is_its_outer_ring_not_what_lies_inside():
+    """Vegetables in a bowl reach its rim's height: a high cell near the axis is not the wall. Asked
+    again with the cells on the hand's side excluded (the arms would meet there) and a middle cell
+    and a rim cell on the far side offered, the hand takes the rim (found on a development stir
+    scene: the hand closed on a vegetable)."""
+    bowl = ObjectSummary("bowl", 0, np.array([0.5, 0.0, 0.03]), np.array([0.18, 0.18, 0.06]))
+    ring = {"n": 400, "top": 0.058, "bottom": 0.03, "radial": 0.085, "thick": 0.01}
+    spec = {(r, c): {**ring, "y": 0.06 - 0.06 * c, "x": 0.56 - 0.06 * r} for r in range(3) for c in range(3)}
+    spec[1, 1] = {"n": 900, "y": 0.0, "top": 0.059, "bottom": 0.006, "radial": 0.01, "thick": 0.05}
+    feedback = ("the left hand's grasps in cell(s) ['1', '4', '7'] leave the two arms no pair clear of each "
+                "other (the arms would meet); choose other cells; reachable grasps exist in cell(s) ['5', '6'] "
+                "for the left hand that clear the other arm")
+    req = hand_request("Stir the vegetables in the bowl with the fork", "left", bowl, 3, 3, spec, feedback=feedback)
+    assert select(req).cell_robot_left == ["6"]
+    # Without the feedback, the rim cell on the hand's side (+y), as before.
+    assert select(hand_request("Stir the vegetables in the bowl with the fork", "left", bowl, 3, 3,
+                               spec)).cell_robot_left in (["1"], ["4"], ["7"])
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_cells_randomized_objects(seed):
     """Randomized dimensions (the simulator's +-12 %), yaws and positions, alternating cameras and grids."""

@@ -98,7 +98,8 @@ Cells (:meth:`RulesReasoner.select_cells`)
       waist. No height is a simulated drill's: a grip centred at 0.3 or 0.57 of the height, a short
       fat grip under a long body and a drill with no battery are tested
       (``tests/test_rules_reasoner.py``).
-    - **wall** (bowl, basket, plate held by one hand): a high cell near the rim on the hand's side.
+    - **wall** (bowl, basket, plate held by one hand): a high cell near the rim on the hand's side
+      (in the footprint's outer ring, radial >= 0.6 r_max: not the inside or what lies in it).
     - **carrying with both hands** (pot, tray, stool, box, any bimanual object not being opened):
       the lateral extremes along base y, each hand on its own side: among the solid cells (for a
       stool or chair only those at the seat: the widest horizontal layer, the height within H/8 of
@@ -890,7 +891,11 @@ def _rule_handle(cs: _Cells, sign: float, fallback: str, under_lid: bool = False
 def _rule_wall(cs: _Cells, sign: float) -> _Choice:
     side = sign * (cs.c[:, 1] - cs.yc) / cs.yspan
     score = side + 0.5 * cs.radial / cs.rmax + 0.2 * cs.n / cs.nmax
-    return _Choice(score, cs.solid & (cs.top >= 0.6 * cs.H), "wall/rim on the hand's side")
+    # The wall is the footprint's outer ring (as for a handle, beyond 0.6 of the largest radial
+    # distance): a high cell nearer the axis is the inside, or what lies in it (vegetables in a bowl
+    # reach its rim's height).
+    return _Choice(score, cs.solid & (cs.top >= 0.6 * cs.H) & (cs.radial >= 0.6 * cs.rmax),
+                   "wall/rim on the hand's side")
 
 
 def _long_axis(cs: _Cells) -> np.ndarray:
