@@ -66,7 +66,7 @@ class ArmPairChecker:
 
     def __init__(self, *, margin: float = 0.01, robot: Robot = DEFAULT_ROBOT,
                  table_height: float | None = None, obstacles: np.ndarray | None = None,
-                 obstacle_voxel: float = 0.02, obstacle_min_points: int = 2):
+                 obstacle_voxel: float = 0.01, obstacle_min_points: int = 2):
         self.margin = margin
         self.robot = robot
         self.table_height = table_height
