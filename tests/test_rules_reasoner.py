@@ -1323,3 +1323,41 @@ def test_ground_prefers_a_pistol_grip_for_a_drill():
     from dualgrasp.reasoning.rules import GRIP_MISSING_COST, GRIP_WAIST, _kind
 
     assert _kind("drill").grip and 0 < GRIP_WAIST < 1 and GRIP_MISSING_COST > 0
+
+
+def _piece_case(obj_ext, piece_ext, piece_z0=0.0, **facts):
+    """``handle_piece`` on a body and a piece beside it, with the joined box the two span along y."""
+    from dualgrasp.reasoning.rules import handle_piece
+
+    obj = summary("body", extent=obj_ext)
+    piece = summary("piece", extent=piece_ext, y=obj_ext[0] / 2 + piece_ext[1] / 2, z0=piece_z0)
+    joined = summary("both", extent=(max(obj_ext[0], obj_ext[1] + piece_ext[1]), obj_ext[0],
+                                     max(obj_ext[2], piece_z0 + piece_ext[2])))
+    args = {"gap": 0.004, "share": 0.05, "chroma": 3.0, **facts}
+    return lambda name: handle_piece(name, obj, piece, joined, **args)
+
+
+def test_a_handle_in_a_proposal_of_its_own_joins_objects_of_handled_kinds_the_simulator_does_not_make():
+    """Issue 14 (tray 23, 24, 27 of the development seeds): a tray's far handle, which no camera sees
+    under, is a proposal of its own. A piece joins only a kind with handles, when it is small, of the
+    object's colour, touching, no higher than its top and no longer than its shorter side: checked on
+    a kettle and a frying pan (one side handle each) and a long narrow tray, none of them simulated."""
+    kettle = _piece_case((0.18, 0.16, 0.22), (0.12, 0.03, 0.14), piece_z0=0.05)
+    assert kettle("kettle") and kettle("teapot")
+    assert not kettle("bottle") and not kettle("vase")  # no handles (a bottle), unknown (a vase)
+    pan = _piece_case((0.26, 0.26, 0.06), (0.19, 0.035, 0.03), piece_z0=0.02)
+    assert pan("frying pan")
+    assert not _piece_case((0.26, 0.26, 0.06), (0.19, 0.035, 0.03), piece_z0=0.02, chroma=40.0)("frying pan")
+    tray = _piece_case((0.62, 0.22, 0.04), (0.16, 0.05, 0.035))
+    assert tray("serving tray")
+    assert not _piece_case((0.62, 0.22, 0.04), (0.16, 0.05, 0.035), gap=0.03)("tray")  # not touching
+    assert not _piece_case((0.62, 0.22, 0.04), (0.16, 0.05, 0.035), share=0.4)("tray")  # not small beside it
+    # A box of the tray's colour stands higher than the tray's top; a piece as long as the tray's
+    # short side is a part of its body (half the platform), not a handle.
+    assert not _piece_case((0.62, 0.22, 0.04), (0.14, 0.10, 0.12))("tray")
+    assert not _piece_case((0.62, 0.22, 0.04), (0.30, 0.12, 0.04))("tray")
+    # A stockpot's side handle near its rim joins it; a fork lying beside it stays low (under half its
+    # height), and a black grip, however close in chroma, is far in lightness from steel.
+    assert _piece_case((0.30, 0.30, 0.22), (0.10, 0.04, 0.03), piece_z0=0.16)("stockpot")
+    assert not _piece_case((0.30, 0.30, 0.22), (0.16, 0.03, 0.02))("stockpot")
+    assert not _piece_case((0.30, 0.30, 0.22), (0.10, 0.04, 0.03), piece_z0=0.16, lightness=45.0)("stockpot")
