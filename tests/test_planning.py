@@ -893,33 +893,3 @@ def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed)
     assert (score["right"]["object"], score["right"]["part"]) == ("lid", "knob"), score
     pot = plan.candidates[np.array([plan.arms["left"].grasp])]
     assert _plan_pads_test(plan)(pot).all()
-
-
-def test_a_trays_handle_in_a_proposal_of_its_own_joins_the_tray():
-    """Tray, development seed 23, as the benchmark sees it (Kinect v1 depth, two distractors): the
-    tray's far handle, which neither camera sees under, is a proposal of its own, and the right hand
-    took the platform's edge beside it (``regions.part``). The planner joins it to the tray (a piece
-    of the tray's colour touching it, no higher than its top and shorter than its width); the right
-    hand then holds the true handle. The forks lying beside the tray, of another colour, stay apart."""
-    from dualgrasp.evaluation.bench import sensor_model
-    from dualgrasp.evaluation.score import score_plan
-    from dualgrasp.geometry.proposals import ProposalConfig
-    from dualgrasp.perception import PerceptionConfig
-    from dualgrasp.planning.plan import prepare
-    from dualgrasp.sim.truth import parse_truth
-    from dualgrasp.sim.world import CameraRig, WorldConfig
-
-    sc = simulate("tray", 23, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model("kinect-v1"))))
-    base = PlanConfig(perception=PerceptionConfig(measure=False, proposals=ProposalConfig(split="regions")))
-    prepared = prepare(sc.observation, config=base, rng=np.random.default_rng(23))
-    plan = plan_task(None, sc.task.sentence, reasoner=RulesReasoner(), config=base, rng=np.random.default_rng(23),
-                     prepared=prepared)
-    joined = [w for w in plan.warnings if "joined to its mark" in w]
-    assert len(joined) == 1, plan.warnings
-    before = {p.id for p in prepared.perception.proposals.objects}
-    after = {p.id for p in plan.perception.proposals.objects}
-    assert len(before - after) == 1  # one piece joined, the forks stay proposals of their own
-    tray = plan.objects[0]
-    assert (plan.candidates.object_ids[plan.survivors["right"]] == tray.proposal).all()
-    score = score_plan(parse_truth(sc.truth), plan_document(plan))
-    assert score.grasps["right"].part == "right_handle" and score.success, score.reasons

@@ -250,28 +250,3 @@ def test_apc_bin_floor_is_level_for_any_seed():
     tilts = [fit_support_plane(per.cloud.points, ProposalConfig(), np.random.default_rng(s)).tilt_deg
              for s in range(1010, 1020)]
     assert max(tilts) < 2.0 and max(tilts) - min(tilts) < 1.0
-
-
-def test_join_proposals_makes_one_proposal_of_its_pieces(tabletop):
-    """A handle kept apart joins its object (planning.plan._join_handles): one proposal with the
-    pieces' points, its box measured again over all of them, its masks the union of theirs, the
-    labels saying its id; every other proposal as it was."""
-    from dualgrasp.geometry.proposals import join_proposals
-
-    _, _, _, props = tabletop
-    a, b, c = props.objects
-    joined = join_proposals(props, a.id, [b.id])
-    assert [p.id for p in joined.objects] == [a.id, c.id]
-    one = joined.objects[0]
-    assert one.num_points == a.num_points + b.num_points
-    lo = np.minimum(a.points.min(axis=0), b.points.min(axis=0))
-    hi = np.maximum(a.points.max(axis=0), b.points.max(axis=0))
-    assert one.extent[0] >= 0.99 * np.linalg.norm((hi - lo)[:2]) / np.sqrt(2)  # spans both footprints
-    for vi, vm in enumerate(one.views):
-        masks = [p.views[vi].mask for p in (a, b) if p.views[vi] is not None]
-        assert vm is not None and np.array_equal(vm.mask, np.logical_or.reduce(masks))
-        assert vm.num_pixels == int(vm.mask.sum())
-    assert not np.isin(joined.labels, [b.id]).any()
-    assert np.array_equal(joined.labels == a.id, np.isin(props.labels, [a.id, b.id]))
-    assert joined.objects[1] is c
-    assert join_proposals(props, a.id, []) is props

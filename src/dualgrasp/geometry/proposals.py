@@ -28,7 +28,6 @@ __all__ = [
     "fit_support_plane",
     "ransac_iterations",
     "cluster_points",
-    "join_proposals",
     "oriented_box",
     "propose_objects",
 ]
@@ -428,39 +427,6 @@ def _extend_to_plane(points: np.ndarray, center: np.ndarray, axes: np.ndarray, e
     new_extent[2] = top - floor
     new_center = center + axes[:, 2] * ((top + floor) / 2 - center @ axes[:, 2])
     return new_center, new_extent
-
-
-def join_proposals(proposals: SceneProposals, keep: int, pieces: list[int],
-                   config: ProposalConfig = ProposalConfig()) -> SceneProposals:
-    """``proposals`` with the proposals ``pieces`` joined to proposal ``keep``: one proposal, id
-    ``keep``, holding their points (its box measured again, as :func:`propose_objects` measures
-    one, and its view masks the union of theirs); the pieces are gone, every other id unchanged,
-    and ``labels`` say ``keep`` where they said a piece."""
-    pieces = [int(k) for k in pieces if int(k) != keep]
-    if not pieces:
-        return proposals
-    byid = {p.id: p for p in proposals.objects}
-    parts = [byid[keep]] + [byid[k] for k in pieces]
-    indices = np.concatenate([p.indices for p in parts])
-    pts = np.concatenate([p.points for p in parts])
-    plane = proposals.plane
-    center, axes, extent = oriented_box(pts, None if plane is None else plane.normal)
-    if plane is not None:
-        center, extent = _extend_to_plane(pts, center, axes, extent, plane, config)
-    views = []
-    for vi in range(len(parts[0].views)):
-        masks = [p.views[vi].mask for p in parts if p.views[vi] is not None]
-        if not masks:
-            views.append(None)
-            continue
-        mask = np.logical_or.reduce(masks)
-        vs, us = np.nonzero(mask)
-        views.append(ViewMask(mask, (int(us.min()), int(vs.min()), int(us.max()), int(vs.max())), int(mask.sum())))
-    joined = ObjectProposal(keep, indices, pts, center, axes, extent, tuple(views))
-    labels = proposals.labels.copy()
-    labels[np.isin(labels, pieces)] = keep
-    objects = tuple(joined if p.id == keep else p for p in proposals.objects if p.id not in pieces)
-    return SceneProposals(plane=plane, objects=objects, labels=labels)
 
 
 def _view_masks(objects: list[np.ndarray], view: CameraView, voxel: float, tol: float) -> list[ViewMask | None]:

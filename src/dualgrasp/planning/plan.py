@@ -327,63 +327,6 @@ def _find_lids(task: str, names: list[str], ground: dict, perception: Perception
     return out
 
 
-def _median_lab(perception: Perception, prop) -> np.ndarray:
-    """(3,) median CIE L* (0-100), a*, b* of a proposal's points (their fused colours)."""
-    import cv2
-
-    rgb = np.asarray(perception.cloud.colors[prop.indices], dtype=np.float32) / 255.0
-    return np.median(cv2.cvtColor(rgb[None], cv2.COLOR_RGB2Lab)[0].astype(float), axis=0)
-
-
-def _join_handles(names: list[str], ground: dict, perception: Perception, T_rig_base: np.ndarray,
-                  pins: dict[str, int], warnings: list[str]) -> tuple[Perception, dict[int, int]]:
-    """A handle the segmentation kept in a proposal of its own joins its object's proposal
-    (:func:`~dualgrasp.reasoning.rules.handle_piece`: a small piece of the object's colour touching
-    it, no higher than its top, which no name took, for kinds with handles). Returns the perception
-    with the joined proposals (``ground`` updated in place) and ``{piece id: object id}``."""
-    from scipy.spatial import cKDTree
-
-    from dualgrasp.geometry.proposals import join_proposals
-    from dualgrasp.reasoning.rules import KINDS, PIECE_GAP, handle_piece, kind_of
-
-    handled = {k.name for k in KINDS if k.handles >= 1}
-    joined: dict[int, int] = {}
-    for name in names:
-        if name not in ground or kind_of(name) not in handled:
-            continue
-        obj = ground[name]
-        used = {p.id for p in ground.values()} | set(pins.values()) | set(joined)
-        free = [p for p in perception.proposals.objects if p.id not in used]
-        if not free:
-            continue
-        tree = cKDTree(np.asarray(obj.points, dtype=float))
-        lab = _median_lab(perception, obj)
-        summary = _summary(name, obj, T_rig_base)
-        pieces = []
-        for p in free:
-            gap = float(tree.query(np.asarray(p.points, dtype=float), k=1)[0].min())
-            if gap > PIECE_GAP:  # not touching: no handle of it (the rule's first test, the cheapest)
-                continue
-            both = join_proposals(perception.proposals, obj.id, [p.id]).objects
-            together = next(q for q in both if q.id == obj.id)
-            d = _median_lab(perception, p) - lab
-            if handle_piece(name, summary, _summary(name, p, T_rig_base), _summary(name, together, T_rig_base),
-                            gap=gap, share=p.num_points / max(obj.num_points, 1),
-                            chroma=float(np.linalg.norm(d[1:])), lightness=float(abs(d[0]))):
-                pieces.append(p.id)
-        if not pieces:
-            continue
-        perception = replace(perception, proposals=join_proposals(perception.proposals, obj.id, pieces))
-        new = next(q for q in perception.proposals.objects if q.id == obj.id)
-        for other in [n for n, q in ground.items() if q.id == obj.id]:  # a lid on its pot shares it
-            ground[other] = new
-        joined.update({k: obj.id for k in pieces})
-        warnings.append(f"{name}: mark(s) {', '.join(map(str, pieces))} joined to its mark {obj.id}: a handle-sized "
-                        "piece of its colour touching it, no higher than its top (a handle the segmentation "
-                        "kept apart)")
-    return perception, joined
-
-
 def _words(name: str) -> set[str]:
     return {w for w in re.split(r"[^0-9a-z]+", name.lower()) if w}
 
@@ -746,16 +689,6 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             answers = step1.result()
     timings.update(answers.timings)
     names, ground, allocation, plans = answers.names, answers.ground, answers.allocation, answers.plans
-    if answers.perception is not None:
-        # A handle was joined to its object: the candidates on it are the object's now, and the
-        # tests that read which points are whose (the pads, the round bodies) read the new labels.
-        perception = answers.perception
-        ids = np.asarray(candidates.object_ids).copy()
-        for piece, keep in answers.joined.items():
-            ids[np.asarray(candidates.object_ids) == piece] = keep
-        candidates = replace(candidates, object_ids=ids)
-        real = _real_surface(perception, config)
-        sections = _round_sections(perception, config)
     warnings += answers.warnings
     use_regions = config.method in ("ours", "region-only", "part-seg")
     t = time.perf_counter()
@@ -1156,10 +1089,6 @@ class _Answers:
     plans: dict[str, ObjectPlan]
     timings: dict[str, float]
     warnings: list[str]
-    # The perception with a handle kept apart joined to its object (:func:`_join_handles`), and
-    # which proposal went into which; None and {} when nothing was joined.
-    perception: Perception | None = None
-    joined: dict[int, int] = field(default_factory=dict)
 
 
 def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, reasoner: Reasoner,
@@ -1195,7 +1124,6 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
     if not objects:
         names = _find_lids(task, names, ground, perception, T_rig_base, pins, warnings)
     names = [n for n in names if n in ground]
-    perception, joined = _join_handles(names, ground, perception, T_rig_base, pins, warnings)
     timings["grounding"] = time.perf_counter() - t
     if not names:
         return _Answers([], {}, {}, {}, timings, warnings)
@@ -1243,7 +1171,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
             for name in names:
                 plans[name].cells.update(_cells_by_proximity(plans[name], allocation[name], T_rig_base))
     timings["cells"] = time.perf_counter() - t
-    return _Answers(names, ground, allocation, plans, timings, warnings, perception if joined else None, joined)
+    return _Answers(names, ground, allocation, plans, timings, warnings)
 
 
 def _cells_by_proximity(obj: ObjectPlan, arm: str, T_rig_base: np.ndarray) -> dict[str, list[str]]:

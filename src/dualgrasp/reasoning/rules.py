@@ -187,7 +187,7 @@ from dualgrasp.reasoning.schemas import (
 )
 from dualgrasp.reasoning.validate import check_allocation, check_cells, check_grounding
 
-__all__ = ["RulesReasoner", "Kind", "KINDS", "kind_of", "lids_to_find", "lid_on", "lid_knob", "handle_piece"]
+__all__ = ["RulesReasoner", "Kind", "KINDS", "kind_of", "lids_to_find", "lid_on", "lid_knob"]
 
 logger = logging.getLogger(__name__)
 
@@ -1641,51 +1641,6 @@ def lid_knob(heights: np.ndarray, radial: np.ndarray, radius: float) -> bool:
     surface = float(np.median(heights[upper]))
     knob = (radial < 0.5 * radius) & (heights > surface + 0.05 * radius)
     return bool(knob.sum() >= max(10, 0.002 * len(heights)))
-
-
-#: A handle in a proposal of its own (:func:`handle_piece`) touches its object: their nearest points at
-#: most this far apart, metres (two of the fused cloud's 5 mm voxels).
-PIECE_GAP = 0.01
-#: ... holds at most this share of the object's points: a handle is a small part of its object (on
-#: the development scenes a pot's is about 3 % of its points, a tray's 5, a cup's 9), while a cup
-#: standing against a pot is 15-20 % of it ...
-PIECE_SHARE = 0.10
-#: ... its median colour lies within this many CIE76 units of the object's in chroma (a*b*: the
-#: parts of one object are one material; the segmentation's ``chroma_apart``) ...
-PIECE_CHROMA = 15.0
-#: ... and within this many units of lightness (CIE L*, 0-100): chroma cannot tell grey, black and
-#: white apart (a black grip against a steel pot: 48), while faces of one material turned
-#: differently to the light stay within a quarter of the scale (a tray's handles against its
-#: platform: 5-10 on the development scenes).
-PIECE_LIGHTNESS = 25.0
-
-
-def handle_piece(name: str, obj: ObjectSummary, piece: ObjectSummary, joined: ObjectSummary, *, gap: float,
-                 share: float, chroma: float, lightness: float = 0.0) -> bool:
-    """Whether ``piece``, a proposal no name took, is a handle of the named object ``obj`` that the
-    segmentation kept apart (a handle hangs over the table, and stays a proposal of its own when no
-    camera sees under it: docs/fusion.md step 5). Only for kinds with handles (a pot's, a tray's,
-    a cup's: :attr:`Kind.handles`). The piece touches the object (``gap``, metres, at most
-    :data:`PIECE_GAP`), is small beside it (``share`` of its points, at most :data:`PIECE_SHARE`),
-    of its colour (``chroma``, the distance of their median a*b*, at most :data:`PIECE_CHROMA`, and
-    ``lightness``, that of their median L*, at most :data:`PIECE_LIGHTNESS`), reaches the upper half
-    of the object's height and no higher than its top (a handle is held where the object is carried:
-    under a pot's rim, a cup's upper side, a tray's edge; never above it), no longer than the
-    object's shorter side (a pot's handle spans less than the pot, a tray's runs along its short
-    side: a piece as long is a part of the body, not a handle), and the two together (``joined``)
-    still fit the name's size prior. A sponge or a fork lying against a tray is of another colour; a
-    fork lying against a pot stays low beside it; a box of the tray's colour stands higher than its
-    top."""
-    kind = _kind(name)
-    if kind is None or kind.handles < 1:
-        return False
-    top = float(obj.center[2] + obj.extent[2] / 2)
-    piece_top = float(piece.center[2] + piece.extent[2] / 2)
-    floor = float(obj.center[2] - obj.extent[2] / 2)
-    return bool(gap <= PIECE_GAP and share <= PIECE_SHARE and chroma <= PIECE_CHROMA
-                and lightness <= PIECE_LIGHTNESS and floor + obj.extent[2] / 2 <= piece_top <= top + PIECE_GAP
-                and float(piece.extent[0]) <= float(obj.extent[1])
-                and size_prior_check(name, joined) is None)
 
 
 def size_prior_check(name: str, summary: ObjectSummary) -> str | None:
