@@ -1317,9 +1317,89 @@ def test_ground_prefers_a_pistol_grip_for_a_drill():
     assert ground("pick up the drill", ["drill"], {0: replace(widened, grip_waist=float("nan")),
                                                    1: replace(box, grip_waist=float("nan"))}) == {"drill": 1}
     assert ground("pick up the drill", ["drill"], {5: box}) == {"drill": 5}
-    # A box's name: the waist is no evidence either way.
-    assert ground("lift the box", ["box"], {0: replace(box, grip_waist=0.2), 1: replace(box, grip_waist=1.0)}) \
-        == {"box": 0}
+    # A bowl's name: the waist is no evidence either way (a bowl may stand on a narrow foot).
+    bowl = mark((0.16, 0.15, 0.07))
+    assert ground("stir the bowl", ["bowl"], {0: replace(bowl, grip_waist=0.2), 1: replace(bowl, grip_waist=1.0)}) \
+        == {"bowl": 0}
     from dualgrasp.reasoning.rules import GRIP_MISSING_COST, GRIP_WAIST, _kind
 
     assert _kind("drill").grip and 0 < GRIP_WAIST < 1 and GRIP_MISSING_COST > 0
+
+
+def test_ground_an_upright_kind_is_not_a_pistol_grip():
+    """Issue 14 (pour, development seed 11): "bottle" went to a drill (19 x 7 x 19 cm, its profile
+    narrowing to a grip: waist 0.17) over the bottle's own proposal, whose box a few of the drill's
+    points had widened to 19 x 7 x 22 cm (waist 0.52), by 0.015 of size cost. A bottle, a jar, a
+    can, a box stand on their whole base: a profile that narrows under the body to a grip is not
+    theirs, in either order. A contoured bottle (waist 0.75) is still a bottle, an unmeasured
+    profile says nothing, alone the drill-shaped mark is still grounded, and "drill" is unaffected."""
+    from dataclasses import replace
+
+    drill = replace(mark((0.188, 0.069, 0.192)), grip_waist=0.17)
+    bottle = replace(mark((0.191, 0.069, 0.222)), grip_waist=0.52)
+    assert ground("pour from the bottle", ["bottle"], {1: drill, 2: bottle}) == {"bottle": 2}
+    assert ground("pour from the bottle", ["bottle"], {1: bottle, 2: drill}) == {"bottle": 1}
+    contoured = replace(mark((0.08, 0.08, 0.25)), grip_waist=0.75)
+    assert ground("open the bottle", ["bottle"], {0: replace(drill, extent=np.array([0.08, 0.07, 0.22])),
+                                                  1: contoured}) == {"bottle": 1}
+    assert ground("pour from the bottle", ["bottle"], {1: replace(drill, grip_waist=float("nan")),
+                                                       2: replace(bottle, grip_waist=float("nan"))}) == {"bottle": 1}
+    assert ground("pour from the bottle", ["bottle"], {3: drill}) == {"bottle": 3}
+    for name, size in (("jar", (0.09, 0.09, 0.12)), ("can", (0.066, 0.066, 0.12)), ("box", (0.30, 0.20, 0.15)),
+                       ("tissue box", (0.24, 0.12, 0.10))):
+        assert ground(f"open the {name}", [name], {0: replace(mark(size), grip_waist=0.2),
+                                                   1: replace(mark(size), grip_waist=0.9)}) == {name: 1}
+    assert ground("pick up the drill", ["drill"], {0: bottle, 1: drill}) == {"drill": 1}
+    from dualgrasp.reasoning.rules import GRIP_SHOWN, GRIP_SHOWN_COST, GRIP_WAIST, _kind
+
+    assert 0 < GRIP_SHOWN < GRIP_WAIST and GRIP_SHOWN_COST > 0
+    assert not _kind("drill").upright and not _kind("cup").upright  # a goblet narrows to its stem
+
+
+# The cells of development stool seed 17 (sensor model, 2 distractors) as the planner measured them:
+# label: (n, x, y, top, bottom, radial, thickness). A bottle stands against the seat's -y side, one
+# proposal with the stool; cells 17, 18 and 23 are its body (all under the seat's top at 0.21-0.22 m).
+_STOOL_17 = {2: (75, 0.475, 0.095, 0.218, 0.209, 0.135, 0.023), 3: (1118, 0.56, 0.09, 0.219, 0.203, 0.134, 0.102),
+             4: (995, 0.638, 0.065, 0.219, 0.208, 0.161, 0.142), 6: (1031, 0.34, 0.022, 0.218, 0.186, 0.181, 0.135),
+             7: (3596, 0.41, 0.003, 0.218, 0.205, 0.109, 0.189), 8: (3902, 0.504, -0.027, 0.217, 0.208, 0.010, 0.209),
+             9: (3713, 0.6, -0.06, 0.218, 0.181, 0.092, 0.155), 10: (851, 0.674, -0.079, 0.217, 0.185, 0.168, 0.080),
+             11: (66, 0.34, -0.045, 0.215, 0.190, 0.173, 0.045), 12: (2680, 0.383, -0.121, 0.240, 0.176, 0.156, 0.145),
+             13: (2523, 0.449, -0.151, 0.240, 0.166, 0.132, 0.104), 14: (292, 0.538, -0.126, 0.214, 0.183, 0.095, 0.009),
+             17: (308, 0.394, -0.181, 0.182, 0.052, 0.189, 0.027), 18: (2200, 0.419, -0.197, 0.186, 0.051, 0.187, 0.036),
+             22: (27, 0.388, -0.171, 0.063, -0.002, 0.184, 0.024), 23: (1029, 0.415, -0.197, 0.075, -0.003, 0.189, 0.046)}
+
+
+def test_cells_stool_seat_not_a_bottle_standing_against_it():
+    """Issue 14 (stool, development seed 17): a bottle standing against the stool's side was one
+    proposal with it; its body's cell 18 (points 5-19 cm up) reached within the seat band's H/8 of
+    the seat's height (21 cm) and was the seat's -y extreme, and the right hand held the bottle. A
+    seat is taken by its edge, which runs down from its top by the board's thickness: the right
+    hand's cell reaches the seat's top, on its -y side."""
+    obj = ObjectSummary("stool", 0, np.array([0.506, -0.034, 0.12]), np.array([0.346, 0.295, 0.24]))
+    spec = {divmod(k - 1, 5): {"n": n, "x": x, "y": y, "top": top, "bottom": bottom, "radial": rad, "thick": thick}
+            for k, (n, x, y, top, bottom, rad, thick) in _STOOL_17.items()}
+    ans = select(hand_request("Hand the stool over to the person", "bimanual", obj, 5, 5, spec))
+    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
+    assert right not in {"17", "18", "22", "23"}
+    assert _STOOL_17[int(right)][3] >= 0.21 and _STOOL_17[int(right)][2] < -0.1
+    assert _STOOL_17[int(left)][2] > 0.05
+    from dualgrasp.reasoning.rules import SEAT_THICKNESS
+
+    assert 0 < SEAT_THICKNESS <= 0.04
+
+
+def test_cells_a_handle_is_at_the_rim_not_at_the_table():
+    """Issue 14 (open pot, development seed 16): a drill's battery standing against the pot, one
+    proposal with it, was the farthest thin cell on the left hand's side, at 0-6 cm on a 16 cm pot,
+    and the hand held the battery. A side handle is fixed at or near the rim: the hand takes the
+    handle in the pot's upper half."""
+    obj = ObjectSummary("pot", 0, np.array([0.5, 0.0, 0.08]), np.array([0.36, 0.30, 0.16]))
+    body = dict(n=1000, top=0.16, bottom=0.0, radial=0.10, thick=0.10)
+    low = {"n": 300, "y": 0.17, "top": 0.06, "bottom": 0.0, "radial": 0.19, "thick": 0.02}
+    handle = {"n": 200, "y": 0.15, "top": 0.13, "bottom": 0.11, "radial": 0.16, "thick": 0.03}
+    spec = {(0, 0): {**body, "y": 0.06}, (0, 1): {**body, "y": 0.0}, (1, 0): {**body, "y": -0.06},
+            (1, 1): handle, (1, 2): low}
+    assert select(hand_request("Hold the pot", "left", obj, 2, 3, spec)).cell_robot_left == ["5"]
+    from dualgrasp.reasoning.rules import HANDLE_TOP_FRACTION
+
+    assert 0 < HANDLE_TOP_FRACTION < 1

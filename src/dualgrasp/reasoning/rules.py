@@ -210,6 +210,9 @@ class Kind:
         handle_end: For a tool lying on the table: its handle is the ``"thin"`` or ``"thick"`` end.
         flat_head: The working end of the lying tool is flat (lower than the handle).
         grip: A pistol grip under a body (drill).
+        upright: Stands on its whole base, its sides rising from it without narrowing under a
+            wider upper part (a bottle, a jar, a can, a box): a candidate whose side profile shows a
+            pistol grip (:data:`GRIP_SHOWN`) is less likely it.
         two_hands: Carried with two hands (tray, stool, box, basket).
         transport_two_hands: Two hands to pick it up or carry it, one may hold it still (pot).
         openable: Has a cap or lid on top; opening it takes one hand to hold and one to turn or lift.
@@ -233,6 +236,7 @@ class Kind:
     handle_end: str | None = None
     flat_head: bool = False
     grip: bool = False
+    upright: bool = False
     two_hands: bool = False
     transport_two_hands: bool = False
     openable: bool = False
@@ -247,7 +251,7 @@ class Kind:
 
 KINDS: tuple[Kind, ...] = (
     Kind("bottle", ("bottle", "flask", "water bottle", "wine bottle", "plastic bottle", "thermos", "canteen"),
-         ((0.03, 0.12), (0.02, 0.12), (0.12, 0.40)), openable=True, container=True),
+         ((0.03, 0.12), (0.02, 0.12), (0.12, 0.40)), openable=True, container=True, upright=True),
     Kind("cup", ("cup", "mug", "glass", "teacup", "tea cup", "coffee cup", "coffee mug", "tumbler", "beaker"),
          ((0.05, 0.16), (0.03, 0.12), (0.05, 0.16)), container=True, handles=1, one_hand=True),
     Kind("pot", ("pot", "saucepan", "sauce pan", "casserole", "cooking pot", "stockpot", "stock pot"),
@@ -279,12 +283,14 @@ KINDS: tuple[Kind, ...] = (
     Kind("stool", ("stool", "chair", "step stool", "footstool"), ((0.22, 0.50), (0.18, 0.50), (0.15, 0.55)),
          two_hands=True, seat=True),
     Kind("box", ("box", "crate", "carton", "cardboard box", "toolbox", "tool box"),
-         ((0.10, 0.60), (0.08, 0.50), (0.05, 0.45)), two_hands=True, openable=True, container=True),
+         ((0.10, 0.60), (0.08, 0.50), (0.05, 0.45)), two_hands=True, openable=True, container=True,
+         upright=True),
     Kind("basket", ("basket",), ((0.20, 0.60), (0.15, 0.50), (0.10, 0.40)), two_hands=True, wall=True,
          open_top=True),
     Kind("jar", ("jar", "pickle jar", "jam jar"), ((0.05, 0.15), (0.04, 0.15), (0.06, 0.22)),
-         openable=True, container=True),
-    Kind("can", ("can", "tin", "soda can"), ((0.04, 0.10), (0.03, 0.10), (0.06, 0.20)), openable=True),
+         openable=True, container=True, upright=True),
+    Kind("can", ("can", "tin", "soda can"), ((0.04, 0.10), (0.03, 0.10), (0.06, 0.20)), openable=True,
+         upright=True),
     Kind("kettle", ("kettle", "teapot", "jug", "pitcher"), ((0.14, 0.32), (0.10, 0.25), (0.12, 0.32)),
          container=True, handles=1, one_hand=True),
     Kind("pan", ("pan", "frying pan", "skillet", "wok"), ((0.25, 0.55), (0.15, 0.36), (0.02, 0.12)),
@@ -306,7 +312,7 @@ KINDS: tuple[Kind, ...] = (
     Kind("glove", ("glove", "mitten"), ((0.15, 0.32), (0.07, 0.16), (0.01, 0.06)), one_hand=True),
     Kind("sock", ("sock", "socks"), ((0.10, 0.35), (0.05, 0.20), (0.01, 0.10)), one_hand=True),
     Kind("tissue box", ("tissue box", "kleenex box", "tissues"), ((0.10, 0.28), (0.10, 0.14), (0.08, 0.14)),
-         one_hand=True),
+         one_hand=True, upright=True),
     Kind("ball", ("ball", "globe", "die", "dice"), ((0.03, 0.40), (0.03, 0.40), (0.03, 0.40)), one_hand=True),
 )
 
@@ -318,6 +324,9 @@ GROUNDING_MARGIN = math.log(2.0)
 #: A handle's cell centre lies within this fraction of the object's half-width (its shorter
 #: horizontal side) from its long axis (:meth:`_Cells.protrusions`).
 HANDLE_AXIS_FRACTION = 0.6
+#: ... and reaches at least this share of the object's height: side handles are fixed at or near
+#: the rim (:meth:`_Cells.protrusions`).
+HANDLE_TOP_FRACTION = 0.5
 
 #: Among the candidates within the margin, the assignment also weighs evidence that never makes a
 #: name found or not found (the margin alone does): for a kind with an open top (:attr:`Kind.open_top`),
@@ -366,6 +375,19 @@ GRIP_MISSING_COST = 0.4
 #: least, the prior's shortest), while a prism's profile (a box, a can, a cup) is about as long at
 #: every level (about 1).
 GRIP_WAIST = 0.5
+#: ... and the reverse, for a name of an upright kind (:attr:`Kind.upright`: a bottle, a jar, a
+#: can, a box), a candidate whose side profile narrows under its body to less than
+#: :data:`GRIP_SHOWN` of the body's length costs :data:`GRIP_SHOWN_COST`: that is a body over a
+#: pistol grip (a 3-4 cm grip under a body of 12 cm or more), which no object standing on its
+#: whole base shows; a contoured bottle's waist keeps 0.7-0.9 of its shoulder, and a bottle's
+#: neck is above its widest level, not under it. Issue 14: on pour seed 11 "bottle" went to a
+#: drill (19 x 7 x 19 cm, grip waist 0.17) over the bottle's own proposal, whose box a few of
+#: the drill's points had widened to 19 cm.
+GRIP_SHOWN = 0.3
+GRIP_SHOWN_COST = 0.4
+#: A seat's board is 2-4 cm thick (a stool's, a chair's): a cell holding its edge reaches within
+#: this of the seat's height (:func:`_seat_band`).
+SEAT_THICKNESS = 0.02
 
 _PHRASES: dict[tuple[str, ...], Kind] = {tuple(s.split()): k for k in KINDS for s in k.synonyms}
 _VOCAB_WORDS = {w for phrase in _PHRASES for w in phrase}
@@ -739,13 +761,19 @@ class _Cells:
         """Thin protrusions (handles): well populated, thin, further from the axis than the body's
         cells (a cell with few points, or a silhouette strip of a round body, is thin too), and near
         the object's long axis: a side handle sticks out at an end of it (it is what makes that side
-        the longest), while the corners of a rectangular body, as far and as thin, lie off it."""
+        the longest), while the corners of a rectangular body, as far and as thin, lie off it. And
+        it reaches the object's upper half: a side handle is fixed at or near the rim (a pot's, a
+        pan's, a tray's, a cup's from its middle up), so a protrusion whose points all lie in the
+        lower half is a foot or something standing against the body (issue 14, development open
+        pot 16: a drill's battery beside the pot, 0-6 cm high on a 16 cm pot, was the pot's
+        handle)."""
         body_radius = float(np.median(self.radial[self.solid]))
         far = self.radial >= max(0.6 * self.rmax, 1.15 * body_radius)  # beyond the body's silhouette
         half_width = float(np.asarray(self.req.obj.extent, dtype=float)[1]) / 2
         on_axis = ~(self.across > HANDLE_AXIS_FRACTION * half_width)  # NaN (unknown): not excluded
         # A handle fills a small cell only partly: 5 % of the fullest cell's points suffice.
-        return (self.n >= 0.05 * self.nmax) & far & (self.thick <= 0.6 * self.tref) & on_axis
+        upper = self.top >= HANDLE_TOP_FRACTION * self.H
+        return (self.n >= 0.05 * self.nmax) & far & (self.thick <= 0.6 * self.tref) & on_axis & upper
 
 
 @dataclass
@@ -963,7 +991,12 @@ def _seat_band(cs: _Cells) -> tuple[np.ndarray, float]:
     """``(cells, height)``: the seat of a stool or chair is its widest horizontal layer, the one that
     gathers most points: the cells whose mean point height lies within H/8 of a height gather the
     most points around the seat's height (their weighted mean); the seat's cells are those whose
-    points reach that layer (a chair's back above it and the legs below it do not gather as many)."""
+    points reach that layer (a chair's back above it and the legs below it do not gather as many)
+    and whose highest point reaches the seat's top (within :data:`SEAT_THICKNESS`): the hands take
+    the seat by its edge, whose side runs down from the top surface by the board's thickness, so a
+    cell whose points all lie lower is a leg, a rail, or something standing against the seat (a
+    bottle beside a stool shares its proposal: issue 14, development stool seeds 17 and 18, the
+    hand on the bottle's body 2.6 cm and more under the seat's top)."""
     w = cs.H / 8
     z = cs.zmean
     cand = np.flatnonzero(cs.solid)
@@ -972,7 +1005,7 @@ def _seat_band(cs: _Cells) -> tuple[np.ndarray, float]:
     i = int(best[np.argmax(z[best])])  # a tie: the higher layer
     near = cs.solid & (np.abs(z - z[i]) <= w)
     z_s = float((z[near] * cs.n[near]).sum() / cs.n[near].sum())
-    return cs.solid & (cs.top >= z_s - w) & (cs.bottom <= z_s + w), z_s
+    return cs.solid & (cs.top >= z_s - min(w, SEAT_THICKNESS)) & (cs.bottom <= z_s + w), z_s
 
 
 def _rule_tool_end(cs: _Cells, kind: Kind) -> _Choice:
@@ -1559,6 +1592,8 @@ class RulesReasoner:
             cost += HANDLE_UNMEASURED_COST  # not round, or not measured: even odds
         if kind.grip and float(s.grip_waist) > GRIP_WAIST:
             cost += GRIP_MISSING_COST  # NaN compares False: an unmeasured profile says nothing
+        if kind.upright and float(s.grip_waist) < GRIP_SHOWN:
+            cost += GRIP_SHOWN_COST  # a pistol grip under a body: not an object standing on its base
         for v, (lo, hi), w in zip(np.asarray(s.extent, dtype=float), kind.prior, TYPICAL_SIDE_WEIGHTS):
             half = 0.5 * math.log(hi / lo)
             cost += w * TYPICAL_SIZE_WEIGHT * min(1.0, abs(math.log(max(v, 1e-3) / math.sqrt(lo * hi))) / half)
