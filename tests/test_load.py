@@ -157,31 +157,6 @@ def test_patch_radius_follows_what_lies_between_the_pads():
     assert out[1] < 0.6 * out[0]
 
 
-def test_points_between_pads_counts_what_the_pads_close_on():
-    """A grasp closing from above across a 3 cm bar holds the bar's points between its pads; a box
-    standing 5 cm behind the bar along the closing axis' normal (what a camera sees in the same image
-    cell) has none there, nor do points beyond the fingertips or outside the opening."""
-    from dualgrasp.grasps.graspset import GraspSet
-    from dualgrasp.grasps.load import points_between_pads
-
-    bar = Box(make_transform(t=[0.5, 0.0, 0.02]), np.array([0.2, 0.03, 0.04]))
-    beside = Box(make_transform(t=[0.55, 0.0, 0.02]), np.array([0.03, 0.03, 0.04]))
-    a, b = np.array([0.0, 0.0, -1.0]), np.array([0.0, 1.0, 0.0])
-    R = np.stack([a, b, np.cross(a, b)], axis=-1)[None]
-    centre = np.array([[0.5, 0.0, 0.02]])
-    t = centre - (0.02 - PANDA.pad_length / 2) * a
-    g = GraspSet(scores=np.ones(1), widths=np.array([0.034]), heights=np.full(1, 0.018),
-                 depths=np.full(1, 0.02), rotations=R, translations=t, object_ids=np.zeros(1, int))
-    counts = []
-    for shape in (bar, beside):
-        cloud, props = synthetic.exact_cloud([[shape]], spacing=0.002, table=False)
-        counts.append(int(points_between_pads(g, props.objects[0].points)[0]))
-    assert counts[0] >= 50 and counts[1] == 0
-    far = np.array([[0.5, 0.0, 0.08], [0.5, 0.05, 0.02], [0.5, 0.0, 0.02]])  # above, outside the opening, inside
-    assert points_between_pads(g, far).tolist() == [1]
-    assert points_between_pads(g[np.zeros(0, int)], far).tolist() == []
-
-
 def test_a_pair_holding_the_centre_of_mass_between_its_hands_is_better():
     """A tray-like bar held by two hands: with the centre of mass between them nothing is left to
     resist but the split weight (quality 1); both hands on one side of it leave a lever."""

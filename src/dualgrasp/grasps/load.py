@@ -61,9 +61,8 @@ from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 
-__all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "points_between_pads", "load_ratios",
-           "load_quality", "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality",
-           "seat_factors"]
+__all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "load_ratios", "load_quality",
+           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors"]
 
 log = logging.getLogger(__name__)
 
@@ -224,19 +223,6 @@ def patch_radii(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA
     span = np.clip(hi[has] - lo[has], 0.0, None)
     span = np.minimum(span, [hand.pad_length, hand.finger_width])
     out[has] = np.maximum(np.sqrt(span[:, 0] * span[:, 1] / np.pi), config.min_patch)
-    return out
-
-
-def points_between_pads(grasps: GraspSet, points: np.ndarray, *, hand: PandaHand = PANDA,
-                        config: LoadConfig = LoadConfig()) -> np.ndarray:
-    """(N,) how many of ``points`` (M, 3) lie between each grasp's pads: within the pad's length
-    along the approach, the finger's width across and the opening (plus half a voxel), as
-    :func:`patch_radii` counts them."""
-    out = np.zeros(len(grasps), dtype=np.int64)
-    near = _between_pads(grasps, points, hand, config)
-    if near is not None:
-        owner, _, _, inside = near
-        np.add.at(out, owner[inside], 1)
     return out
 
 

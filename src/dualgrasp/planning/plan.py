@@ -26,7 +26,7 @@ from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_sur
 from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA
 from dualgrasp.grasps.load import LoadConfig, estimate_load, load_scores, pair_load_quality, patch_radii, seat_factors, \
-    points_between_pads, ranking_factor
+    ranking_factor
 from dualgrasp.io.fusion_output import draw_proposals
 from dualgrasp.perception import Perception, PerceptionConfig, perceive
 from dualgrasp.planning.choose import ArmReach, ChoiceConfig, PairSearch, choose_pair, choose_single, clear_of, \
@@ -47,10 +47,6 @@ log = logging.getLogger(__name__)
 METHODS = ("ours", "geometry-only", "arm-only", "region-only", "part-seg")
 OUTCOMES = ("planned", "partial", "no_grasp")
 HANDS = ("left", "right")
-#: A hand's grasps whose pads close on at least this many of its cells' points (the crop view's
-#: depth under the object's mask) come first among those whose contact centre shows in the cells
-#: (:func:`_hand_pool`): a pad-sized patch of a surface the view sees holds tens of its points.
-MIN_REGION_POINTS = 4
 
 
 @dataclass(frozen=True)
@@ -408,14 +404,6 @@ def _hand_pool(candidates: GraspSet, obj: ObjectPlan, hand: str, cells: list[str
     if cells is not None and obj.grid is not None and strict and mask.any():
         shown = mask & obj.grid.in_cells(PANDA.contact_centers(candidates), cells, config.cell_grow)
         if shown.any():
-            # The contact centre is a projection into the crop: a grasp on what stands in front of
-            # or behind the cells' part (a box against the bottle, one proposal with it) projects
-            # there too. Its pads close on the cells' own points, those that close on them first.
-            idx = np.flatnonzero(shown)
-            on = points_between_pads(candidates[idx], obj.grid.region(cells)) >= MIN_REGION_POINTS
-            if on.any():
-                shown = np.zeros_like(shown)
-                shown[idx[on]] = True
             return shown
     return mask
 
