@@ -10,12 +10,19 @@ Target sets, in the robot frame of the left arm (base at (0, 0.28, 0) of the bas
   (hand z) turned downwards where it pointed up by more than 0.2. Some are out of reach; the
   reference is our IK with 30 restarts x 80 iterations (``exhaustive``), an upper bound of what
   the default settings can find.
+- ``edge``: FK of configurations with each joint within 0.05 rad of one of its limits with
+  probability 0.4 (``default_rng(2)``): all reachable, many only through a narrow window of the
+  arm's self-motion.
 - ``far``: the ``fk`` orientations at 1.2 m from the shoulder: none reachable.
 
 Timed (``time.perf_counter``, GC before each run, untimed):
 
 1. ``solve_ik(T, rng=default_rng(repeat))`` on the whole batch, defaults (tolerances 5 mm /
-   0.05 rad, 8 restarts, 40 iterations): ``--warmup`` untimed, then the median of ``--repeats``.
+   0.05 rad, 8 restarts, 40 iterations; the closed form of He & Liu swept over joint 7 first, the
+   numerical solver where it finds nothing): ``--warmup`` untimed, then the median of ``--repeats``;
+   side by side, each timed run alternating with it, ``solve_ik(..., analytic=False)`` (the
+   numerical solver alone, as before the closed form) on the same targets. Also the planner's
+   pattern: the ``table`` set in 20 batches of 10 targets (total time per pass, median).
 2. pybullet 3.2.7 ``calculateInverseKinematics`` on link 11 (``panda_grasptarget``, 1.6 mm beyond
    the TCP along the hand z: its target is shifted accordingly), one target after the other:
    (a) ``single``: one call (``maxNumIterations=200, residualThreshold=1e-5``) from the home pose;
@@ -87,7 +94,12 @@ def make_targets(n: int) -> dict[str, np.ndarray]:
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     far = fk.copy()
     far[:, :3, 3] = [0.0, 0.0, PANDA_ARM.d[0]] + 1.2 * d
-    return {"fk": fk, "table": table, "far": far}
+    rng2 = np.random.default_rng(2)
+    q = rng2.uniform(PANDA_ARM.q_min, PANDA_ARM.q_max, size=(n, 7))
+    at, low = rng2.random((n, 7)) < 0.4, rng2.random((n, 7)) < 0.5
+    q = np.where(at & low, PANDA_ARM.q_min + rng2.uniform(0, 0.05, (n, 7)), q)
+    q = np.where(at & ~low, PANDA_ARM.q_max - rng2.uniform(0, 0.05, (n, 7)), q)
+    return {"fk": fk, "table": table, "edge": forward(q), "far": far}
 
 
 class Sim:
@@ -164,6 +176,32 @@ def timed(fn, repeats: int, warmup: int) -> tuple[list[float], Any]:
     return times, out
 
 
+def timed_pair(fns, repeats: int, warmup: int) -> tuple[list[list[float]], list[Any]]:
+    """Like :func:`timed` for several functions, their timed runs alternating (the same load for each)."""
+    outs: list[Any] = [None] * len(fns)
+    for _ in range(warmup):
+        outs = [fn(-1) for fn in fns]
+    times: list[list[float]] = [[] for _ in fns]
+    for r in range(repeats):
+        for k, fn in enumerate(fns):
+            gc.collect()
+            t0 = time.perf_counter()
+            outs[k] = fn(r)
+            times[k].append((time.perf_counter() - t0) * 1e3)
+    return times, outs
+
+
+def _ours(ik, chk, times) -> dict[str, Any]:
+    s = ik.success
+    return {"time": summarize_ms(times), "success": float(s.mean()),
+            "success_in_pybullet": float(chk["success"].mean()),
+            "agree_with_pybullet": bool(np.array_equal(s, chk["success"])),
+            "inside_limits": float(chk["inside_limits"].mean()),
+            "attempts_hist": np.bincount(ik.attempts, minlength=10).tolist(),
+            "pos_err_mm_p50_p99_max": _pct(chk["pos"][s] * 1e3),
+            "rot_err_mrad_p50_p99_max": _pct(chk["rot"][s] * 1e3)}
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     from contextlib import ExitStack
 
@@ -175,21 +213,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         sim = Sim(stack)
         for name, T in targets.items():
             row: dict[str, Any] = {}
-            times, ik = timed(lambda r, T=T: solve_ik(T, rng=np.random.default_rng(r + 1)), args.repeats,
-                              args.warmup)
+            (t_new, t_old), (ik, ik_old) = timed_pair(
+                [lambda r, T=T: solve_ik(T, rng=np.random.default_rng(r + 1)),
+                 lambda r, T=T: solve_ik(T, rng=np.random.default_rng(r + 1), analytic=False)],
+                args.repeats, args.warmup)
             chk = sim.check(T, ik.q)
             s = ik.success
-            row["ours"] = {"time": summarize_ms(times), "success": float(s.mean()),
-                           "success_in_pybullet": float(chk["success"].mean()),
-                           "agree_with_pybullet": bool(np.array_equal(s, chk["success"])),
-                           "inside_limits": float(chk["inside_limits"].mean()),
-                           "attempts_hist": np.bincount(ik.attempts, minlength=10).tolist(),
-                           "pos_err_mm_p50_p99_max": _pct(chk["pos"][s] * 1e3),
-                           "rot_err_mrad_p50_p99_max": _pct(chk["rot"][s] * 1e3)}
+            row["ours"] = _ours(ik, chk, t_new)
+            row["numerical"] = _ours(ik_old, sim.check(T, ik_old.q), t_old)
             if name != "far":
-                ex = solve_ik(T, rng=np.random.default_rng(99), restarts=30, iterations=80)
-                row["exhaustive_success"] = float(ex.success.mean())
-                row["ours"]["found_of_exhaustive"] = float((s & ex.success).sum() / max(ex.success.sum(), 1))
+                # The reference: the numerical solver with many restarts, and the closed form with a
+                # fine sweep (512 joint 7 samples) and the same restarts, either solving.
+                ex = solve_ik(T, rng=np.random.default_rng(99), restarts=30, iterations=80, analytic=False).success
+                ex |= solve_ik(T, rng=np.random.default_rng(99), restarts=30, iterations=80, q7_samples=512,
+                               fallback_restarts=30).success
+                row["exhaustive_success"] = float(ex.mean())
+                for key, solved in (("ours", ik.success), ("numerical", ik_old.success)):
+                    row[key]["found_of_exhaustive"] = float((solved & ex).sum() / max(ex.sum(), 1))
+            if name == "table":  # the planner's pattern: many small batches
+                chunks = [T[i:i + 10] for i in range(0, min(len(T), 200), 10)]
+                (b_new, b_old), _ = timed_pair(
+                    [lambda r: [solve_ik(c, rng=np.random.default_rng(r + 1)) for c in chunks],
+                     lambda r: [solve_ik(c, rng=np.random.default_rng(r + 1), analytic=False) for c in chunks]],
+                    args.repeats, args.warmup)
+                row["batches_of_10"] = {"batches": len(chunks), "ours": summarize_ms(b_new),
+                                        "numerical": summarize_ms(b_old)}
             for label, calls in (("pybullet_single", 1), ("pybullet_execute", 8)):
                 times, q = timed(lambda r, T=T, calls=calls: sim.ik(T, calls), args.pb_repeats, 0)
                 chk = sim.check(T, q)
@@ -230,7 +278,7 @@ def check_targets(rep: dict[str, Any]) -> list[dict[str, Any]]:
 
 def print_report(rep: dict[str, Any]) -> None:
     m = rep["machine"]
-    print_header(rep, "dualgrasp benchmark: batched Panda IK (numpy LM) vs pybullet calculateInverseKinematics", 96,
+    print_header(rep, "dualgrasp benchmark: batched Panda IK (closed form + numpy LM) vs pybullet calculateInverseKinematics", 96,
                  f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, pybullet {m['pybullet']}, "
                  f"dualgrasp {m['dualgrasp']} (git {m['git'] or '-'})")
     print(f"protocol  : {rep['n_targets']} targets per set; solve_ik: {rep['warmup']} warm-up + {rep['repeats']} timed "
@@ -240,18 +288,27 @@ def print_report(rep: dict[str, Any]) -> None:
         print()
         o = row["ours"]
         head = {"fk": "FK-generated (all reachable)", "table": "planner-like grasps on the table",
+                "edge": "FK-generated near the joint limits (all reachable)",
                 "far": "1.2 m from the shoulder (none reachable)"}[name]
-        print(f"{name}: {head}" + (f"; exhaustive IK (30 restarts x 80 its) solves {row['exhaustive_success']:.1%}"
-                                  if "exhaustive_success" in row else ""))
-        print(f"  solve_ik          {fmt_ms(o['time'])}")
-        print(f"                    success {o['success']:.1%} (in pybullet {o['success_in_pybullet']:.1%}, same "
-              f"targets: {o['agree_with_pybullet']}); inside Franka's limits {o['inside_limits']:.0%}; attempts "
-              f"histogram {o['attempts_hist']}"
-              + (f"; found {o['found_of_exhaustive']:.1%} of the exhaustive solutions" if "found_of_exhaustive" in o
-                 else ""))
-        if o["pos_err_mm_p50_p99_max"]:
-            print(f"                    solved: position error p50/p99/max {_fmt3(o['pos_err_mm_p50_p99_max'])} mm, "
-                  f"rotation {_fmt3(o['rot_err_mrad_p50_p99_max'])} mrad")
+        print(f"{name}: {head}" + (f"; exhaustive IK (30 restarts x 80 its, numerical or closed form with 512 "
+                                   f"joint 7 samples) solves {row['exhaustive_success']:.1%}"
+                                   if "exhaustive_success" in row else ""))
+        for key, label in (("ours", "solve_ik"), ("numerical", "  numerical only")):
+            o = row[key]
+            print(f"  {label:17} {fmt_ms(o['time'])}" + (f"   ({o['time']['median_ms'] / row['ours']['time']['median_ms']:.1f}x "
+                                                        "solve_ik's median)" if key != "ours" else ""))
+            print(f"                    success {o['success']:.1%} (in pybullet {o['success_in_pybullet']:.1%}, same "
+                  f"targets: {o['agree_with_pybullet']}); inside Franka's limits {o['inside_limits']:.0%}; attempts "
+                  f"histogram {o['attempts_hist']}"
+                  + (f"; found {o['found_of_exhaustive']:.1%} of the exhaustive solutions" if "found_of_exhaustive" in o
+                     else ""))
+            if o["pos_err_mm_p50_p99_max"]:
+                print(f"                    solved: position error p50/p99/max {_fmt3(o['pos_err_mm_p50_p99_max'])} mm, "
+                      f"rotation {_fmt3(o['rot_err_mrad_p50_p99_max'])} mrad")
+        o = row["ours"]
+        if "batches_of_10" in row:
+            b = row["batches_of_10"]
+            print(f"  {b['batches']} batches of 10: solve_ik {fmt_ms(b['ours'])}; numerical only {fmt_ms(b['numerical'])}")
         for label in ("pybullet_single", "pybullet_execute"):
             b = row[label]
             ratio = b["time"]["median_ms"] / o["time"]["median_ms"]
@@ -289,9 +346,12 @@ NOTES = [
     ("pybullet's IK is called without joint limits, as execute.py calls it: it may return joints outside "
      "Franka's limits (its URDF's own limits are slightly wider), counted above as 'solved outside'."),
     "'table' has no ground truth: 'exhaustive' is an estimate of how many are reachable at all.",
+    ("'numerical only' is solve_ik(..., analytic=False): Levenberg-Marquardt from the nominal pose and 8 random "
+     "restarts, the solver before the closed form; its timed runs alternate with solve_ik's."),
     ("'far': solve_ik rejects these without iterating (attempts 0: in_workspace, a sound bound on the distance "
-     "from the shoulder to the flange axis), hence the ratio; out-of-reach targets that pass that bound cost it "
-     "all its restarts (part of 'table')."),
+     "from the shoulder to the flange axis), hence the ratio; out-of-reach targets that pass that bound cost the "
+     "closed form's sweep, and the numerical solver's attempts only where the sweep came near a solution "
+     "(just outside the limits or the elbow's reach); the numerical solver alone spends all its restarts on them."),
 ]
 
 

@@ -86,7 +86,8 @@ def test_lazily_found_configurations_are_those_all_seeds_give():
             T = inv @ pose_matrices(np.repeat(reach._tcp[i][None], n, 0), quat)
             T_pre = inv @ pose_matrices(np.repeat(reach._pre[i][None], n, 0), quat)
             g = solve_ik(T, rng=np.random.default_rng(0), q_seed=state.seeds, restarts=0, model=arm.kinematics)
-            p = solve_ik(T_pre, rng=np.random.default_rng(0), q_seed=g.q, restarts=0, model=arm.kinematics)
+            p = solve_ik(T_pre, rng=np.random.default_rng(0), q_seed=g.q, restarts=0, model=arm.kinematics,
+                         refine_seed=True)
             found = [state.found[0]]
             for k in np.flatnonzero(g.success & p.success):
                 if min(np.abs(g.q[k] - q).max() for q, _ in found) > 0.2 and clear(g.q[k], p.q[k], reach._width[i]):

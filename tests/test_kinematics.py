@@ -259,3 +259,148 @@ def test_reachable_poses_and_grasps_in_the_base_frame():
     assert np.median(moved) < 0.6 and np.mean(pregrasp.attempts[both] == 1) >= 0.9
     got = T_base_robot @ forward(pregrasp.q[both])
     assert np.linalg.norm(got[:, :3, 3] - np.concatenate([pre, far])[both], axis=1).max() <= 0.005
+
+
+# -- analytic inverse kinematics ----------------------------------------------------------------
+
+
+def _fk_errors(q: np.ndarray, T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    got = forward(q)
+    return np.linalg.norm(got[..., :3, 3] - T[..., :3, 3], axis=-1), rotation_angle(got[..., :3, :3], T[..., :3, :3])
+
+
+def test_analytic_ik_reproduces_the_pose_and_finds_the_configuration():
+    """He & Liu's closed form, at the joint 7 angle of a random in-limit configuration: every branch it
+    returns puts the TCP on the pose (our FK, to rounding), and one of them is the configuration itself,
+    wherever the elbow is bent the closed form's way (joint 4 below -0.5) and joint 2 is off the vertical."""
+    from dualgrasp.robot.kinematics import analytic_ik, analytic_supported
+
+    assert analytic_supported(PANDA_ARM)
+    rng = np.random.default_rng(20)
+    q = random_q(rng, 400)
+    T = forward(q)
+    sol = analytic_ik(T, q[:, 6:7])[:, 0]  # (N, 4, 7): each target at its own joint 7
+    assert sol.shape == (400, 4, 7)
+    finite = np.isfinite(sol[..., 0])
+    assert finite.any(axis=1).all()
+    pos, rot = _fk_errors(np.where(finite[..., None], sol, 0.0), T[:, None])
+    assert pos[finite].max() < 1e-9 and rot[finite].max() < 1e-7
+    found = np.nan_to_num(np.abs(sol - q[:, None]), nan=9.0).max(axis=2).min(axis=1) < 1e-7
+    regular = (q[:, 3] < -0.5) & (np.abs(q[:, 1]) > 0.1)
+    assert regular.sum() > 250 and found[regular].all()
+
+
+def test_analytic_ik_has_nothing_out_of_reach():
+    from dualgrasp.robot.kinematics import analytic_ik
+
+    rng = np.random.default_rng(21)
+    T = forward(random_q(rng, 50))
+    d = rng.normal(size=(50, 3))
+    T[:, :3, 3] = [0.0, 0.0, 0.333] + 1.1 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    assert np.isnan(analytic_ik(T, np.linspace(-2.8, 2.8, 40))).all()
+
+
+def _fk_sets(rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Reachable targets: FK of uniform configurations; of configurations with each joint within 0.05 rad
+    of a limit with probability 0.4; of configurations with the elbow nearly straight (joint 4 above
+    -0.47, the other elbow branch of the closed form)."""
+    q = random_q(rng, 300)
+    edge = random_q(rng, 300)
+    at = rng.random((300, 7)) < 0.4
+    low = rng.random((300, 7)) < 0.5
+    edge = np.where(at & low, PANDA_ARM.q_min + rng.uniform(0, 0.05, (300, 7)), edge)
+    edge = np.where(at & ~low, PANDA_ARM.q_max - rng.uniform(0, 0.05, (300, 7)), edge)
+    straight = random_q(rng, 300)
+    straight[:, 3] = rng.uniform(-0.467, PANDA_ARM.q_max[3], 300)
+    return {"uniform": forward(q), "near limits": forward(edge), "straight elbow": forward(straight)}
+
+
+def test_analytic_solve_ik_solves_what_the_numerical_one_does():
+    """solve_ik with the closed form (the default) against the numerical solver alone (analytic=False),
+    same targets, same generator: at least as many solved on each set, all within Franka's limits and
+    the tolerances by our FK, most on the first attempt; targets 1.2 m out still fail."""
+    sets = _fk_sets(np.random.default_rng(22))
+    for name, T in sets.items():
+        new = solve_ik(T, rng=np.random.default_rng(23))
+        old = solve_ik(T, rng=np.random.default_rng(23), analytic=False)
+        assert new.success.sum() >= old.success.sum(), name
+        assert new.success.mean() >= 0.98, (name, new.success.mean())
+        s = new.success
+        assert np.all(new.q >= PANDA_ARM.q_min) and np.all(new.q <= PANDA_ARM.q_max)
+        pos, rot = _fk_errors(new.q, T)
+        assert np.all(pos[s] <= 0.005) and np.all(rot[s] <= 0.05), name
+        np.testing.assert_allclose(new.position_error, pos, atol=1e-9)
+        assert np.mean(new.attempts[s] == 1) >= 0.95, name
+    T = forward(random_q(np.random.default_rng(24), 60))
+    d = np.random.default_rng(25).normal(size=(60, 3))
+    T[:, :3, 3] = [0.0, 0.0, 0.333] + 1.2 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    assert not solve_ik(T, rng=np.random.default_rng(26)).success.any()
+
+
+def test_analytic_solution_is_the_one_nearest_the_seed():
+    """Unseeded, the solution is near the rest pose (the nominal configuration), closer than the
+    numerical solver's from it; seeded with a configuration that solves its pose, it returns it (or
+    one as near: the sweep of joint 7 is discrete)."""
+    rng = np.random.default_rng(27)
+    q = random_q(rng, 200)
+    q[:, 3] = np.clip(q[:, 3], -2.6, -0.6)
+    T = forward(q)
+    new = solve_ik(T, rng=np.random.default_rng(28))
+    old = solve_ik(T, rng=np.random.default_rng(28), analytic=False)
+    both = new.success & old.success
+    dist_new = np.linalg.norm(new.q[both] - PANDA_ARM.q_nominal, axis=1)
+    dist_old = np.linalg.norm(old.q[both] - PANDA_ARM.q_nominal, axis=1)
+    assert np.median(dist_new) <= np.median(dist_old)
+    seeded = solve_ik(T, rng=np.random.default_rng(29), q_seed=q)
+    assert seeded.success.all()
+    assert np.median(np.abs(seeded.q - q).max(axis=1)) < 0.1
+
+
+def test_analytic_ik_keeps_an_arms_own_limits_and_falls_back_for_other_models():
+    """A tighter joint box (a robot description's limits) is kept; a model whose structure the closed
+    form does not cover (another offset) is solved by the numerical solver alone, still correctly."""
+    from dataclasses import replace
+
+    from dualgrasp.robot.kinematics import analytic_supported
+
+    tight = replace(PANDA_ARM, q_min=PANDA_ARM.q_min + 0.4, q_max=PANDA_ARM.q_max - 0.4)
+    rng = np.random.default_rng(30)
+    q = rng.uniform(tight.q_min, tight.q_max, size=(150, 7))
+    T = forward(q, tight)
+    res = solve_ik(T, rng=np.random.default_rng(31), model=tight)
+    assert res.success.mean() >= 0.97
+    assert np.all(res.q >= tight.q_min) and np.all(res.q <= tight.q_max)
+    other = replace(PANDA_ARM, a=np.array([0.0, 0.02, 0.0, 0.0825, -0.0825, 0.0, 0.088]))
+    assert not analytic_supported(other)
+    T = forward(random_q(np.random.default_rng(32), 60), other)
+    res = solve_ik(T, rng=np.random.default_rng(33), model=other)
+    assert res.success.mean() >= 0.9
+    got = forward(res.q[res.success], other)
+    assert np.linalg.norm(got[:, :3, 3] - T[res.success, :3, 3], axis=1).max() <= 0.005
+
+
+def test_analytic_ik_through_a_turned_and_tilted_mount(panda):
+    """Grasp poses in the base frame for an arm mounted yawed 0.7 rad and tilted 0.2 rad: reachable_poses
+    solves them through the mount, and the simulator's panda.urdf (placed with the same mount) puts
+    its TCP on them at the returned joints."""
+    p, cid, _, _, _ = panda
+    from dualgrasp.robot.collision import load_panda
+
+    T_mount = base_transform(np.array([0.1, -0.3, 0.05]), yaw=0.7)
+    T_mount[:3, :3] = T_mount[:3, :3] @ Rotation.from_rotvec([0.2, 0.0, 0.0]).as_matrix()
+    rng = np.random.default_rng(34)
+    T_base_tcp = T_mount @ forward(random_q(rng, 30))
+    res = solve_ik(np.linalg.inv(T_mount) @ T_base_tcp, rng=rng)
+    assert res.success.all()
+    np.testing.assert_array_equal(reachable_poses(T_base_tcp, T_mount, rng=np.random.default_rng(35)), res.success)
+    robot = load_panda(p, cid, T_mount)
+    hand_tcp = np.eye(4)
+    hand_tcp[2, 3] = PANDA.tcp_offset
+    for k in range(30):
+        for j in range(7):
+            p.resetJointState(robot, j, float(res.q[k, j]), physicsClientId=cid)
+        s = p.getLinkState(robot, HAND, computeForwardKinematics=True, physicsClientId=cid)
+        T = pose_matrices(s[4], s[5])[0] @ hand_tcp
+        assert np.linalg.norm(T[:3, 3] - T_base_tcp[k, :3, 3]) < 1e-5
+        assert rotation_angle(T[:3, :3], T_base_tcp[k, :3, :3]) < 1e-5
+    p.removeBody(robot, physicsClientId=cid)

@@ -334,7 +334,8 @@ class ArmReach:
         both = np.zeros(len(seeds), dtype=bool)
         q_pre = np.zeros_like(g.q)
         if len(solved):
-            pr = solve_ik(T_pre[solved], rng=self._rng, q_seed=g.q[solved], restarts=0, model=model)
+            pr = solve_ik(T_pre[solved], rng=self._rng, q_seed=g.q[solved], restarts=0, model=model,
+                          refine_seed=True)
             both[solved], q_pre[solved] = pr.success, pr.q
         at = 0
         for (st, k), n in zip(todo, counts):

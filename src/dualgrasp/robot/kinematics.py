@@ -18,8 +18,10 @@ Frames: ``robot`` is the arm's own base (``panda_link0``); ``base`` is dualgrasp
 (docs/conventions.md). ``T_base_robot`` places an arm: its mount in the robot description
 (:mod:`dualgrasp.robot.description`; for the default rig a pure translation to (0, +-0.28, 0)).
 
-Inverse kinematics (:func:`solve_ik`) is Levenberg-Marquardt on the 6-D pose error with the
-analytic geometric Jacobian, per-target adaptive damping, joint limits handled by projection
+Inverse kinematics (:func:`solve_ik`) is first the closed form of He & Liu (2021) for joints 1-6
+given joint 7 (:func:`analytic_ik`), swept over joint 7, the in-limit configuration nearest the seed
+kept; then, only where that finds nothing but came near, Levenberg-Marquardt on the 6-D pose error
+with the analytic geometric Jacobian, per-target adaptive damping, joint limits handled by projection
 with an active set (a joint pushed against its limit is frozen for that step, so the others
 do the work instead of the step being cut off), and restarts from random in-limit seeds for
 the targets that did not converge. All targets of a batch iterate together.
@@ -33,7 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["FRAME_NAMES", "PANDA_ARM", "IKResult", "PandaArm", "base_transform", "forward", "forward_frames",
+__all__ = ["FRAME_NAMES", "PANDA_ARM", "IKResult", "PandaArm", "analytic_ik", "analytic_supported", "base_transform",
+           "forward", "forward_frames",
            "in_workspace", "jacobian", "joint_path_deviation", "pose_matrices", "reachable_grasps", "reachable_poses",
            "solve_ik"]
 
@@ -312,10 +315,25 @@ def in_workspace(T_target: np.ndarray, model: PandaArm = PANDA_ARM, margin: floa
 
 def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarray | None = None,
              restarts: int = 8, iterations: int = 40, tol_pos: float = 0.005, tol_rot: float = 0.05,
-             rotation_weight: float = 0.3, model: PandaArm = PANDA_ARM) -> IKResult:
+             rotation_weight: float = 0.3, model: PandaArm = PANDA_ARM, analytic: bool = True,
+             q7_samples: int = 32, fallback_restarts: int = 2, refine_seed: bool = False) -> IKResult:
     """Joint angles placing the TCP at each target pose, all targets at once.
 
-    Levenberg-Marquardt on ``|W e|^2`` (``e`` the 6-D pose error, position and rotation vector, robot
+    First the closed form (:func:`analytic_ik`, with ``analytic`` and a model it covers): joint 7 swept
+    over ``q7_samples`` angles inside its limits, the in-limit configuration nearest the first seed
+    (``q_seed``, else the model's nominal pose) kept, checked by forward kinematics. With
+    ``refine_seed`` (a seed next to a solution: a pre-grasp from its grasp's solution, the next lift
+    waypoint from the last), the numerical solver runs from the seed first and the sweep also samples
+    finely around the seed's joint 7, so the solution is the one next to the seed. Then the numerical
+    solver below, only for the targets whose sweep found nothing in the limits but came near one (a
+    configuration at most 0.5 rad outside the limits, an elbow near straight, whose other branch the
+    closed form does not give, or the wrist centre within 3 cm of the elbow's reach): from ``q_seed``
+    (when given and not tried yet), the sweep's nearest miss clipped to the limits, then
+    ``fallback_restarts`` of the random seeds. Targets the sweep found nowhere near a solution are out
+    of reach (``attempts`` 1). ``analytic=False``: the numerical solver alone, from the first seed then
+    all ``restarts``.
+
+    The numerical solver: Levenberg-Marquardt on ``|W e|^2`` (``e`` the 6-D pose error, position and rotation vector, robot
     frame; ``W`` = 1 on position, ``rotation_weight`` metres per radian on rotation: a radian of wrist
     error counts like that many metres of TCP error). Each target keeps its own damping ``lambda``: an
     accepted step (smaller error) divides it by 3, a rejected one multiplies it by 4, so far from a
@@ -342,6 +360,12 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
         tol_rot: Success tolerance on the TCP rotation, radians.
         rotation_weight: Metres per radian weighting the rotation error against the position error.
         model: The arm.
+        analytic: The closed form first (when :func:`analytic_supported`); False: numerical only.
+        q7_samples: Joint 7 angles of the closed form's sweep.
+        fallback_restarts: Random seeds of the numerical fallback after the closed form, at most
+            ``restarts``.
+        refine_seed: ``q_seed`` lies next to a solution: the numerical solver from it first, and the
+            sweep fine around its joint 7.
 
     Returns:
         :class:`IKResult` with N rows.
@@ -384,57 +408,88 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
         success[idx[solved]] = True
         return solved, (e <= tol / 20).all(axis=1)
 
-    todo = np.flatnonzero(in_workspace(T_target, model, margin=tol_pos))
-    for attempt in range(restarts + 1):
-        if len(todo) == 0:
-            break
-        idx = todo  # batch indices of the targets iterating in this attempt
-        q = (first if attempt == 0 else seeds[attempt - 1])[idx].copy()
-        attempts[idx] += 1
-        Tt = T_target[idx]
-        frames, T, err, cost = evaluate(q, Tt)
-        J = _jacobian_from_frames(frames, T[:, :3, 3]) * w[:, None]
-        lam = np.full(len(idx), 1e-2)
-        checkpoint = cost.copy()
-        for it in range(iterations + 1):
-            solved, accurate = record(idx, q, err, cost)
-            if it == iterations:
+    def iterate(todo, starts):
+        """Levenberg-Marquardt for the targets ``todo``, from each of ``starts`` ((n, 7) each) in turn
+        until solved."""
+        for start in starts:
+            if len(todo) == 0:
                 break
-            stalled = lam >= 1e6
-            if it % 6 == 5:
-                stalled |= ~solved & (cost > 0.9 * checkpoint)
-                checkpoint = cost.copy()
-            keep = ~accurate & ~stalled
-            if not keep.all():
-                idx, Tt, q, err, cost, J, lam, checkpoint = (x[keep] for x in (idx, Tt, q, err, cost, J, lam,
-                                                                                checkpoint))
-                if len(idx) == 0:
+            idx = todo  # batch indices of the targets iterating in this attempt
+            q = start[idx].copy()
+            attempts[idx] += 1
+            Tt = T_target[idx]
+            frames, T, err, cost = evaluate(q, Tt)
+            J = _jacobian_from_frames(frames, T[:, :3, 3]) * w[:, None]
+            lam = np.full(len(idx), 1e-2)
+            checkpoint = cost.copy()
+            for it in range(iterations + 1):
+                solved, accurate = record(idx, q, err, cost)
+                if it == iterations:
                     break
-            # LM step: (J^T J + lambda I) dq = J^T e.
-            g = np.einsum("mji,mj->mi", J, err)
-            A = np.swapaxes(J, 1, 2) @ J + lam[:, None, None] * eye
-            dq = np.linalg.solve(A, g[..., None])[..., 0]
-            # Active set: a joint at its limit pushed outwards is frozen (huge diagonal), the rest re-solved.
-            blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
-            rows = np.flatnonzero(blocked.any(axis=1))
-            if len(rows):
-                Ab = A[rows]
-                bi, bj = np.nonzero(blocked[rows])
-                Ab[bi, bj, bj] += 1e9
-                dq[rows] = np.linalg.solve(Ab, g[rows][..., None])[..., 0]
-            # At most half a radian per joint and step: the trust region of the linearisation.
-            dq *= np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
-            q_new = np.clip(q + dq, lo, hi)
-            frames, T_new, err_new, cost_new = evaluate(q_new, Tt)
-            acc = cost_new < cost
-            if acc.all():  # (most steps: no copies of the accepted rows needed)
-                J = _jacobian_from_frames(frames, T_new[:, :3, 3]) * w[:, None]
-                q, err, cost = q_new, err_new, cost_new
-            elif acc.any():
-                J[acc] = _jacobian_from_frames([f[acc] for f in frames], T_new[acc, :3, 3]) * w[:, None]
-                q[acc], err[acc], cost[acc] = q_new[acc], err_new[acc], cost_new[acc]
-            lam = np.where(acc, np.maximum(lam / 3.0, 1e-6), lam * 4.0)
-        todo = todo[~success[todo]]
+                stalled = lam >= 1e6
+                if it % 6 == 5:
+                    stalled |= ~solved & (cost > 0.9 * checkpoint)
+                    checkpoint = cost.copy()
+                keep = ~accurate & ~stalled
+                if not keep.all():
+                    idx, Tt, q, err, cost, J, lam, checkpoint = (x[keep] for x in (idx, Tt, q, err, cost, J, lam,
+                                                                                    checkpoint))
+                    if len(idx) == 0:
+                        break
+                # LM step: (J^T J + lambda I) dq = J^T e.
+                g = np.einsum("mji,mj->mi", J, err)
+                A = np.swapaxes(J, 1, 2) @ J + lam[:, None, None] * eye
+                dq = np.linalg.solve(A, g[..., None])[..., 0]
+                # Active set: a joint at its limit pushed outwards is frozen (huge diagonal), the rest re-solved.
+                blocked = ((q <= lo + 1e-9) & (dq < 0)) | ((q >= hi - 1e-9) & (dq > 0))
+                rows = np.flatnonzero(blocked.any(axis=1))
+                if len(rows):
+                    Ab = A[rows]
+                    bi, bj = np.nonzero(blocked[rows])
+                    Ab[bi, bj, bj] += 1e9
+                    dq[rows] = np.linalg.solve(Ab, g[rows][..., None])[..., 0]
+                # At most half a radian per joint and step: the trust region of the linearisation.
+                dq *= np.minimum(1.0, 0.5 / np.maximum(np.abs(dq).max(axis=1), 1e-12))[:, None]
+                q_new = np.clip(q + dq, lo, hi)
+                frames, T_new, err_new, cost_new = evaluate(q_new, Tt)
+                acc = cost_new < cost
+                if acc.all():  # (most steps: no copies of the accepted rows needed)
+                    J = _jacobian_from_frames(frames, T_new[:, :3, 3]) * w[:, None]
+                    q, err, cost = q_new, err_new, cost_new
+                elif acc.any():
+                    J[acc] = _jacobian_from_frames([f[acc] for f in frames], T_new[acc, :3, 3]) * w[:, None]
+                    q[acc], err[acc], cost[acc] = q_new[acc], err_new[acc], cost_new[acc]
+                lam = np.where(acc, np.maximum(lam / 3.0, 1e-6), lam * 4.0)
+            todo = todo[~success[todo]]
+
+    todo = np.flatnonzero(in_workspace(T_target, model, margin=tol_pos))
+    if not (analytic and analytic_supported(model)):
+        iterate(todo, [first, *seeds])
+    else:
+        if refine_seed:  # the seed next to a solution: the numerical solver from it first
+            iterate(todo, [first])
+            todo = todo[~success[todo]]
+        hit, q_a, near, q_near = _analytic_nearest(T_target[todo], first[todo], q7_samples, model,
+                                                        fine=refine_seed) if len(todo) \
+            else (np.zeros(0, bool), np.zeros((0, 7)), np.zeros(0, bool), np.zeros((0, 7)))
+        attempts[todo] += 1
+        if hit.any():
+            sel = todo[hit]
+            e = _pose_error(T_target[sel], forward(q_a[hit], model))
+            err = np.stack([np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)], 1)
+            good = (err <= tol).all(axis=1)  # exact up to rounding: the check guards the closed form
+            sel, q_a, err = sel[good], q_a[hit][good], err[good]
+            best_q[sel], best_err[sel], success[sel] = q_a, err, True
+            best_cost[sel] = 0.0
+        # The numerical solver where the closed form may have missed a solution: from the caller's
+        # seed if there is one and it has not been tried (a pre-grasp from its grasp's solution: the
+        # same branch), from the closed form's nearest miss (clipped to the limits), then a few
+        # random seeds only: the sweep has explored the self-motion already.
+        fallback = todo[near | (hit & ~success[todo])]
+        near_full = first.copy()
+        near_full[todo] = q_near
+        starts = [first] if q_seed is not None and not refine_seed else []
+        iterate(fallback, [*starts, near_full, *seeds[:fallback_restarts]])
 
     # Targets rejected before iterating: report the first seed's error.
     never = np.flatnonzero(attempts == 0)
@@ -443,6 +498,211 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
         best_err[never] = np.stack([np.linalg.norm(e[:, :3], axis=1), np.linalg.norm(e[:, 3:], axis=1)], 1)
     return IKResult(q=best_q, position_error=best_err[:, 0], rotation_error=best_err[:, 1], success=success,
                     attempts=attempts)
+
+
+# ------------------------------------------------------------------------------------------------
+# Analytic inverse kinematics (He & Liu 2021)
+# ------------------------------------------------------------------------------------------------
+
+
+def analytic_supported(model: PandaArm) -> bool:
+    """Whether ``model`` has the Panda's structure that :func:`analytic_ik` assumes: Franka's twists,
+    no offsets but ``a[3]``, ``a[4] = -a[3]`` and ``a[6]``, lengths only ``d[0]``, ``d[2]``, ``d[4]``
+    (its lengths, flange, hand yaw, TCP and joint limits may differ: they are read from the model)."""
+    ref = PANDA_ARM
+    return bool(np.allclose(model.alpha, ref.alpha) and np.allclose(model.a[[0, 1, 2, 5]], 0.0)
+                and np.isclose(model.a[4], -model.a[3]) and np.allclose(model.d[[1, 3, 5, 6]], 0.0)
+                and model.a[3] > 0 and model.d[2] > 0 and model.d[4] > 0)
+
+
+def _joint6(T_target: np.ndarray, q7: np.ndarray, model: PandaArm) -> tuple[np.ndarray, np.ndarray]:
+    """Joint 6's x axis and origin (both (N, K, 3), robot frame) for TCP poses (N, 4, 4) and joint 7
+    angles (N, K): joint 7's frame is the TCP's turned back by the hand yaw, ``flange + tcp_offset``
+    behind it, and x6 is its x turned by -q7 (RotZ(q7) follows RotX(alpha7), which keeps x); the
+    origin lies ``a[6]`` back along x6."""
+    R = T_target[:, None, :3, :3]  # (N, 1, 3, 3)
+    p7 = T_target[:, None, :3, 3] - (model.flange + model.tcp_offset) * R[..., 2]
+    phi = -model.hand_yaw - q7  # (N, K)
+    x6 = R[..., 0] * np.cos(phi)[..., None] + R[..., 1] * np.sin(phi)[..., None]
+    return x6, p7 - model.a[6] * x6
+
+
+def analytic_ik(T_target: np.ndarray, q7: np.ndarray, model: PandaArm = PANDA_ARM) -> np.ndarray:
+    """All arm configurations placing the TCP at each target with joint 7 at each given angle.
+
+    The closed form of He & Liu (2021, "Analytical Inverse Kinematics for Franka Emika Panda - a
+    Geometrical Solver for 7-DOF Manipulators with Unconventional Design"), vectorised. With ``q7``
+    fixed the TCP pose gives joint 6's frame (its origin ``a[6]`` off the flange axis, ``flange +
+    tcp_offset`` behind the TCP); the shoulder (joint 2's origin) to that origin distance gives
+    joint 4 (the elbow triangle has fixed sides ``sqrt(a4^2 + d3^2)`` and ``sqrt(a4^2 + d5^2)``);
+    joint 6 from the direction of the shoulder in joint 6's frame (two branches); joints 1 and 2
+    from the direction of joint 3's axis (two branches: the shoulder flipped), joint 3 and joint 5
+    from the elbow's frame. Up to 4 configurations per (target, q7).
+
+    Args:
+        T_target: (N, 4, 4) TCP poses, robot frame.
+        q7: (K,) joint 7 angles tried for every target, or (N, K) per target.
+        model: The arm (:func:`analytic_supported` must hold).
+
+    Returns:
+        (N, K, 4, 7) configurations, NaN where a branch has none (out of reach, a singular shoulder);
+        joint limits are not applied (callers test them).
+    """
+    T_target = np.asarray(T_target, dtype=float).reshape(-1, 4, 4)
+    n = len(T_target)
+    q7 = np.broadcast_to(np.asarray(q7, dtype=float), (n, np.shape(q7)[-1]))
+    k = q7.shape[1]
+    d1, d3, d5, a4, a7 = model.d[0], model.d[2], model.d[4], model.a[3], model.a[6]
+    ll24, ll46 = a4 * a4 + d3 * d3, a4 * a4 + d5 * d5
+    l24, l46 = np.sqrt(ll24), np.sqrt(ll46)
+    th_h46, th_342, th_46h = np.arctan2(d5, a4), np.arctan2(d3, a4), np.arctan2(a4, d5)
+    z_ee = T_target[:, None, :3, 2]
+    x6, p6 = _joint6(T_target, q7, model)
+    v26 = p6 - np.array([0.0, 0.0, d1])
+    ll26 = np.einsum("nki,nki->nk", v26, v26)
+    l26 = np.sqrt(ll26)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        reach = (l26 <= l24 + l46) & (l26 >= abs(l24 - l46))
+        th246 = np.arccos(np.clip((ll24 + ll46 - ll26) / (2 * l24 * l46), -1.0, 1.0))
+        q4 = th246 + th_h46 + th_342 - 2 * np.pi
+        th462 = np.arccos(np.clip((ll26 + ll46 - ll24) / (2 * l26 * l46), -1.0, 1.0))
+        th26h = th_46h + th462
+        d26 = -l26 * np.cos(th26h)
+        # Joint 6's frame: x6; y6 = -z of joint 7 (= the TCP's z); z6 = z_ee x x6.
+        z6 = np.cross(np.broadcast_to(z_ee, x6.shape), x6)
+        y6 = -np.broadcast_to(z_ee, x6.shape)
+        R6 = np.stack([x6, y6, z6], axis=-1)  # (N, K, 3, 3)
+        v62 = np.einsum("nkji,nkj->nki", R6, -v26)  # the shoulder seen from joint 6
+        phi6 = np.arctan2(v62[..., 1], v62[..., 0])
+        rho = np.hypot(v62[..., 0], v62[..., 1])
+        s = d26 / rho
+        reach &= (np.abs(s) <= 1.0) & (rho > 1e-10)
+        th6 = np.arcsin(np.clip(s, -1.0, 1.0))
+        q6 = np.stack([np.pi - th6 - phi6, th6 - phi6], axis=-1)  # (N, K, 2)
+        lo6, hi6 = model.q_min[5], model.q_max[5]
+        q6 = np.where(q6 <= lo6, q6 + 2 * np.pi, np.where(q6 >= hi6, q6 - 2 * np.pi, q6))
+        th_p26 = 3 * np.pi / 2 - th462 - th246 - th_342
+        th_p = np.pi - th_p26 - th26h
+        lp6 = l26 * np.sin(th_p26) / np.sin(th_p)  # (N, K)
+        c6, s6 = np.cos(q6), np.sin(q6)
+        # z5 = R6 (sin q6, cos q6, 0); the point P on joint 3's axis (the line through the shoulder).
+        z5 = R6[..., None, :, 0] * s6[..., None] + R6[..., None, :, 1] * c6[..., None]  # (N, K, 2, 3)
+        v2p = p6[..., None, :] - lp6[..., None, None] * z5 - np.array([0.0, 0.0, d1])
+        l2p = np.linalg.norm(v2p, axis=-1)
+        z3 = v2p / l2p[..., None]
+        reach = reach[..., None] & (np.abs(z3[..., 2]) <= 0.999)  # joint 1 undefined on the vertical
+        q1a = np.arctan2(v2p[..., 1], v2p[..., 0])
+        q2a = np.arccos(np.clip(z3[..., 2], -1.0, 1.0))
+        q1 = np.stack([q1a, np.where(q1a < 0, q1a + np.pi, q1a - np.pi)], axis=-1)  # (N, K, 2, 2)
+        q2 = np.stack([q2a, -q2a], axis=-1)
+        y3 = -np.cross(np.broadcast_to(v26[..., None, :], v2p.shape), v2p)
+        y3 /= np.linalg.norm(y3, axis=-1, keepdims=True)
+        x3 = np.cross(y3, z3)
+        # Joint 3: x3 in joint 2's frame, R2 = RotZ(q1) [[c2, -s2, 0], [0, 0, 1], [-s2, -c2, 0]].
+        c1, s1, c2, s2 = np.cos(q1), np.sin(q1), np.cos(q2), np.sin(q2)
+        x3x, x3y, x3z = (x3[..., i, None] for i in range(3))
+        u = c1 * x3x + s1 * x3y  # x3 in joint 1's frame: (u, w, x3z); in joint 2's: (c2 u - s2 x3z, ., w)
+        w = c1 * x3y - s1 * x3x
+        q3 = np.arctan2(w, c2 * u - s2 * x3z)
+        # Joint 5: the elbow's point H seen from joint 5's frame, R5 = R6 R56^T.
+        vh4 = d3 * z3 + a4 * x3 + d5 * z5 + np.array([0.0, 0.0, d1]) - p6[..., None, :]  # (N, K, 2, 3)
+        R56t = np.zeros(q6.shape + (3, 3))
+        R56t[..., 0, 0], R56t[..., 0, 2], R56t[..., 1, 0] = c6, s6, -s6
+        R56t[..., 1, 2], R56t[..., 2, 1] = c6, -1.0
+        R5 = np.einsum("nkij,nkqjl->nkqil", R6, R56t)
+        v5 = np.einsum("nkqji,nkqj->nkqi", R5, vh4)
+        q5 = -np.arctan2(v5[..., 1], v5[..., 0])
+    out = np.empty((n, k, 2, 2, 7))
+    out[..., 0], out[..., 1], out[..., 2] = q1, q2, q3
+    out[..., 3] = q4[..., None, None]
+    out[..., 4] = q5[..., None]
+    out[..., 5] = q6[..., None]
+    out[..., 6] = q7[:, :, None, None]
+    out[~reach] = np.nan
+    return out.reshape(n, k, 4, 7)
+
+
+def _analytic_nearest(T_target: np.ndarray, q_ref: np.ndarray, samples: int, model: PandaArm, *,
+                      fine: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For each target (M, 4, 4), the in-limit closed-form configuration nearest ``q_ref`` (M, 7).
+
+    Joint 7 sweeps ``samples`` angles evenly over its range (the self-motion of the redundant arm),
+    once per distinct pose (a batch may hold a pose several times with different seeds: a grasp's
+    other configurations). Nearest: the smallest squared joint distance. With ``fine`` (a seed next
+    to a solution, e.g. a pre-grasp from its grasp's: the configuration next to it is wanted, not
+    one of a 0.17 rad grid), also the reference's own joint 7 and 8 angles around it, a spacing
+    either way (where the joint limits leave a narrow window), then twice 8 angles a quarter of the
+    last spacing apart around the nearest so far.
+
+    Returns ``(hit, q, near, q_near)``: ``hit`` (M,) an in-limit configuration found, ``q`` (M, 7) it
+    (``q_ref`` where none); ``near`` (M,) none found but the numerical solver may find one (see
+    below), ``q_near`` (M, 7) its start: the configuration least outside the limits, clipped."""
+    lo, hi = model.q_min, model.q_max
+    m = len(T_target)
+    grid = np.linspace(lo[6], hi[6], samples + 2)[1:-1]  # not on the limits themselves
+    step = grid[1] - grid[0] if samples > 1 else hi[6] - lo[6]
+    uniq, inv = np.unique(T_target.reshape(m, 16), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    T_u = uniq.reshape(-1, 4, 4)
+    cand = analytic_ik(T_u, grid[None], model).reshape(len(T_u), -1, 7)[inv]  # (M, 4 K, 7)
+    if fine:
+        local = np.clip(q_ref[:, 6:7] + step * np.r_[0.0, _FINE], lo[6], hi[6])  # the reference's wrist, and around it
+        cand = np.concatenate([cand, analytic_ik(T_target, local, model).reshape(m, -1, 7)], axis=1)
+    dist, q = _nearest(cand, q_ref, model)
+    hit = np.isfinite(dist)
+    sel = np.flatnonzero(hit)
+    for _ in range(2 if fine and len(sel) else 0):
+        around = np.clip(q[sel, 6:7] + step * _FINE, lo[6], hi[6])  # (S, 8)
+        d2, q2 = _nearest(analytic_ik(T_target[sel], around, model).reshape(len(sel), -1, 7), q_ref[sel], model)
+        better = d2 < dist[sel]
+        dist[sel[better]], q[sel[better]] = d2[better], q2[better]
+        step *= 0.25
+    # Where the sweep may have missed a solution: a configuration just outside the limits (an
+    # in-limit one may lie between two joint 7 samples), or an elbow close to straight (the
+    # closed form has the elbow bent one way only: the other way, q4 above -0.47, is the
+    # numerical solver's).
+    rows = np.arange(m)
+    with np.errstate(invalid="ignore"):
+        over = np.nan_to_num(np.maximum(lo - cand, cand - hi).max(axis=2), nan=np.inf)  # (M, C)
+        near = (over <= _NEAR_LIMITS).any(axis=1)
+        near |= (cand[..., 3] > _STRAIGHT_ELBOW).any(axis=1)
+    least = np.argmin(over, axis=1)
+    q_near = np.where(np.isfinite(over[rows, least])[:, None], np.clip(cand[rows, least], lo, hi), q_ref)
+    # Or the wrist centre, for some sample, within a few centimetres of the elbow's reach (the
+    # target may be in reach only for joint 7 between two samples, or just out of reach but
+    # within the tolerances): the closed form has nothing there, the numerical solver may.
+    _, p6 = _joint6(T_u, grid[None], model)
+    l26 = np.linalg.norm(p6 - np.array([0.0, 0.0, model.d[0]]), axis=2)
+    l24, l46 = np.hypot(model.a[3], model.d[2]), np.hypot(model.a[3], model.d[4])
+    near |= ((l26 > l24 + l46 - _NEAR_REACH) | (l26 < abs(l24 - l46) + _NEAR_REACH)).any(axis=1)[inv]
+    return hit, q, near & ~hit, q_near
+
+
+#: Joint 7 offsets of a refinement pass of :func:`_analytic_nearest`, in units of the last spacing.
+_FINE = np.array([-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0])
+
+
+def _nearest(cand: np.ndarray, q_ref: np.ndarray, model: PandaArm) -> tuple[np.ndarray, np.ndarray]:
+    """Of the configurations ``cand`` (M, C, 7) (NaN: none), per row the in-limit one nearest
+    ``q_ref`` (M, 7): ``(squared distance (M,), inf where none; q (M, 7), q_ref where none)``."""
+    with np.errstate(invalid="ignore"):
+        inside = ((cand >= model.q_min) & (cand <= model.q_max)).all(axis=2)  # NaN rows fail
+    diff = np.where(inside[..., None], cand - q_ref[:, None], 0.0)
+    d = np.where(inside, np.einsum("mcj,mcj->mc", diff, diff), np.inf)
+    best = np.argmin(d, axis=1)
+    rows = np.arange(len(d))
+    dist = d[rows, best]
+    return dist, np.where(np.isfinite(dist)[:, None], cand[rows, best], q_ref)
+
+
+#: Metres from the elbow's reach (its longest and shortest shoulder-to-wrist distance) within
+#: which a closed-form miss is handed to the numerical solver.
+_NEAR_REACH = 0.03
+#: Radians outside the joint limits within which a closed-form miss is handed to the numerical solver.
+_NEAR_LIMITS = 0.5
+#: Elbow angle (joint 4, rad) above which the other elbow branch may exist (He & Liu's has the
+#: elbow triangle's angle under pi: joint 4 below -0.47 rad), with a margin.
+_STRAIGHT_ELBOW = -0.9
 
 
 # ------------------------------------------------------------------------------------------------
@@ -485,9 +745,10 @@ def reachable_grasps(positions: np.ndarray, quats_xyzw: np.ndarray, pre_position
                      **ik) -> tuple[np.ndarray, IKResult, IKResult]:
     """Which grasps this arm can take: the TCP pose and the pre-grasp (same orientation) both solve.
 
-    The grasp is solved first; each pre-grasp is then seeded with its grasp's solution, so the two
-    lie on the same branch of the arm (the approach between them is short and straight), and falls
-    back to random seeds only when that fails. Pre-grasps of unreachable grasps are not solved.
+    The grasp is solved first; each pre-grasp is then seeded with its grasp's solution
+    (``refine_seed``: the numerical solver from it, then the configuration of the closed form
+    nearest it), so the two lie on the same branch of the arm (the approach between them is short
+    and straight), and falls back to random seeds only when that fails. Pre-grasps of unreachable grasps are not solved.
 
     Args:
         positions: (N, 3) Panda TCP positions, base frame (``PandaHand.tcp_poses``).
@@ -510,7 +771,7 @@ def reachable_grasps(positions: np.ndarray, quats_xyzw: np.ndarray, pre_position
     pre_ok = np.zeros(len(T_grasp), dtype=bool)
     pre_att = np.zeros(len(T_grasp), dtype=int)
     if len(sel):
-        sub = solve_ik(T_pre[sel], rng=rng, q_seed=grasp.q[sel], model=model, **ik)
+        sub = solve_ik(T_pre[sel], rng=rng, q_seed=grasp.q[sel], model=model, **{"refine_seed": True, **ik})
         pre_q[sel], pre_p[sel], pre_r[sel] = sub.q, sub.position_error, sub.rotation_error
         pre_ok[sel], pre_att[sel] = sub.success, sub.attempts
     pre = IKResult(q=pre_q, position_error=pre_p, rotation_error=pre_r, success=pre_ok, attempts=pre_att)

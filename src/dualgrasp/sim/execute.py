@@ -266,7 +266,7 @@ def lift_path(T_robot_tcp: np.ndarray, q_start: np.ndarray, *, model, rng: np.ra
     stuck = False
     for k, T in enumerate(T_robot_tcp):
         if not stuck:
-            r = solve_ik(T[None], rng=rng, q_seed=q_prev[None], model=model)
+            r = solve_ik(T[None], rng=rng, q_seed=q_prev[None], model=model, refine_seed=True)
             q = r.q[0]
             if bool(r.success[0]) and float(np.max(np.abs(q - q_prev))) <= MAX_LIFT_STEP_RAD:
                 q_prev = q
