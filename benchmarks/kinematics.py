@@ -278,7 +278,8 @@ def check_targets(rep: dict[str, Any]) -> list[dict[str, Any]]:
 
 def print_report(rep: dict[str, Any]) -> None:
     m = rep["machine"]
-    print_header(rep, "dualgrasp benchmark: batched Panda IK (closed form + numpy LM) vs pybullet calculateInverseKinematics", 96,
+    print_header(rep, "dualgrasp benchmark: batched Panda IK (closed form + numpy LM) vs pybullet "
+                 "calculateInverseKinematics", 96,
                  f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, pybullet {m['pybullet']}, "
                  f"dualgrasp {m['dualgrasp']} (git {m['git'] or '-'})")
     print(f"protocol  : {rep['n_targets']} targets per set; solve_ik: {rep['warmup']} warm-up + {rep['repeats']} timed "
@@ -295,20 +296,22 @@ def print_report(rep: dict[str, Any]) -> None:
                                    if "exhaustive_success" in row else ""))
         for key, label in (("ours", "solve_ik"), ("numerical", "  numerical only")):
             o = row[key]
-            print(f"  {label:17} {fmt_ms(o['time'])}" + (f"   ({o['time']['median_ms'] / row['ours']['time']['median_ms']:.1f}x "
-                                                        "solve_ik's median)" if key != "ours" else ""))
+            ratio = o["time"]["median_ms"] / row["ours"]["time"]["median_ms"]
+            tail = f"   ({ratio:.1f}x solve_ik's median)" if key != "ours" else ""
+            print(f"  {label:17} {fmt_ms(o['time'])}{tail}")
             print(f"                    success {o['success']:.1%} (in pybullet {o['success_in_pybullet']:.1%}, same "
                   f"targets: {o['agree_with_pybullet']}); inside Franka's limits {o['inside_limits']:.0%}; attempts "
                   f"histogram {o['attempts_hist']}"
                   + (f"; found {o['found_of_exhaustive']:.1%} of the exhaustive solutions" if "found_of_exhaustive" in o
                      else ""))
             if o["pos_err_mm_p50_p99_max"]:
-                print(f"                    solved: position error p50/p99/max {_fmt3(o['pos_err_mm_p50_p99_max'])} mm, "
-                      f"rotation {_fmt3(o['rot_err_mrad_p50_p99_max'])} mrad")
+                print(f"                    solved: position error p50/p99/max "
+                      f"{_fmt3(o['pos_err_mm_p50_p99_max'])} mm, rotation {_fmt3(o['rot_err_mrad_p50_p99_max'])} mrad")
         o = row["ours"]
         if "batches_of_10" in row:
             b = row["batches_of_10"]
-            print(f"  {b['batches']} batches of 10: solve_ik {fmt_ms(b['ours'])}; numerical only {fmt_ms(b['numerical'])}")
+            print(f"  {b['batches']} batches of 10: solve_ik {fmt_ms(b['ours'])}; "
+                  f"numerical only {fmt_ms(b['numerical'])}")
         for label in ("pybullet_single", "pybullet_execute"):
             b = row[label]
             ratio = b["time"]["median_ms"] / o["time"]["median_ms"]

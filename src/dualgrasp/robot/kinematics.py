@@ -333,13 +333,13 @@ def solve_ik(T_target: np.ndarray, *, rng: np.random.Generator, q_seed: np.ndarr
     of reach (``attempts`` 1). ``analytic=False``: the numerical solver alone, from the first seed then
     all ``restarts``.
 
-    The numerical solver: Levenberg-Marquardt on ``|W e|^2`` (``e`` the 6-D pose error, position and rotation vector, robot
-    frame; ``W`` = 1 on position, ``rotation_weight`` metres per radian on rotation: a radian of wrist
-    error counts like that many metres of TCP error). Each target keeps its own damping ``lambda``: an
-    accepted step (smaller error) divides it by 3, a rejected one multiplies it by 4, so far from a
-    solution the step is a short gradient step and close to it a Gauss-Newton step (quadratic
-    convergence). Joints that sit at a limit and would be pushed through it are frozen for that step
-    (active set) and the rest re-solved, then the step is projected onto the limits.
+    The numerical solver: Levenberg-Marquardt on ``|W e|^2`` (``e`` the 6-D pose error, position and
+    rotation vector, robot frame; ``W`` = 1 on position, ``rotation_weight`` metres per radian on
+    rotation: a radian of wrist error counts like that many metres of TCP error). Each target keeps its
+    own damping ``lambda``: an accepted step (smaller error) divides it by 3, a rejected one multiplies
+    it by 4, so far from a solution the step is a short gradient step and close to it a Gauss-Newton
+    step (quadratic convergence). Joints that sit at a limit and would be pushed through it are frozen
+    for that step (active set) and the rest re-solved, then the step is projected onto the limits.
 
     A target is solved when both errors are within the tolerances; it keeps iterating (a step or two,
     the convergence is quadratic there) until they are 20 times smaller, so solutions are accurate,
@@ -646,7 +646,8 @@ def _analytic_nearest(T_target: np.ndarray, q_ref: np.ndarray, samples: int, mod
     T_u = uniq.reshape(-1, 4, 4)
     cand = analytic_ik(T_u, grid[None], model).reshape(len(T_u), -1, 7)[inv]  # (M, 4 K, 7)
     if fine:
-        local = np.clip(q_ref[:, 6:7] + step * np.r_[0.0, _FINE], lo[6], hi[6])  # the reference's wrist, and around it
+        # The reference's own wrist angle, and around it.
+        local = np.clip(q_ref[:, 6:7] + step * np.r_[0.0, _FINE], lo[6], hi[6])
         cand = np.concatenate([cand, analytic_ik(T_target, local, model).reshape(m, -1, 7)], axis=1)
     dist, q = _nearest(cand, q_ref, model)
     hit = np.isfinite(dist)
