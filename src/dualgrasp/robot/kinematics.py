@@ -766,7 +766,10 @@ def reachable_grasps(positions: np.ndarray, quats_xyzw: np.ndarray, pre_position
     T_grasp = _to_robot(pose_matrices(positions, quats_xyzw), T_base_robot)
     T_pre = T_grasp.copy()
     T_pre[:, :3, 3] = _to_robot(pose_matrices(pre_positions, quats_xyzw), T_base_robot)[:, :3, 3]
-    grasp = solve_ik(T_grasp, rng=rng, model=model, **ik)
+    # The numerical solver's one attempt from the rest pose first (refine_seed), the closed form for
+    # the rest: most grasps keep the configuration they had before the closed form (fewer plans
+    # change: bench --execute seeds 0-9, 40 of 90 plans with other joints against 87 without it).
+    grasp = solve_ik(T_grasp, rng=rng, model=model, **{"refine_seed": True, **ik})
     sel = np.flatnonzero(grasp.success)
     pre_q, pre_p, pre_r = grasp.q.copy(), grasp.position_error.copy(), grasp.rotation_error.copy()
     pre_ok = np.zeros(len(T_grasp), dtype=bool)
