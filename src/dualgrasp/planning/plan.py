@@ -742,11 +742,9 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
     # dip into it between two configurations that each clear it), and its upper arm and wrist clear
     # of the objects there too (an arm reaching across must pass over them).
     reach = {h: ArmReach(robot.arms[h], config.choice, np.random.default_rng([ik_seed, k]),
-                         valid=lambda qg, qp, w, h=h: checker.clear_of_table(h, qg, w) and
-                         checker.clear_of_table(h, qp, 0.08) and straight(h, qg, qp) and
-                         all(checker.clear_of_table(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS) and
-                         checker.clear_of_scene(h, qg, w) and checker.clear_of_scene(h, qp, 0.08) and
-                         all(checker.clear_of_scene(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS),
+                         valid=lambda qg, qp, w, h=h: checker.clear_of_surroundings(h, qg, w) and
+                         checker.clear_of_surroundings(h, qp, 0.08) and straight(h, qg, qp) and
+                         all(checker.clear_of_surroundings(h, qp + t * (qg - qp), w) for t in _APPROACH_STEPS),
                          approach=paths)
              for k, h in enumerate(HANDS)}
     planned: list[str] = []

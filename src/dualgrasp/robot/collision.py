@@ -135,11 +135,8 @@ class ArmPairChecker:
         plane: an IK solution may put the elbow under the table. True without a table."""
         if self.table_height is None:
             return True
-        if self._p is None:
-            self._open()
-        self._set(hand, q, width)
-        near = self._p.getClosestPoints(self._robots[hand], self._table, self.margin, physicsClientId=self._cid)
-        return not any(c[3] in _TABLE_LINKS for c in near)
+        self._pose(hand, q, width)
+        return self._over_table(hand)
 
     def clear_of_scene(self, hand: str, q: np.ndarray, width: float = 0.08) -> bool:
         """The arm's upper arm, elbow and wrist (panda_link3 to panda_link6) at joints ``q`` are at
@@ -147,11 +144,30 @@ class ArmPairChecker:
         table must not sweep a bottle standing in its way. True without obstacles."""
         if self.obstacles is None:
             return True
+        self._pose(hand, q, width)
+        return self._off_objects(hand)
+
+    def clear_of_surroundings(self, hand: str, q: np.ndarray, width: float = 0.08) -> bool:
+        """:meth:`clear_of_table` and :meth:`clear_of_scene` at once, the arm posed once (the
+        planner tests every IK configuration it takes, and the poses between, against both)."""
+        if self.table_height is None and self.obstacles is None:
+            return True
+        self._pose(hand, q, width)
+        return (self.table_height is None or self._over_table(hand)) and \
+            (self.obstacles is None or self._off_objects(hand))
+
+    def _pose(self, hand: str, q: np.ndarray, width: float) -> None:
         if self._p is None:
             self._open()
-        if not self._scene:
-            return True
         self._set(hand, q, width)
+
+    def _over_table(self, hand: str) -> bool:
+        """The posed arm's links (:data:`_TABLE_LINKS`) at least ``margin`` from the table."""
+        near = self._p.getClosestPoints(self._robots[hand], self._table, self.margin, physicsClientId=self._cid)
+        return not any(c[3] in _TABLE_LINKS for c in near)
+
+    def _off_objects(self, hand: str) -> bool:
+        """The posed arm's links (:data:`_SCENE_LINKS`) at least ``margin`` from the obstacle voxels."""
         robot = self._robots[hand]
         for link in _SCENE_LINKS:
             lo, hi = self._p.getAABB(robot, link, physicsClientId=self._cid)
