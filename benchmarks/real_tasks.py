@@ -14,6 +14,12 @@ A plan is *right* when it has at least one grasp and every planned hand's grasp 
 one of the truth objects' masks (dilated by ``tolerance_px``) in a view that has that mask. It says
 whether the hands are on the right objects, not whether the grasps hold.
 
+Part-level truth we labelled ourselves: the ARC 2017 two-camera tote, whose whisk must be held by
+its wooden handle (masks from benchmarks/label_arc_whisk.py, "whisk handle"; the wire balloon does
+not count). It is framed as benchmarks/real_frames.py frames it (the example robot mount beside the
+tote, the published calibration refined by ICP onto camera-1) and planned with own grounding only
+(there is no mask of the whole whisk to give).
+
     .venv/bin/python benchmarks/real_tasks.py [--write] [--json PATH] [--split none]
 
 Writes benchmarks/results/real.md with --write.
@@ -66,6 +72,26 @@ def _on_truth(plan, gt: dict, names: list[str], tol: int) -> tuple[bool, list[st
     return True, hits
 
 
+def _labelled_by_us() -> dict:
+    """``{capture: (observation, {view: [(name, mask)]}, robot, refine onto)}``: the captures whose
+    truth is our own part labels beside the data (benchmarks/label_arc_whisk.py)."""
+    import cv2
+
+    from dualgrasp.io.importers import import_arc2017
+    from dualgrasp.robot import load_robot
+
+    arc = REPO / "data" / "real" / "arc2017_tote_2cam"
+    gt = {}
+    for view in (0, 1):
+        path = arc / f"whisk-handle-{view}.ours.png"
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            raise SystemExit(f"{path}: missing; run benchmarks/label_arc_whisk.py")
+        gt[view] = [("whisk handle", mask > 0)]
+    robot = load_robot(REPO / "examples" / "robots" / "arc2017_tote.json")
+    return {"arc2017_tote_2cam": (import_arc2017(arc).observation, gt, robot, "camera-1")}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = make_parser(__doc__)
     p.add_argument("--json", type=Path, metavar="PATH", help="also write the results as JSON to PATH")
@@ -84,17 +110,21 @@ def main(argv: list[str] | None = None) -> int:
 
     spec = json.loads(TASKS.read_text(encoding="utf-8"))
     tol = int(spec["tolerance_px"])
-    loaded = {name: (obs, gt) for name, obs, gt, _ in captures()}
-    perception = PerceptionConfig(measure=False, proposals=ProposalConfig(split=args.split))
+    from dualgrasp.robot import DEFAULT_ROBOT
+
+    loaded = {name: (obs, gt, DEFAULT_ROBOT, None) for name, obs, gt, _ in captures()}
+    loaded.update(_labelled_by_us())
     rep = {"machine": machine_info({"dualgrasp": dualgrasp.__version__, "git": git_state()}),
            "command": reproduce_command(__file__, argv), "split": args.split, "rows": []}
     for t in spec["tasks"]:
-        obs, gt = loaded[t["capture"]]
+        obs, gt, robot, reference = loaded[t["capture"]]
+        perception = PerceptionConfig(measure=False, proposals=ProposalConfig(split=args.split),
+                                      refine=reference is not None, reference=reference or 0)
         known = {n for objs in gt.values() for n, _ in objs}
         if not set(t["objects"]) <= known:  # the truth must name what the capture's labels hold
             raise SystemExit(f"{TASKS}: {t['capture']!r} has no ground-truth object "
                              f"{sorted(set(t['objects']) - known)}; it has {sorted(known)}")
-        for mode in ("masks given", "own grounding"):
+        for mode in t.get("modes", ("masks given", "own grounding")):
             use = obs
             grounding = "geometric"
             if mode == "masks given":
@@ -104,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
                     m = next((mk for n, mk in gt.get(vi, []) if n == first), None)
                     views.append(v if m is None else replace(v, masks={t["object"]: m}))
                 use, grounding = Observation(tuple(views), obs.workspace, obs.meta), "masks"
-            plan = plan_task(use, t["task"], reasoner=RulesReasoner(), objects=[t["object"]],
+            plan = plan_task(use, t["task"], reasoner=RulesReasoner(), objects=[t["object"]], robot=robot,
                              config=PlanConfig(grounding=grounding, perception=perception), rng=np.random.default_rng(0))
             right, hits = _on_truth(plan, gt, t["objects"], tol)
             row = {"capture": t["capture"], "task": t["task"], "mode": mode, "outcome": plan.outcome, "right": right,

@@ -800,6 +800,26 @@ def test_cells_handmade_tool_orientations():
         assert right == ("1" if flip else "4")
 
 
+
+def test_cells_whisk_handle_not_its_balloon():
+    """A whisk's balloon of wires lies wider and taller than its handle (unlike a spatula's flat
+    head, which is lower): the hand takes the handle end, the tool lying either way along x, and
+    with the balloon seen as sparsely as real depth sees wires (few points per cell)."""
+    whisk = summary("whisk", extent=(0.30, 0.06, 0.055))
+    for balloon_n in (250, 40):
+        balloon = dict(n=balloon_n, top=0.055, bottom=0.0, thick=0.05)
+        handle = dict(n=200, top=0.026, bottom=0.0, thick=0.028)
+        for flip in (False, True):
+            xs = [0.38, 0.44, 0.50, 0.56, 0.62]
+            kinds = [balloon, balloon, handle, handle, handle]
+            if flip:
+                kinds = kinds[::-1]
+            spec = {(0, c): dict(kinds[c], x=xs[c], y=0.0, radial=abs(xs[c] - 0.5)) for c in range(5)}
+            req = hand_request("Pick up the whisk", "right", whisk, 1, 5, spec)
+            (right,) = select(req).cell_robot_right
+            assert right in (("1", "2") if flip else ("4", "5")), (balloon_n, flip, right)
+
+
 # ----------------------------------------------------------------------------------------------
 # Grounding
 

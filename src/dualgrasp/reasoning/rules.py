@@ -82,10 +82,10 @@ Cells (:meth:`RulesReasoner.select_cells`)
       the cells where reachable grasps that hold are, the hand takes the one of those most to its
       side that is not the lid's middle (a handle seen beyond the pot shares its cell with the
       lid's rim and reads as "only top").
-    - **tool handle end** (fork, spoon, knife, spatula, broom/brush, hammer, screwdriver lying on
+    - **tool handle end** (fork, spoon, knife, spatula, whisk, broom/brush, hammer, screwdriver lying on
       the table): the long axis from the cell centres; the two end thirds are compared: the working
       end is the wider one (for a screwdriver the thinner one: its handle is the thick end) and, for
-      cutlery and screwdrivers, the flatter (lower) one, for brushes and hammers the taller one or
+      cutlery, spatulas and screwdrivers, the flatter (lower) one, for brushes, whisks and hammers the taller one or
       the one on the table (a broom's handle is raised). The handle end is the other one; in it the
       fullest cell, furthest from the working end.
     - **drill grip**: the pistol grip below the body, found from the drill's layers: at 24 heights,
@@ -267,8 +267,12 @@ KINDS: tuple[Kind, ...] = (
          ((0.12, 0.35), (0.01, 0.08), (0.002, 0.05)), tool=True, handle_end="thin", flat_head=True, one_hand=True),
     Kind("knife", ("knife", "kitchen knife", "bread knife"), ((0.15, 0.35), (0.01, 0.05), (0.002, 0.035)),
          tool=True, handle_end="thin", flat_head=True, one_hand=True),
-    Kind("spatula", ("spatula", "turner", "whisk"), ((0.2, 0.40), (0.03, 0.10), (0.005, 0.05)),
+    Kind("spatula", ("spatula", "turner"), ((0.2, 0.40), (0.03, 0.10), (0.005, 0.05)),
          tool=True, handle_end="thin", flat_head=True, one_hand=True),
+    # A whisk's working end is its balloon of wire loops: lying on the table it is wider and taller
+    # than the handle, so the handle is the thinner, lower end (no flat head, as for a brush).
+    Kind("whisk", ("whisk", "balloon whisk", "wire whisk", "egg whisk"), ((0.2, 0.45), (0.03, 0.10), (0.015, 0.10)),
+         tool=True, handle_end="thin", one_hand=True),
     Kind("broom", ("broom", "hand broom", "brush", "hand brush", "dust brush", "scrub brush", "scrubbing brush"),
          ((0.16, 0.45), (0.03, 0.10), (0.02, 0.08)), tool=True, handle_end="thin", one_hand=True),
     Kind("drill", ("drill", "power drill", "cordless drill", "electric drill", "drill driver", "impact driver",
