@@ -180,7 +180,7 @@ def measure_masked(seeds: list[int]) -> dict[str, Any]:
 def masked_table(masked: dict[str, Any], before: dict[str, Any] | None = None) -> list[str]:
     """Markdown rows per ground-truth object; ``before``: the same from the code before the change."""
     lines = ["| capture | object | its proposal's box (cm) | holdable | before (old code) | options off | default "
-             "| seed 0: pairs, hand poses, free; rejected by fingers / plane / body / shadow |",
+             "| seed 0: pairs, hand poses, free; rejected by plane / fingers / body / shadow |",
              "|---|---|---|---|---|---|---|---|"]
     for name, r in masked.items():
         old = ((before or {}).get(name) or {}).get("series", {}).get("default", {})
@@ -188,7 +188,7 @@ def masked_table(masked: dict[str, Any], before: dict[str, Any] | None = None) -
             box = "no proposal" if o["extent_cm"] is None else " x ".join(f"{e:g}" for e in o["extent_cm"])
             w = r.get("why", {}).get(o["name"])
             why = "-" if w is None else (f"{w['pairs']}, {w['poses']}, {w['collision_free']}; " + " / ".join(
-                str(w["rejected"].get(k, 0)) for k in ("fingers", "plane", "body", "shadow")))
+                str(w["rejected"].get(k, 0)) for k in ("plane", "fingers", "body", "shadow")))
             lines.append(f"| {name} | {o['name']} | {box} | {'yes' if o['holdable'] else 'no'} | "
                          f"{old.get(o['name'], '-')} | {r['series']['options_off'][o['name']]} | "
                          f"{r['series']['default'][o['name']]} | {why} |")
@@ -323,7 +323,8 @@ def write_markdown(report, lines, before, sim_before: Path | None, sim_after: Pa
                 "side of the proposal the mask became <= 8 cm. The last column runs the generator on that "
                 "proposal alone (default config, seed 0): contact pairs searched, hand poses (pair x "
                 "approach), the collision-free ones, and the rest by the test that rejected them "
-                "(`GenerationStats.rejected`; docs/grasps.md says what each test is and why the short "
+                "(`GenerationStats.rejected`, the support plane counted first; docs/grasps.md says what each "
+                "test is and why the short "
                 "objects fail).", ""]
         out += masked_table(report["masked"], (before or {}).get("masked"))
     out += ["", "Median generate_grasps time per capture (s): " + ", ".join(

@@ -506,3 +506,84 @@ def test_a_round_body_the_hand_straddles_keeps_its_grasps():
     held = pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane)
     assert on_body.sum() >= 10 and held[on_body].mean() >= 0.9
     assert on_body[:5].all()
+
+
+def _arc_whisk_handle():
+    """The ARC 2017 two-camera tote fused as benchmarks/real_frames.py fuses it (refined onto
+    camera-1), the proposal holding the whisk, and its points on our hand label of the handle."""
+    import cv2
+
+    from dualgrasp.geometry.transforms import apply, invert
+    from dualgrasp.io.importers import import_arc2017
+    from dualgrasp.perception import PerceptionConfig, perceive
+
+    arc = DATA / "arc2017_tote_2cam"
+    perception = perceive(import_arc2017(arc).observation,
+                          PerceptionConfig(refine=True, reference="camera-1", measure=False))
+    pts = perception.cloud.points.astype(float)
+    view = perception.observation.views[1]
+    mask = cv2.imread(str(arc / "whisk-handle-1.ours.png"), cv2.IMREAD_GRAYSCALE) > 0
+    uv, z = view.camera.project(apply(invert(view.T_base_cam), pts))
+    u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+    ok = (z > 0) & (u >= 0) & (u < mask.shape[1]) & (v >= 0) & (v < mask.shape[0])
+    on = np.zeros(len(pts), dtype=bool)
+    on[ok] = mask[v[ok], u[ok]]
+    labels = perception.proposals.labels
+    whisk = int(np.bincount(labels[on & (labels >= 0)]).argmax())
+    return perception, whisk, on & (labels == whisk)
+
+
+@pytest.mark.skipif(not (DATA / "arc2017_tote_2cam" / "whisk-handle-1.ours.png").is_file(),
+                    reason="real data not in the checkout")
+def test_a_lying_handle_loses_its_poses_to_the_floor_first_and_then_to_the_tote_wall():
+    """The ARC whisk's wooden handle (3 cm thick, lying on the tote floor, the tote's side wall
+    5-10 cm beside it; docs/grasps.md, "A handle lying beside a wall"). The support plane's
+    verdict needs no point, so it is counted first (``rejected["plane"]``): it is the same with
+    every other point of the scene taken away. Counted after the finger test (before), the
+    floor's poses were the fingers' (832 of 928 poses, plane 93; now plane 750, fingers 175). Of what the floor leaves,
+    the top of the hand (20.8 cm along the closing axis) meets the wall: moved away, the
+    handle's free poses rise several times over."""
+    import dataclasses
+
+    perception, whisk, handle = _arc_whisk_handle()
+    cloud, props = perception.cloud, perception.proposals
+    pts = cloud.points.astype(float)
+    labels = props.labels
+
+    def run(points):
+        c = dataclasses.replace(cloud, points=points.astype(np.float32))
+        return generate_grasps(c, props, rng=np.random.default_rng(0), objects=[whisk],
+                               views=perception.observation, focus=pts[handle])
+
+    # The wall: points on no object more than 4 cm beside the handle's axis and over the floor, on
+    # the side where such points stand higher than the handle (4 cm; the floor is flat).
+    centre = pts[handle].mean(axis=0)
+    up = props.plane.normal
+    flat = pts[handle] - centre
+    flat -= np.outer(flat @ up, up)
+    axis = np.linalg.svd(flat, full_matrices=False)[2][0]
+    lateral = (pts - centre) @ np.cross(up, axis)
+    height = props.plane.height(pts)
+    tall = (labels < 0) & (height > 0.04) & (np.abs(lateral) > 0.04) & (np.abs(lateral) < 0.15) \
+        & (np.abs((pts - centre) @ axis) < 0.1)
+    sign = np.sign(np.median(lateral[tall]))
+    wall = (labels < 0) & (height > 0.01) & (sign * lateral > 0.04)
+    assert handle.sum() >= 100 and wall.sum() >= 1000, (handle.sum(), wall.sum())  # measured 148 and 2809
+
+    _, st = run(pts)
+    poses = st.collision_free + sum(st.rejected.values())
+    # Measured: 750 of 928 poses below the floor, 175 by the fingers / the top of the hand, 3 free.
+    assert st.rejected["plane"] > 0.75 * poses
+    assert st.collision_free <= 10
+
+    alone = pts.copy()
+    alone[labels != whisk] += np.array([0.0, 0.0, 5.0])  # everything but the whisk 5 m up
+    _, st_alone = run(alone)
+    assert st_alone.rejected["plane"] == st.rejected["plane"]
+
+    no_wall = pts.copy()
+    no_wall[wall] += np.array([0.0, 0.0, 5.0])
+    _, st_wall = run(no_wall)
+    assert st_wall.rejected["plane"] == st.rejected["plane"]
+    # Measured 3 -> 50 free poses (27 grasps); the whisk alone, 61.
+    assert st_wall.collision_free >= 3 * max(1, st.collision_free), (st.collision_free, st_wall.collision_free)

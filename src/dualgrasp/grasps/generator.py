@@ -54,8 +54,9 @@ __all__ = ["GraspConfig", "GenerationStats", "REJECTION_STAGES", "generate_grasp
 
 log = logging.getLogger(__name__)
 
-#: The hand-search tests in the order they run (:attr:`GenerationStats.rejected`).
-REJECTION_STAGES = ("fingers", "pads", "plane", "body", "shadow")
+#: The hand-search tests in the order their rejections are counted (:attr:`GenerationStats.rejected`; the plane,
+#: which needs no point, first, though the search applies it after the point-in-box tests).
+REJECTION_STAGES = ("plane", "fingers", "pads", "body", "shadow")
 #: The statistics of a search with nothing to search: (hypotheses, collision-free, pairs, rejected per stage).
 _NO_STATS = (0, 0, 0, np.zeros(len(REJECTION_STAGES), dtype=np.int64))
 
@@ -247,10 +248,11 @@ class GenerationStats:
         returned: Grasps returned after NMS and the cap.
         per_object: Returned grasps per proposal id.
         rejected: Hand poses (pair x orientation) left with no free insertion, per test, by
-            the first test that left them none: ``fingers`` (the fingers and the top of the
-            hand against the cloud and completed points), ``plane`` (a box corner below the
-            support plane), ``body`` (hand body and approach corridor), ``shadow`` (space no
-            camera has seen); keys :data:`REJECTION_STAGES`.
+            the first test that left them none, in this order: ``plane`` (a box corner below
+            the support plane: needs no point, so it is counted first), ``fingers`` (the
+            fingers and the top of the hand against the cloud and completed points), ``pads``
+            (only with ``shallow_factor`` 0), ``body`` (hand body and approach corridor),
+            ``shadow`` (space no camera has seen); keys :data:`REJECTION_STAGES`.
         seconds: Wall time.
     """
 
@@ -1180,20 +1182,24 @@ def _hand_search(pts, cloud, plane: SupportPlane | None, labels, oid, p1, p2, qu
 
     log.debug("hand search: %d poses, %d blocked by the fingers and the top of the hand", blocked.size,
               int(blocked.sum()))
-    alive = [int((~blocked).any(axis=2).sum())]  # (pair, orientation) poses left after each stage
+    # --- the support plane: every box corner above it ----------------------------------
+    # (pair, orientation) poses left after each stage, in the order of REJECTION_STAGES. The support
+    # plane is counted first although it is applied after the point tests: it needs no point, so a
+    # pose it forbids is the plane's whatever points also lie in the hand. Counted after the finger
+    # test, a lying handle's poses were nearly all "fingers" (the ARC whisk's: 832 of 928, while
+    # the plane alone forbids 750; docs/grasps.md, "A handle lying beside a wall").
+    # The grasps do not depend on this order.
+    below = (h0[:, :, None] + S * down[:, :, None] < config.plane_margin) if plane is not None \
+        else np.zeros_like(blocked)
+    alive = [int((~below).any(axis=2).sum())]
+    blocked |= below
+    alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- the pads on the object: enough of it between them (``min_engagement``) ---------
     # A rejection only with ``shallow_factor`` 0; otherwise a preference, applied below.
     if config.shallow_factor <= 0:
         blocked |= shallow
-    log.debug("hand search: %d blocked after the pad engagement test", int(blocked.sum()))
-    alive.append(int((~blocked).any(axis=2).sum()))
-
-    # --- the support plane: every box corner above it ----------------------------------
-    if plane is not None:
-        blocked |= h0[:, :, None] + S * down[:, :, None] < config.plane_margin
-
-    log.debug("hand search: %d blocked after the plane test", int(blocked.sum()))
+    log.debug("hand search: %d blocked after the plane and the pad engagement tests", int(blocked.sum()))
     alive.append(int((~blocked).any(axis=2).sum()))
 
     # --- hand body and approach corridor: covering spheres, exact nearest-point distance --
