@@ -57,13 +57,27 @@ Grip waist (:func:`grip_waist`)
     hidden behind a neighbour from both cameras reads as a gap, thinner than it is; a drill's body
     alone in its proposal (its grip in another) reads 0, nothing under it; a goblet or a bowl on a
     narrow foot reads as a waist too.
+
+Size box (:func:`size_extent`)
+    The box sides a size prior is checked against. The proposal's own box is the rectangle around
+    all of its points (min to max), so a few points of a touching neighbour's edge band that joined
+    the proposal, or flying pixels at a depth edge, stretch it: 23 of a bowl's points (1.3 % of the
+    proposal) made a 6.3 cm bottle 13.4 cm long. The size box's horizontal sides span the points
+    between their :data:`SIZE_TRIM` and ``1 - SIZE_TRIM`` quantiles along each box axis; the height
+    (from the support plane to the top both cameras see from above) is kept. A part that makes an
+    object's size (a pot's or a tray's handles, a tool's handle end) is many times that share of
+    its points, and loses at most a few millimetres.
+
+    Failure modes: a neighbour merged into the proposal with more than that share of its points
+    on one side still stretches the box; an object whose extreme part is under that share of its
+    points (a thin wire handle seen by one camera) reads shorter by it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rim_rise", "side_handle", "grip_waist", "HANDLE_GAP", "ROUND_RESIDUAL"]
+__all__ = ["rim_rise", "side_handle", "grip_waist", "size_extent", "HANDLE_GAP", "ROUND_RESIDUAL", "SIZE_TRIM"]
 
 #: Normalised radius (1 = the box's half-extent) below which a cell is the inside, beyond which the rim.
 INSIDE_RADIUS = 0.4
@@ -88,6 +102,35 @@ WAIST_GAP = 0.01
 #: The waist is looked for above this share of the height: a base (a drill's battery, a foot) and the
 #: lowest band, which the support plane's removal thins, are not the waist.
 WAIST_BASE = 0.15
+#: The share of a proposal's points left out at each end of each horizontal box axis in its size box
+#: (:func:`size_extent`): stray points of a neighbour or of a depth edge, not a part of the object.
+SIZE_TRIM = 0.01
+
+
+def size_extent(points: np.ndarray, center: np.ndarray, axes: np.ndarray, extent: np.ndarray,
+                trim: float = SIZE_TRIM) -> np.ndarray:
+    """(3,) the size box of a proposal (see the module docstring): the horizontal sides between the
+    ``trim`` and ``1 - trim`` quantiles of the points along the box's two horizontal axes, the height
+    ``extent[2]`` as measured.
+
+    Args:
+        points: (M, 3) the object's points, base frame.
+        center: (3,) its box centre; ``axes`` (3, 3) the box axes as columns (longest horizontal,
+            shorter horizontal, up); ``extent`` (3,) the box's side lengths along them.
+        trim: The share of the points left out at each end of each horizontal axis.
+
+    Returns:
+        (3,) the sides, never longer than ``extent``'s, longest horizontal first (the two
+        horizontal sides swap when trimming makes the longer one the shorter).
+    """
+    ext = np.asarray(extent, dtype=float)
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < 2 or trim <= 0:
+        return ext.copy()
+    local = (pts - np.asarray(center, dtype=float)) @ np.asarray(axes, dtype=float)[:, :2]
+    lo, hi = np.quantile(local, [trim, 1.0 - trim], axis=0)
+    sides = np.minimum(hi - lo, ext[:2])
+    return np.array([sides.max(), sides.min(), ext[2]])
 
 
 def rim_rise(points: np.ndarray, center: np.ndarray, axes: np.ndarray, extent: np.ndarray,

@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from dualgrasp.errors import InputError
-from dualgrasp.geometry.descriptors import grip_waist, rim_rise, side_handle
+from dualgrasp.geometry.descriptors import grip_waist, rim_rise, side_handle, size_extent
 from dualgrasp.geometry.proposals import SupportPlane
 from dualgrasp.grasps.approach import ApproachConfig, ApproachPaths, obstacles
 from dualgrasp.grasps.generator import GraspConfig, generate_grasps, on_real_surface, pads_hold, round_sections
@@ -188,18 +188,22 @@ class Plan:
     outcome: str = "planned"
 
 
-def _summary(name: str, prop, T_rig_base: np.ndarray, plane: SupportPlane | None = None) -> ObjectSummary:
+def _summary(name: str, prop, T_rig_base: np.ndarray, plane: SupportPlane | None = None, *,
+             sizing: bool = False) -> ObjectSummary:
     """What the reasoner is told of a proposal: its box, the centre in the rig frame (so that left
     and right mean the arms' sides whatever the mount, :attr:`Robot.T_base_rig`), and with the
-    support ``plane`` its rim rise, side-handle share and grip waist (for grounding)."""
+    support ``plane`` its rim rise, side-handle share and grip waist (for grounding). ``sizing``:
+    the box is the size box (:func:`dualgrasp.geometry.descriptors.size_extent`: a neighbour's
+    few stray points do not stretch it), for a size prior to be checked against."""
     center = T_rig_base[:3, :3] @ np.asarray(prop.center, dtype=float) + T_rig_base[:3, 3]
+    extent = size_extent(prop.points, prop.center, prop.axes, prop.extent) if sizing else np.asarray(prop.extent)
     rise = float("nan") if plane is None else rim_rise(prop.points, prop.center, prop.axes, prop.extent,
                                                          plane.normal, plane.offset)
     handle = float("nan") if plane is None else side_handle(prop.points, prop.center, prop.axes, plane.normal,
                                                               plane.offset)
     waist = float("nan") if plane is None else grip_waist(prop.points, prop.center, prop.axes, plane.normal,
                                                             plane.offset)
-    return ObjectSummary(name=name, proposal=prop.id, center=center, extent=np.asarray(prop.extent), rim_rise=rise,
+    return ObjectSummary(name=name, proposal=prop.id, center=center, extent=extent, rim_rise=rise,
                          handle_share=handle, grip_waist=waist)
 
 
@@ -254,7 +258,7 @@ def _ground(task: str, names: list[str], perception: Perception, reasoner: Reaso
         ground.update(found)
         return ground, missing
     req = GroundingRequest(task=task, names=tuple(rest), image=marks_image,
-                           marks={pid: _summary(f"#{pid}", p, T_rig_base, perception.proposals.plane)
+                           marks={pid: _summary(f"#{pid}", p, T_rig_base, perception.proposals.plane, sizing=True)
                                   for pid, p in free.items()})
     from dualgrasp.reasoning.rules import RulesReasoner
 
@@ -1215,7 +1219,7 @@ def _ask_reasoner(task: str, objects: list[str] | None, perception: Perception, 
 
         for n, prop in ground.items():
             if config.grounding != "geometric" or n in pins:
-                why = size_prior_check(n, _summary(n, prop, T_rig_base))
+                why = size_prior_check(n, _summary(n, prop, T_rig_base, sizing=True))
                 if why:
                     warnings.append(f"{n}: grounded on mark {prop.id}, but {why}")
     if not objects:
