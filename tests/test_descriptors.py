@@ -163,3 +163,37 @@ def test_grip_waist_on_drills_and_prisms():
     for prism in (box, can, mug, bottle):
         assert _waist(noise(prism)) > 0.8
     assert np.isnan(grip_waist(np.zeros((5, 3)), np.zeros(3), np.eye(3), UP, 0.0))
+
+
+# ---- size box ----------------------------------------------------------------------------------
+
+from dualgrasp.geometry.descriptors import SIZE_TRIM, size_extent  # noqa: E402
+
+
+def test_size_box_leaves_out_a_neighbours_stray_points_and_keeps_handles():
+    """A 9 cm jar, 18 cm tall (proportions the simulator does not make), with 1 % of its points a
+    neighbour's edge band reaching 8 cm out: the full box is 17 cm long, the size box the jar's
+    9 cm. A roasting pan 30 x 20 cm with two 4 cm handles at its ends (each 4 % of its points)
+    loses a quarter of each handle (1 % of its points of 4 %), 2 cm of its 38 cm, not the handles;
+    the height is never trimmed."""
+    rng = np.random.default_rng(5)
+    jar = np.r_[_wall(rng, 0.045, 0.0, 0.18, 3000), _disc(rng, 0.045, 0.18, 1000)]
+    stray = np.c_[rng.uniform(0.045, 0.125, 40), rng.normal(0, 0.004, 40), rng.uniform(0.0, 0.02, 40)]
+    pts = np.r_[jar, stray]
+    assert len(stray) / len(pts) < SIZE_TRIM
+    center, axes, extent = oriented_box(pts, up=UP)
+    assert extent[0] > 0.16
+    sized = size_extent(pts, center, axes, extent)
+    assert abs(sized[0] - 0.09) < 0.005 and abs(sized[1] - 0.09) < 0.005
+    assert sized[2] == extent[2]
+    body = np.c_[rng.uniform(-0.15, 0.15, 6000), rng.uniform(-0.10, 0.10, 6000), rng.uniform(0.0, 0.07, 6000)]
+    handle = lambda sign: np.c_[sign * rng.uniform(0.15, 0.19, 260), rng.uniform(-0.03, 0.03, 260),  # noqa: E731
+                                rng.uniform(0.05, 0.07, 260)]
+    pan = np.r_[body, handle(1.0), handle(-1.0)]
+    center, axes, extent = oriented_box(pan, up=UP)
+    sized = size_extent(pan, center, axes, extent)
+    assert abs(extent[0] - 0.38) < 0.005
+    share = 260 / len(pan)
+    assert extent[0] - sized[0] < 2 * 0.04 * SIZE_TRIM / share + 0.005
+    assert sized[0] > 0.30 + 0.04  # the handles still count
+    assert np.all(sized <= extent + 1e-12) and sized[2] == extent[2]

@@ -712,7 +712,8 @@ def test_a_region_whose_grasps_do_not_hold_is_sampled_densely():
 
 def _bench_marks(task: str, seed: int, names: tuple[str, ...]):
     """The benchmark's scene of ``task`` at ``seed`` (sensor model, two distractors), its
-    proposals' summaries and the rules reasoner's grounding of ``names`` on them:
+    proposals' summaries as the plan's grounding makes them (the size box) and the rules reasoner's
+    grounding of ``names`` on them:
     ``(truth, perception, marks, {name: mark})``."""
     from dualgrasp.evaluation.bench import BenchConfig, sensor_model
     from dualgrasp.perception import PerceptionConfig, perceive
@@ -723,7 +724,7 @@ def _bench_marks(task: str, seed: int, names: tuple[str, ...]):
 
     sc = simulate(task, seed, WorldConfig(clutter=2, rig=CameraRig(sensor=sensor_model(BenchConfig().sensor))))
     p = perceive(sc.observation, PerceptionConfig(measure=False), rng=np.random.default_rng(seed))
-    marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane) for o in p.proposals.objects}
+    marks = {o.id: _summary(f"#{o.id}", o, np.eye(4), p.proposals.plane, sizing=True) for o in p.proposals.objects}
     ans = RulesReasoner().ground(GroundingRequest(task=sc.task.sentence, names=names,
                                                   image=np.zeros((4, 4, 3), np.uint8), marks=marks))
     return parse_truth(sc.truth), p, marks, {o.name: o.mark for o in ans.objects}
@@ -758,6 +759,25 @@ def test_grounding_tells_the_drill_from_a_box_of_its_size():
     box = truth.object("box")
     others = [m for m, o in enumerate(p.proposals.objects) if np.mean(np.abs(box.sdf(o.points)) < 0.01) > 0.8]
     assert others and all(marks[m].grip_waist > GRIP_WAIST for m in others)
+
+
+def test_grounding_checks_a_size_on_the_size_box_not_a_neighbours_stray_points():
+    """Issue 14, sixteenth session: in the benchmark's pour scene at development seed 58 (sensor
+    model, two distractors) 23 of a bowl's edge points joined the bottle's own proposal and
+    stretched its box from the bottle's 6.3 cm to 13.4 cm, beyond a bottle's 12 cm, while a
+    distractor box (10.8 x 8.3 x 15.7 cm) fits a bottle's prior: "bottle" went to the box. The size
+    box leaves those few points out: "bottle" is the bottle's proposal."""
+    from dualgrasp.reasoning.rules import KINDS
+
+    truth, p, marks, got = _bench_marks("pour", 58, ("bottle", "cup"))
+    assert {o.kind for o in truth.distractors} >= {"box"}
+    for name in ("bottle", "cup"):
+        prop = p.proposals.objects[got[name]]
+        assert np.mean(np.abs(truth.object(name).sdf(prop.points)) < 0.01) > 0.9, (name, got)
+    bottle = p.proposals.objects[got["bottle"]]
+    longest = next(k for k in KINDS if k.name == "bottle").prior[0][1]
+    assert bottle.extent[0] > longest  # the full box is off a bottle's prior ...
+    assert marks[got["bottle"]].extent[0] < longest  # ... the size box is not
 
 
 def test_the_cap_hand_holds_the_cap_not_the_neck_under_the_cap_cells_border():

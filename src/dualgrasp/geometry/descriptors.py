@@ -64,9 +64,10 @@ Size box (:func:`size_extent`)
     the proposal, or flying pixels at a depth edge, stretch it: 23 of a bowl's points (1.3 % of the
     proposal) made a 6.3 cm bottle 13.4 cm long. The size box's horizontal sides span the points
     between their :data:`SIZE_TRIM` and ``1 - SIZE_TRIM`` quantiles along each box axis; the height
-    (from the support plane to the top both cameras see from above) is kept. A part that makes an
-    object's size (a pot's or a tray's handles, a tool's handle end) is many times that share of
-    its points, and loses at most a few millimetres.
+    (from the support plane to the top both cameras see from above) is kept. A part at an end of the
+    object that holds a share ``s`` of its points loses ``SIZE_TRIM / s`` of its length: a pan's
+    4 cm handle of 4 % of its points a centimetre, a quarter of it, while a neighbour's stray band
+    of 1 % goes whole.
 
     Failure modes: a neighbour merged into the proposal with more than that share of its points
     on one side still stretches the box; an object whose extreme part is under that share of its
