@@ -495,14 +495,51 @@ def test_grasps_on_a_round_body_wider_than_the_opening_do_not_hold_and_rank_belo
     assert fit_round_sections(np.asarray(c.points, float), p.labels, [0], up=p.plane.normal, residual=0.003) == {}
 
 
+def test_a_round_body_taken_from_above_holds_only_near_its_axis():
+    """A 7 cm round body taken from above, the fingers closing horizontally: the pads touch its
+    side where it is widest between them, at the chord nearest the axis the pad covers, whose
+    normal is asin(offset / R) off the closing axis; beyond the friction cone (0.447 R at mu 0.5)
+    the squeeze pushes the body out sideways (simulated pour, development seed 61: a closing line
+    3.3 cm from the axis of a 3.5 cm cup, the fingers closed on nothing). The chord is the same at
+    every height, so the slope test along the approach passed such a grasp."""
+    from scipy.spatial.transform import Rotation
+
+    shapes = _mug_with_body(0.035, np.pi / 2)  # the handle on +y, away from these grasps
+    cloud, props = _seen_from_above(shapes)
+    top = 0.10
+    # Approach straight down, the fingers closing along x, towards the camera: the hand frame's
+    # columns (x, y = closing, z = approach), docs/grasps.md.
+    hand = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    quat = np.repeat(Rotation.from_matrix(hand).as_quat()[None], 3, axis=0)
+    offsets = np.array([0.0, 0.010, 0.030])  # the closing line's distance from the axis, away from the handle
+    widths = np.array([0.078, 0.078, 0.064])  # each clears the widest chord under its pads
+    tips = np.stack([np.full(3, 0.5), -offsets, np.full(3, top - 0.02)], axis=1)
+    grasps = PANDA.grasps_from_tcp(tips + [0.0, 0.0, 0.0088], quat, widths, object_ids=np.zeros(3, dtype=int))
+    held = pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane)
+    assert held.tolist() == [True, True, False]
+    # The measured points alone hold all three (the pads' runs and slope): it is the circle's cone.
+    flat = pads_hold(grasps, cloud.points, props.labels, replace(GraspConfig(), completion_circle_residual=0.0),
+                     plane=props.plane)
+    assert flat.all()
+
+
 def test_a_round_body_the_hand_straddles_keeps_its_grasps():
     """The same mug with a 6 cm body (a bottle's): the fingers pass its diameter with a centimetre
-    each side, and the round-body tests leave its grasps held and ranked first."""
+    each side, and the round-body tests leave its grasps held and ranked first. Those closing
+    near its rim (the box grasps from above, their closing line 2.5-2.9 cm from the axis) press
+    it where its normal is outside the friction cone, and do not hold (the test above)."""
     shapes = _mug_with_body(0.03, np.pi / 2)
     cloud, props = _seen_from_above(shapes)
     grasps, _ = generate_grasps(cloud, props, GraspConfig(), rng=np.random.default_rng(0))
     cc = PANDA.contact_centers(grasps)
     on_body = shapes[0].sdf(cc) < np.min([s.sdf(cc) for s in shapes[1:]], axis=0)
     held = pads_hold(grasps, cloud.points, props.labels, GraspConfig(), plane=props.plane)
-    assert on_body.sum() >= 10 and held[on_body].mean() >= 0.9
+    # The closing line's distance from the body's axis (horizontal).
+    b = grasps.closings * [1.0, 1.0, 0.0]
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    d = (cc - [0.5, 0.0, 0.0]) * [1.0, 1.0, 0.0]
+    off = np.linalg.norm(d - np.einsum("ij,ij->i", d, b)[:, None] * b, axis=1)
+    near = on_body & (off < 0.02)  # the pads' edge (9 mm out) within 0.37 R of the axis: 22 deg
+    assert near.sum() >= 10 and held[near].mean() >= 0.9
+    assert not held[on_body & (off > 0.027)].any()  # the pads' nearest edge 0.6 R out: 37 deg
     assert on_body[:5].all()

@@ -1515,7 +1515,22 @@ def round_bodies_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, 
                 eb = e[:, pads & ~front].max(axis=(1, 2))
                 both = np.isfinite(ef) & np.isfinite(eb)
                 slope |= both & (ef - np.where(both, eb, 0.0) > config.friction * half_pad)
-        fail = tested & (collide & held_any | shallow | slope)
+        # Friction cone across the pads: a flat pad closing on the round side touches it first where
+        # the side is widest between them, at the chord nearest the axis that the pad covers (its
+        # offset o from the axis, across the closing line, over the pad's length and width); the
+        # surface normal there is asin(o / R) off the closing axis, and beyond the friction cone
+        # the squeeze pushes the body out sideways. The slope test above sees this only where the
+        # chord changes along the approach (a pair on the near half, taken from the side); from
+        # above the chord is the same at every height, and a closing line near the rim passed it
+        # (pour, development seed 61: 3.3 cm from the axis of a 3.5 cm cup, fingers closed on
+        # nothing).
+        on_pads = present & pads[None, :, None]
+        o_lo = np.where(on_pads, o, np.inf).min(axis=2)
+        o_hi = np.where(on_pads, o, -np.inf).max(axis=2)
+        nearest = np.where((o_lo <= 0.0) & (o_hi >= 0.0), 0.0, np.minimum(np.abs(o_lo), np.abs(o_hi)))
+        nearest = np.where(on_pads.any(axis=2), nearest, np.inf).min(axis=1)  # over the pads' length
+        off_cone = held_any & (nearest - m > sec.radius * np.sin(np.arctan(config.friction)))
+        fail = tested & (collide & held_any | shallow | slope | off_cone)
         ok[gi] = ~fail
     return ok
 
