@@ -1446,6 +1446,11 @@ def round_bodies_hold(grasps: GraspSet, points: np.ndarray, labels: np.ndarray, 
       ``friction`` times the half pad (the pads' slope test): closing pads touch the body where it
       is widest between them, and a body that widens towards the fingertips (a chord of its near
       half) has its surface normal there outside the friction cone and is squeezed out.
+    - the pads press the side outside the friction cone: a flat pad first touches the chord
+      nearest the axis it covers (offset ``o``), whose normal is ``asin(o / R)`` off the closing
+      axis; beyond ``arctan(friction)`` (``o`` less the fit's residual over ``R sin(arctan(friction))``)
+      the squeeze pushes the body out sideways (from above, the chord is the same at every height
+      and the slope test cannot see it).
 
     Only grasps whose closing axis lies within 30 deg of horizontal are tested (the section across
     a steeper closing is not the circle), and only where a chord lies between the fingers (a
