@@ -191,7 +191,8 @@ def timed_pair(fns, repeats: int, warmup: int) -> tuple[list[list[float]], list[
     return times, outs
 
 
-def _ours(ik, chk, times) -> dict[str, Any]:
+def _solver_summary(ik, chk, times) -> dict[str, Any]:
+    """One solver's row: its times, success (ours and pybullet's check of its joints) and errors."""
     s = ik.success
     return {"time": summarize_ms(times), "success": float(s.mean()),
             "success_in_pybullet": float(chk["success"].mean()),
@@ -219,8 +220,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 args.repeats, args.warmup)
             chk = sim.check(T, ik.q)
             s = ik.success
-            row["ours"] = _ours(ik, chk, t_new)
-            row["numerical"] = _ours(ik_old, sim.check(T, ik_old.q), t_old)
+            row["ours"] = _solver_summary(ik, chk, t_new)
+            row["numerical"] = _solver_summary(ik_old, sim.check(T, ik_old.q), t_old)
             if name != "far":
                 # The reference: the numerical solver with many restarts, and the closed form with a
                 # fine sweep (512 joint 7 samples) and the same restarts, either solving.

@@ -105,13 +105,12 @@ def main(argv: list[str] | None = None) -> int:
     from dualgrasp.perception import PerceptionConfig
     from dualgrasp.planning.plan import PlanConfig, plan_task
     from dualgrasp.reasoning.rules import RulesReasoner
+    from dualgrasp.robot import DEFAULT_ROBOT
     from dualgrasp.scene import Observation
     from segmentation import captures
 
     spec = json.loads(TASKS.read_text(encoding="utf-8"))
     tol = int(spec["tolerance_px"])
-    from dualgrasp.robot import DEFAULT_ROBOT
-
     loaded = {name: (obs, gt, DEFAULT_ROBOT, None) for name, obs, gt, _ in captures()}
     loaded.update(_labelled_by_us())
     rep = {"machine": machine_info({"dualgrasp": dualgrasp.__version__, "git": git_state()}),

@@ -868,7 +868,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                     warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
                     break
                 obj.cells[hand] = first
-                pools[name, hand] = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
+                pools[name, hand] = _extended(first_pool, len(candidates))
                 ranking = rank()
         if pair is not None:
             for hand, i in zip(HANDS, pair):
@@ -1127,7 +1127,7 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
         obj.cells[hand] = new
         candidates, pool = _region_pool(candidates, pools, obj, hand, use_regions, config, warnings, reach,
                                         sampler, holds)
-        first_pool = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
+        first_pool = _extended(first_pool, len(candidates))
         held = _holding(candidates, obj, holds)
         if (pool & held).any():
             warnings.append(f"{obj.name}: {feedback}; the reasoner chose {new} instead")
@@ -1140,12 +1140,18 @@ def _reask_weak(candidates: GraspSet, pools: dict, pool: np.ndarray, obj: Object
     return candidates, first_pool
 
 
+def _extended(mask: np.ndarray, n: int) -> np.ndarray:
+    """(n,) a candidate mask (N,) extended to candidates appended since: they are not in it."""
+    return np.r_[mask, np.zeros(n - len(mask), dtype=bool)]
+
+
 def _append(candidates: GraspSet, extra: GraspSet, pools: dict) -> GraspSet:
     """``candidates`` with ``extra`` appended; the masks in ``pools`` are extended in place."""
     if not len(extra):
         return candidates
+    n = len(candidates) + len(extra)
     for k in list(pools):
-        pools[k] = np.r_[pools[k], np.zeros(len(extra), dtype=bool)]
+        pools[k] = _extended(pools[k], n)
     return GraspSet.concatenate([candidates, extra])
 
 
