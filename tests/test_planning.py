@@ -896,6 +896,45 @@ def test_a_pair_on_two_objects_takes_grasps_that_both_hold():
     assert plan.arms["left"].grasp == plan.survivors["left"][np.argmax(ranking[plan.survivors["left"]])]
 
 
+def test_arms_that_clash_ask_for_cells_where_both_grasps_hold():
+    """Stir, development seed 53, as the benchmark plans it: the bowl hand's one grasp in its cell
+    does not hold the bowl (the rules reasoner, told so, keeps the cell: no other cell serves the
+    task), and its arm clashes with the fork arm at every fork grasp that holds, so the pair search
+    took a fork grasp 8 mm above the handle (the fork slipped in physics). Now the bowl hand is asked
+    again for cells where a reachable grasp that holds clears the other arm, and the new pair's two
+    grasps hold (before: neither did)."""
+    from dualgrasp.evaluation.score import score_plan
+    from dualgrasp.sim.truth import parse_truth
+
+    sc, plan = _bench_plan("stir", 53)
+    assert plan.outcome == "planned" and plan.allocation == {"bowl": "left", "fork": "right"}
+    asked = [w for w in plan.warnings if "in which both grasps hold" in w]
+    assert len(asked) == 1 and asked[0].startswith("bowl:") and "the reasoner chose" in asked[0], plan.warnings
+    chosen = np.array([plan.arms["left"].grasp, plan.arms["right"].grasp])
+    assert _plan_pads_test(plan)(plan.candidates[chosen]).all()
+    score = score_plan(parse_truth(sc.truth), plan_document(plan)).to_json()["grasps"]
+    assert (score["left"]["object"], score["right"]["object"]) == ("bowl", "fork"), score
+
+
+def test_the_rules_reasoner_moves_a_hand_offered_cells_whose_grasps_hold_and_clear_the_other_arm():
+    """The feedback of that re-ask excludes the hand's present cells and offers the named ones (it
+    must not read as "do not hold", which moves a hand only within the part its rule names)."""
+    from dualgrasp.reasoning.base import CellGeometry, CellRequest, ObjectSummary
+    from dualgrasp.reasoning.rules import _feedback_cells, _weak_hands
+
+    feedback = ("the left hand's grasps in cell(s) ['18'] leave the two arms no pair clear of each other in which "
+                "both grasps hold their objects (the arms would meet); choose other cells; reachable grasps exist "
+                "in cell(s) ['3', '6'] for the left hand that hold the bowl and clear the other arm")
+    cells = tuple(CellGeometry(str(i * 5 + j + 1), i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan)
+                  for i in range(4) for j in range(5))
+    req = CellRequest(task="stir", obj=ObjectSummary("bowl", 0, np.zeros(3), np.full(3, 0.18)), arm="left",
+                      image=np.zeros((4, 4, 3), np.uint8), rows=4, cols=5, cells=cells,
+                      image_right_in_rig=np.array([0.0, -1.0, 0.0]), feedback=feedback)
+    excluded, offered = _feedback_cells(req)
+    assert excluded["left"] == {"18"} and offered["left"] == {"3", "6"}
+    assert not offered["right"] and not excluded["right"] and not _weak_hands(req)
+
+
 @pytest.mark.parametrize("seed", [17, 19])
 def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed):
     """Open the pot, development seeds 17 and 19, as the benchmark plans them: no handle is seen

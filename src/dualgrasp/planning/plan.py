@@ -870,6 +870,43 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                 obj.cells[hand] = first
                 pools[name, hand] = _extended(first_pool, len(candidates))
                 ranking = rank()
+        if pair is not None and two and use_regions and config.method == "ours" and config.grasp.min_engagement > 0:
+            # Two objects, and the arms' clash refused every pair that kept a hand's grasps that
+            # hold: the pair found has a grasp whose pads do not hold while its hand's pool has
+            # some that do (the other hand's grasps clear none of them). Ask the reasoner again as
+            # for arms that cross, naming the cells where a reachable grasp that holds clears the
+            # other arm's best grasps that hold; the new cells are kept only if the pair search
+            # then finds a pair with more grasps that hold, else the first pair stays.
+            held = _pool_holds(candidates, pools, by_hand, plans, holds)
+            weak = [h for h, i in zip(HANDS, pair) if not held[i] and (pools[by_hand[h], h] & held).any()]
+            for hand in HANDS if weak else ():
+                other = "right" if hand == "left" else "left"
+                name, obj = by_hand[hand], plans[by_hand[hand]]
+                theirs = pools[by_hand[other], other]
+                feedback = _clash_feedback(candidates, obj, hand, theirs & held if (theirs & held).any() else theirs,
+                                           ranking, compatible, config, reach,
+                                           among=_holding(candidates, obj, holds), holding=True)
+                if feedback is None:
+                    continue
+                first, first_pool = list(obj.cells[hand]), pools[name, hand]
+                new = _reask(reasoner, task, obj, ground[name], allocation[name], hand, config, T_rig_base,
+                             feedback, warnings)
+                if not new or set(new) == set(first):
+                    continue
+                obj.cells[hand] = new
+                candidates, pools[name, hand] = _region_pool(candidates, pools, obj, hand, use_regions, config,
+                                                             warnings, reach, sampler, holds)
+                ranking = rank()
+                again = best_pair()
+                held = _pool_holds(candidates, pools, by_hand, plans, holds)
+                if again is not None and int(held[list(again)].sum()) > int(held[list(pair)].sum()):
+                    warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
+                    pair = again
+                    break
+                obj.cells[hand] = first
+                pools[name, hand] = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
+                ranking = rank()
+                held = _pool_holds(candidates, pools, by_hand, plans, holds)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
                 arms[hand] = _arm_plan(candidates, i, by_hand[hand], plans[by_hand[hand]].cells[hand], hand, config,
@@ -918,17 +955,21 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
 def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np.ndarray, ranking: np.ndarray,
                     compatible: Callable[[int, int], bool], config: PlanConfig, reach: dict[str, ArmReach],
-                    max_tests: int = 36, per_cell: int = 3, partners: int = 3) -> str | None:
+                    max_tests: int = 36, per_cell: int = 3, partners: int = 3, among: np.ndarray | None = None,
+                    holding: bool = False) -> str | None:
     """The feedback for re-asking ``hand``'s cells on ``obj`` when no pair of the two hands' grasps
     (each hand on its own object) has the arms clear of each other: the cells outside its present
     ones where a reachable grasp of this hand clears the other arm at one of its ``partners`` best
     grasps (``theirs``, (N,) the other hand's pool), or None when there is no such cell. At most
     ``max_tests`` grasps are tried, the best first and ``per_cell`` per cell (each try solves the
-    arm's inverse kinematics and checks the two arms against each other: costly)."""
+    arm's inverse kinematics and checks the two arms against each other: costly). ``among`` (N,):
+    only these of the hand's grasps are tried (e.g. those whose pads hold the object); ``holding``:
+    the feedback says the pair the arms left has a grasp that does not hold, and offers the cells
+    where grasps that hold clear the other arm."""
     if obj.grid is None or not theirs.any():
         return None
     centres = PANDA.contact_centers(candidates)
-    mine = _hand_pool(candidates, obj, hand, None, config, reach)
+    mine = _hand_pool(candidates, obj, hand, None, config, reach, among=among)
     mine &= ~obj.grid.in_cells(centres, obj.cells[hand], config.cell_grow)
     idx = np.flatnonzero(mine)
     if not len(idx):
@@ -949,7 +990,13 @@ def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np
     if not clear:
         return None
     cells = sorted(clear, key=lambda c: -clear[c])
-    # Each clause names one hand only: the reasoner reads a clause's cells as that hand's.
+    # Each clause names one hand only: the reasoner reads a clause's cells as that hand's. (Not
+    # "do not hold": to the rules reasoner that asks for another cell of the same part only.)
+    if holding:
+        return (f"the {hand} hand's grasps in cell(s) {list(obj.cells[hand])} leave the two arms no pair clear of "
+                f"each other in which both grasps hold their objects (the arms would meet); choose other cells; "
+                f"reachable grasps exist in cell(s) {cells} for the {hand} hand that hold the {obj.name} and "
+                f"clear the other arm")
     return (f"the {hand} hand's grasps in cell(s) {list(obj.cells[hand])} leave the two arms no pair clear of "
             f"each other (the arms would meet); choose other cells; reachable grasps exist in cell(s) {cells} "
             f"for the {hand} hand that clear the other arm")
