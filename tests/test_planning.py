@@ -916,15 +916,33 @@ def test_arms_that_clash_ask_for_cells_where_both_grasps_hold():
     assert (score["left"]["object"], score["right"]["object"]) == ("bowl", "fork"), score
 
 
-def test_the_rules_reasoner_moves_a_hand_offered_cells_whose_grasps_hold_and_clear_the_other_arm():
-    """The feedback of that re-ask excludes the hand's present cells and offers the named ones (it
-    must not read as "do not hold", which moves a hand only within the part its rule names)."""
+def test_a_hand_offered_only_cells_its_rule_does_not_allow_keeps_its_cell():
+    """Pour, development seed 54, as the benchmark plans it: the bottle hand's grasp does not hold
+    by the pads test (it lifted the bottle in physics) and the arms clash at its grasps that do; the
+    cells offered where grasps that hold clear the other arm are the bottle's neck. The pair the
+    arms left is kept: the rules reasoner moves a hand only to an offered cell its own rule allows
+    (it took the neck, and the bottle slipped)."""
+    from dualgrasp.evaluation.score import score_plan
+    from dualgrasp.sim.truth import parse_truth
+
+    sc, plan = _bench_plan("pour", 54)
+    assert plan.outcome == "planned" and plan.allocation == {"cup": "left", "bottle": "right"}
+    assert not [w for w in plan.warnings if "in which both grasps hold" in w], plan.warnings
+    score = score_plan(parse_truth(sc.truth), plan_document(plan)).to_json()["grasps"]
+    assert (score["right"]["object"], score["right"]["part"]) == ("bottle", "body"), score
+
+
+def test_the_rules_reasoner_reads_the_feedback_for_grasps_that_hold_and_clear_the_other_arm():
+    """The feedback of that re-ask excludes the hand's present cells, offers the named ones and asks
+    to move only if the task allows (it must not read as "do not hold", the re-ask for a region
+    whose grasps all fail)."""
     from dualgrasp.reasoning.base import CellGeometry, CellRequest, ObjectSummary
-    from dualgrasp.reasoning.rules import _feedback_cells, _weak_hands
+    from dualgrasp.reasoning.rules import _feedback_cells, _optional_hands, _weak_hands
 
     feedback = ("the left hand's grasps in cell(s) ['18'] leave the two arms no pair clear of each other in which "
-                "both grasps hold their objects (the arms would meet); choose other cells; reachable grasps exist "
-                "in cell(s) ['3', '6'] for the left hand that hold the bowl and clear the other arm")
+                "both grasps hold their objects (the arms would meet); choose other cells if the task allows; "
+                "reachable grasps exist in cell(s) ['3', '6'] for the left hand that hold the bowl and clear the "
+                "other arm")
     cells = tuple(CellGeometry(str(i * 5 + j + 1), i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan)
                   for i in range(4) for j in range(5))
     req = CellRequest(task="stir", obj=ObjectSummary("bowl", 0, np.zeros(3), np.full(3, 0.18)), arm="left",
@@ -933,6 +951,7 @@ def test_the_rules_reasoner_moves_a_hand_offered_cells_whose_grasps_hold_and_cle
     excluded, offered = _feedback_cells(req)
     assert excluded["left"] == {"18"} and offered["left"] == {"3", "6"}
     assert not offered["right"] and not excluded["right"] and not _weak_hands(req)
+    assert "left" in _optional_hands(req)
 
 
 @pytest.mark.parametrize("seed", [17, 19])

@@ -994,8 +994,8 @@ def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np
     # "do not hold": to the rules reasoner that asks for another cell of the same part only.)
     if holding:
         return (f"the {hand} hand's grasps in cell(s) {list(obj.cells[hand])} leave the two arms no pair clear of "
-                f"each other in which both grasps hold their objects (the arms would meet); choose other cells; "
-                f"reachable grasps exist in cell(s) {cells} for the {hand} hand that hold the {obj.name} and "
+                f"each other in which both grasps hold their objects (the arms would meet); choose other cells if the "
+                f"task allows; reachable grasps exist in cell(s) {cells} for the {hand} hand that hold the {obj.name} and "
                 f"clear the other arm")
     return (f"the {hand} hand's grasps in cell(s) {list(obj.cells[hand])} leave the two arms no pair clear of "
             f"each other (the arms would meet); choose other cells; reachable grasps exist in cell(s) {cells} "

@@ -1082,6 +1082,8 @@ _FEEDBACK_HAND = re.compile(r"\b(left|right)\s+(?:hand|arm|gripper)", re.I)
 _FEEDBACK_OFFER = re.compile(r"\bgrasps?\s+(?:exists?|are|is|found)\b|\bcan\s+be\s+grasped\b", re.I)
 #: A clause saying the grasps in the cells it names do not hold the object (they exist but slip).
 _FEEDBACK_WEAK = re.compile(r"\bdo(?:es)?\s+not\s+hold\b|\bwould\s+slip\b", re.I)
+#: A clause asking for other cells only where the task allows (the planner has a pair, a weaker one).
+_FEEDBACK_OPTIONAL = re.compile(r"\bif\s+the\s+task\s+allows\b", re.I)
 
 
 def _feedback_cells(req: CellRequest) -> tuple[dict[str, set[str]], dict[str, set[str]]]:
@@ -1119,6 +1121,29 @@ def _weak_hands(req: CellRequest) -> set[str]:
         if _FEEDBACK_WEAK.search(clause) and _FEEDBACK_CELLS.search(clause):
             out |= {h.lower() for h in _FEEDBACK_HAND.findall(clause)} or {"left", "right"}
     return out
+
+
+def _optional_hands(req: CellRequest) -> set[str]:
+    """The hands the feedback asks to move only if the task allows (the hand its clause names,
+    both when it names none)."""
+    out: set[str] = set()
+    for clause in re.split(r"[;.]", req.feedback or ""):
+        if _FEEDBACK_OPTIONAL.search(clause):
+            out |= {h.lower() for h in _FEEDBACK_HAND.findall(clause)} or {"left", "right"}
+    return out
+
+
+def _pick_allowed(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str]) -> tuple[int, bool]:
+    """``(index, moved)``: the best offered cell the rule itself allows (``choice.allowed``, and
+    ``choice.required`` when set), never an excluded one; else the rule's own choice without the
+    feedback (``moved`` False: no offered cell is the part the task needs)."""
+    mask = choice.allowed & np.array([lab not in exclude and (not prefer or lab in prefer) for lab in cs.labels])
+    if choice.required is not None:
+        mask &= choice.required
+    for k in np.lexsort((np.arange(cs.count), -cs.n, -choice.score)):
+        if mask[k]:
+            return int(k), True
+    return _pick(cs, choice, set()), False
 
 
 def _pick_alternative(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str]) -> tuple[int, bool]:
@@ -1411,6 +1436,11 @@ class RulesReasoner:
                 rule = f"{req.arm} hand: {choice.rule}" + (
                     "; its grasps do not hold: another cell the task allows" if moved else
                     "; its grasps do not hold, but no other cell serves the task")
+                excl[req.arm], offered[req.arm] = (excl[req.arm], offered[req.arm]) if moved else (set(), set())
+            elif req.arm in _optional_hands(req):
+                k, moved = _pick_allowed(cs, choice, excl[req.arm], offered[req.arm])
+                rule = f"{req.arm} hand: {choice.rule}" + (
+                    "; another cell the rule allows" if moved else "; no other cell the rule allows: kept")
                 excl[req.arm], offered[req.arm] = (excl[req.arm], offered[req.arm]) if moved else (set(), set())
             else:
                 k = _pick(cs, choice, excl[req.arm], offered[req.arm])
