@@ -133,7 +133,11 @@ Cells (:meth:`RulesReasoner.select_cells`)
     (:attr:`_Choice.alternative`): a one-handled vessel to another cell of it that is not only its
     top, the farthest and thinnest first (a handle the protrusion test missed), a body hand to another
     body cell, among the cells offered; every other rule, and both hands of a bimanual one, keep
-    their cells (the part the task needs: a cap, a knob, a tool's handle end).
+    their cells (the part the task needs: a cap, a knob, a tool's handle end). A clause asking for other
+    cells "if the task allows" (the planner's re-ask when the arms left a pair with a grasp that does
+    not hold) moves the hand only to an offered cell its own rule allows (``_Choice.allowed``, and
+    ``required``), else it keeps its cell: the planner has a pair already, and a hand moved off the
+    part the task needs (a bottle's body to its neck) is worse than a weaker grasp on it.
 
 Grounding (:meth:`RulesReasoner.ground`)
     A size prior per kind (ranges of longest horizontal side, shorter side and height, tolerant of
