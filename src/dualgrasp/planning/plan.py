@@ -816,8 +816,19 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
 
     ranking = rank()
     if len(by_hand) == 2:
+        # Two objects: each must hold in its own hand, so the pair is ranked by the product of the
+        # hands' rankings (a sum let the hand with the larger scores decide alone: a pot's handle
+        # grasps, their ranking a tenth of the lid knob's, were given up down to one that does not
+        # hold to keep the knob's best grasp). One object in both hands: the sum, with its pair term.
+        two = by_hand["left"] != by_hand["right"]
         pair_factor = None
-        if by_hand["left"] == by_hand["right"]:
+
+        def rank_pairs() -> None:
+            """The pair search's ranking for the candidates and pools as they are now."""
+            nonlocal ranking, pair_factor
+            if two:
+                ranking = rank()
+                return
             # One object in both hands: the pair shares its weight (the plain scores, each times
             # how its pads seat, and the pair's times how well it holds the centre of mass
             # between its hands).
@@ -826,12 +837,7 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             ranking = candidates.scores * seat_factors(
                 candidates, {plans[name].proposal: ground[name].points},
                 {plans[name].proposal: cloud_normals[ground[name].indices]}, mask=in_pools, config=config.load)
-            pair_factor = _pair_load(candidates, ground[by_hand["left"]].points, plane, config.load)
-        # Two objects: each must hold in its own hand, so the pair is ranked by the product of the
-        # hands' rankings (a sum let the hand with the larger scores decide alone: a pot's handle
-        # grasps, their ranking a tenth of the lid knob's, were given up down to one that does not
-        # hold to keep the knob's best grasp). One object in both hands: the sum, with its pair term.
-        two = by_hand["left"] != by_hand["right"]
+            pair_factor = _pair_load(candidates, ground[name].points, plane, config.load)
 
         def best_pair() -> tuple[int, int] | None:
             return choose_pair(candidates, pools[by_hand["left"], "left"], pools[by_hand["right"], "right"],
@@ -839,38 +845,53 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
                                joint="product" if two else "sum",
                                holds=_pool_holds(candidates, pools, by_hand, plans, holds) if two else None)
 
+        def ask_again(hand: str, feedback: str | None,
+                      better: Callable[[tuple[int, int]], bool]) -> tuple[int, int] | None:
+            """Step 2 again for ``hand`` with ``feedback``: the pair its new cells give, when
+            ``better(pair)``; else None, and the hand's first cells and pool are back. The region
+            still wins: the reasoner's new cells are kept only where they help."""
+            nonlocal candidates
+            name = by_hand[hand]
+            obj = plans[name]
+            if feedback is None:
+                return None
+            first, first_pool = list(obj.cells[hand]), pools[name, hand]
+            new = _reask(reasoner, task, obj, ground[name], allocation[name], hand, config, T_rig_base,
+                         feedback, warnings)
+            if not new or set(new) == set(first):
+                return None
+            obj.cells[hand] = new
+            candidates, pools[name, hand] = _region_pool(candidates, pools, obj, hand, use_regions, config,
+                                                         warnings, reach, sampler, holds)
+            rank_pairs()
+            again = best_pair()
+            if again is not None and better(again):
+                warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
+                return again
+            obj.cells[hand] = first
+            pools[name, hand] = _extended(first_pool, len(candidates))
+            rank_pairs()
+            return None
+
+        rank_pairs()
         pair = best_pair()
-        if pair is None and two and use_regions and config.method == "ours" and not any(
-                (n, h) in unreachable for h, n in by_hand.items()):
+        retry = use_regions and config.method == "ours" and not any((n, h) in unreachable for h, n in by_hand.items())
+        if pair is None and two and retry:
             # Two objects, and the arms meet at every pair of their grasps (each object lies on
             # the other arm's side, so the arms cross over the table): ask the reasoner again for
-            # one hand, naming the cells whose grasps clear the other arm's best grasps. The region
-            # still wins: the reasoner's new cells are kept only if they give a pair.
+            # one hand, naming the cells whose grasps clear the other arm's best grasps; its new
+            # cells are kept only if they give a pair. (One object whose hands' grasps are too
+            # close together: on the development seeds the grasps that would be far enough apart
+            # are blocked by a neighbour, docs/benchmark.md; no cell offers any.)
             for hand in HANDS:
                 other = "right" if hand == "left" else "left"
-                name = by_hand[hand]
-                obj = plans[name]
-                feedback = _clash_feedback(candidates, obj, hand, pools[by_hand[other], other], ranking,
-                                           compatible, config, reach)
-                if feedback is None:
-                    continue
-                first, first_pool = list(obj.cells[hand]), pools[name, hand]
-                new = _reask(reasoner, task, obj, ground[name], allocation[name], hand, config, T_rig_base,
-                             feedback, warnings)
-                if not new or set(new) == set(first):
-                    continue
-                obj.cells[hand] = new
-                candidates, pools[name, hand] = _region_pool(candidates, pools, obj, hand, use_regions, config,
-                                                             warnings, reach, sampler, holds)
-                ranking = rank()
-                pair = best_pair()
+                pair = ask_again(hand, _clash_feedback(candidates, plans[by_hand[hand]], hand,
+                                                       pools[by_hand[other], other], ranking, compatible, config,
+                                                       reach),
+                                 lambda p: True)
                 if pair is not None:
-                    warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
                     break
-                obj.cells[hand] = first
-                pools[name, hand] = _extended(first_pool, len(candidates))
-                ranking = rank()
-        if pair is not None and two and use_regions and config.method == "ours" and config.grasp.min_engagement > 0:
+        if pair is not None and two and retry and config.grasp.min_engagement > 0:
             # Two objects, and the arms' clash refused every pair that kept a hand's grasps that
             # hold: the pair found has a grasp whose pads do not hold while its hand's pool has
             # some that do (the other hand's grasps clear none of them). Ask the reasoner again as
@@ -881,31 +902,21 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             weak = [h for h, i in zip(HANDS, pair) if not held[i] and (pools[by_hand[h], h] & held).any()]
             for hand in HANDS if weak else ():
                 other = "right" if hand == "left" else "left"
-                name, obj = by_hand[hand], plans[by_hand[hand]]
+                obj = plans[by_hand[hand]]
                 theirs = pools[by_hand[other], other]
-                feedback = _clash_feedback(candidates, obj, hand, theirs & held if (theirs & held).any() else theirs,
-                                           ranking, compatible, config, reach,
-                                           among=_holding(candidates, obj, holds), holding=True)
-                if feedback is None:
-                    continue
-                first, first_pool = list(obj.cells[hand]), pools[name, hand]
-                new = _reask(reasoner, task, obj, ground[name], allocation[name], hand, config, T_rig_base,
-                             feedback, warnings)
-                if not new or set(new) == set(first):
-                    continue
-                obj.cells[hand] = new
-                candidates, pools[name, hand] = _region_pool(candidates, pools, obj, hand, use_regions, config,
-                                                             warnings, reach, sampler, holds)
-                ranking = rank()
-                again = best_pair()
-                held = _pool_holds(candidates, pools, by_hand, plans, holds)
-                if again is not None and int(held[list(again)].sum()) > int(held[list(pair)].sum()):
-                    warnings.append(f"{name}: {feedback}; the reasoner chose {new} instead")
+                first_held = int(held[list(pair)].sum())
+
+                def holds_more(p: tuple[int, int]) -> bool:
+                    return int(_pool_holds(candidates, pools, by_hand, plans, holds)[list(p)].sum()) > first_held
+
+                again = ask_again(hand, _clash_feedback(candidates, obj, hand,
+                                                        theirs & held if (theirs & held).any() else theirs,
+                                                        ranking, compatible, config, reach,
+                                                        among=_holding(candidates, obj, holds), holding=True),
+                                  holds_more)
+                if again is not None:
                     pair = again
                     break
-                obj.cells[hand] = first
-                pools[name, hand] = np.r_[first_pool, np.zeros(len(candidates) - len(first_pool), dtype=bool)]
-                ranking = rank()
                 held = _pool_holds(candidates, pools, by_hand, plans, holds)
         if pair is not None:
             for hand, i in zip(HANDS, pair):
@@ -958,14 +969,14 @@ def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np
                     max_tests: int = 36, per_cell: int = 3, partners: int = 3, among: np.ndarray | None = None,
                     holding: bool = False) -> str | None:
     """The feedback for re-asking ``hand``'s cells on ``obj`` when no pair of the two hands' grasps
-    (each hand on its own object) has the arms clear of each other: the cells outside its present
-    ones where a reachable grasp of this hand clears the other arm at one of its ``partners`` best
-    grasps (``theirs``, (N,) the other hand's pool), or None when there is no such cell. At most
-    ``max_tests`` grasps are tried, the best first and ``per_cell`` per cell (each try solves the
-    arm's inverse kinematics and checks the two arms against each other: costly). ``among`` (N,):
-    only these of the hand's grasps are tried (e.g. those whose pads hold the object); ``holding``:
-    the feedback says the pair the arms left has a grasp that does not hold, and offers the cells
-    where grasps that hold clear the other arm."""
+    (each hand on its own object) has the arms clear of each other: the cells outside its present ones where a reachable grasp of
+    this hand clears the other arm at one of its ``partners`` best grasps (``theirs``, (N,) the
+    other hand's pool), or None when there is no such cell. At most ``max_tests`` grasps are tried,
+    the best first and ``per_cell`` per cell (each try solves the arm's inverse kinematics and
+    checks the two arms against each other: costly). ``among`` (N,): only these of the hand's grasps
+    are tried (e.g. those whose pads hold the object); ``holding``: the feedback says the pair the
+    arms left has a grasp that does not hold, and offers the cells where grasps that hold clear the
+    other arm."""
     if obj.grid is None or not theirs.any():
         return None
     centres = PANDA.contact_centers(candidates)
