@@ -1442,34 +1442,3 @@ def test_cells_a_handle_is_at_the_rim_not_at_the_table():
     from dualgrasp.reasoning.rules import HANDLE_TOP_FRACTION
 
     assert 0 < HANDLE_TOP_FRACTION < 1
-
-
-@pytest.mark.parametrize("turn_deg", [35.0, -35.0, 0.0])
-def test_cells_turned_tray_hands_at_the_ends_of_its_long_axis(turn_deg):
-    """A tray turned on the table: at each end of its long axis the handle's cell lies furthest out
-    along the axis, on it, with a tenth of a platform cell's points (too thick to read as a
-    protrusion: its cell also holds the rim), and the platform's corner cell beside it reaches further
-    in y. Each hand takes its end's handle cell, not the corner, nor the fuller platform edge just
-    inside the handle (development tray 64: the left hand on the platform's edge beside its handle)."""
-    t = np.radians(turn_deg)
-    u = np.array([np.sin(t), np.cos(t)])  # the long axis, towards +y
-    v = np.array([np.cos(t), -np.sin(t)])
-    centre = np.array([0.5, 0.0])
-    tray = summary("tray", extent=(0.49, 0.30, 0.06), x=0.5, y=0.0)
-    spec, kinds = {}, {}
-    along = (-0.20, -0.16, -0.08, 0.0, 0.08, 0.16, 0.20)
-    for c, a in enumerate(along):
-        for r, b in enumerate((-0.08, 0.0, 0.08)):
-            handle = abs(a) == 0.20
-            if handle and b != 0.0:
-                continue
-            x, y = centre + a * u + b * v
-            end = abs(a) == 0.16
-            spec[r, c] = {"x": float(x), "y": float(y), "n": 335 if handle else (1900 if end else 2900),
-                          "top": 0.047 if handle else 0.057, "bottom": -0.002 if handle or end else 0.036,
-                          "radial": float(np.hypot(a, b)), "thick": 0.085 if handle else 0.11, "across": abs(b)}
-            kinds[str(r * len(along) + c + 1)] = ("handle" if handle else "platform", np.sign(a))
-    req = hand_request("Hand the tray over to the person", "bimanual", tray, 3, len(along), spec)
-    ans = select(req)
-    (left,), (right,) = ans.cell_robot_left, ans.cell_robot_right
-    assert kinds[left] == ("handle", 1.0) and kinds[right] == ("handle", -1.0)

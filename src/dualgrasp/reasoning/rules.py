@@ -930,34 +930,15 @@ def _rule_wall(cs: _Cells, sign: float) -> _Choice:
                    "wall/rim on the hand's side")
 
 
-def _principal_axis(cs: _Cells) -> tuple[np.ndarray, np.ndarray]:
-    """``(d, axis)``: (count, 2) each cell centre's horizontal offset from the solid cells' mean and
-    (2,) the object's main horizontal axis (the principal axis of the solid cells' centres, weighted
-    by their points)."""
+def _long_axis(cs: _Cells) -> np.ndarray:
+    """Each cell centre's coordinate along the object's main horizontal axis (the principal axis of
+    the solid cells' centres, weighted by their points)."""
     xy = cs.c[:, :2]
     w = cs.n * cs.solid
     mean = (xy * w[:, None]).sum(0) / max(w.sum(), 1e-9)
     d = xy - mean
     cov = (d * w[:, None]).T @ d / max(w.sum(), 1e-9)
-    return d, np.linalg.eigh(cov)[1][:, -1]
-
-
-def _long_axis(cs: _Cells) -> np.ndarray:
-    """Each cell centre's coordinate along the object's main horizontal axis."""
-    d, axis = _principal_axis(cs)
-    return d @ axis
-
-
-def _end_positions(cs: _Cells) -> np.ndarray | None:
-    """(count,) each cell's position along the object's long horizontal axis, as a fraction of half
-    the object's length, signed towards +y (the left hand's end); None when that axis runs more
-    than 45 deg off the y axis (its ends are then the far and the near side, not the hands' sides).
-    Handles at the ends of a carried object (a tray's, a platter's) lie at the extremes of it."""
-    d, axis = _principal_axis(cs)
-    if abs(axis[1]) < math.cos(math.radians(45.0)):
-        return None
-    half_length = max(float(np.asarray(cs.req.obj.extent, dtype=float)[0]) / 2, 1e-3)
-    return np.sign(axis[1]) * (d @ axis) / half_length
+    return d @ np.linalg.eigh(cov)[1][:, -1]
 
 
 #: Heights at which the layer profiles of :func:`_extent_profile` are taken (fractions of H).
@@ -1506,19 +1487,9 @@ class RulesReasoner:
         prot = cs.protrusions() & pool
         y = cs.c[:, 1]
         side = (y - cs.yc) / cs.yspan
-        ends = _end_positions(cs) if kind is not None and kind.two_hands and kind.handles == 2 else None
         # A fuller cell beats a thin silhouette strip; a raised cell (a handle) beats one at table
         # level (a tray's foot) when nearly as far out.
         bonus = 0.1 * prot + 0.3 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H)
-        if ends is not None:
-            # Handles at the ends of the long axis: each hand at its end, the cell furthest out along
-            # the axis (the handle lies beyond the platform's end), on the axis rather than at a
-            # corner. Fullness counts less: a handle's cell holds a fraction of a platform cell's
-            # points, and the fuller cell just inside it is the platform's edge (development tray 64).
-            half_width = max(float(np.asarray(cs.req.obj.extent, dtype=float)[1]) / 2, 1e-3)
-            off_axis = np.nan_to_num(cs.across / half_width, nan=0.0)
-            side = ends
-            bonus = 0.1 * prot + 0.1 * cs.n / cs.nmax - 0.1 * (cs.bottom < 0.1 * cs.H) - 0.1 * off_axis
         if high:  # a stool's seat edge, not a cell that runs down a leg (half-way to the floor)
             bonus = bonus - 0.15 * (cs.bottom < 0.5 * seat_z)
             bonus = bonus - 0.3 * (cs.top > seat_z + cs.H / 16)  # nor one that runs up a chair's back
