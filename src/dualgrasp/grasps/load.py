@@ -62,7 +62,8 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 
 __all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "load_ratios", "load_quality",
-           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors"]
+           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors",
+           "edge_points"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +102,14 @@ class LoadConfig:
             measured (a pad-sized patch of a face seen whole holds about 13 points of the 5 mm
             fused cloud); with fewer, nothing measured under its pads says it seats, and it
             ranks as a face at the friction limit does (seating quality 0).
+        seat_edge_radius: A measured point is an *edge point* when a point of the object within
+            this distance, metres, has a normal turned from its own by more than
+            ``seat_edge_turn_deg`` (one voxel of the 5 mm fused cloud: the voxel averaging and the
+            pixel normals' differences blend a face's normals with the next face's over about a
+            voxel from their edge).
+        seat_edge_turn_deg: The turn between neighbouring normals that marks an edge (a face's
+            normals agree within the sensor's noise; the two faces of an edge are 60-90 deg apart,
+            and a blended normal lies between them).
     """
 
     weight: float = 0.8
@@ -114,6 +123,8 @@ class LoadConfig:
     seat_weight: float = 0.8
     seat_cone_deg: float = 60.0
     seat_min_points: int = 4
+    seat_edge_radius: float = 0.005
+    seat_edge_turn_deg: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -322,7 +333,15 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     little area). One point's normal (the generator's antipodal test) is noisy on depth-camera
     data; the mean over the pad's patch is what the pad meets. Where a side's points span a
     patch, the angle is the average of that of their mean normal and that of the plane fitted
-    to them."""
+    to them.
+
+    Normals blended over an edge are not trusted (:func:`edge_points`): where the faces of an
+    edge lie on either side of the closing axis (a bowl's flared wall and its rim's top, a
+    handle's end and its top), the blended normals turn through the closing direction and
+    their mean reads the pad nearly square to a face turned 26-40 deg from it. So a side's
+    face is measured from its points away from any edge; a side whose points are all edge
+    points presses an edge, and its angle is the mean of its points' own angles (what the
+    faces meeting there are turned by, which no longer cancel across the axis)."""
     n = len(grasps)
     out = np.full(n, np.nan)
     near = _between_pads(grasps, points, hand, config)
@@ -331,6 +350,7 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     owner, idx, local, inside = near
     nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
     nl = np.einsum("mij,mi->mj", grasps.rotations[owner], nrm[idx])  # the normals in the grasp frame
+    edge = edge_points(points, nrm, radius=config.seat_edge_radius, turn_deg=config.seat_edge_turn_deg)[idx]
     cone = np.cos(np.radians(config.seat_cone_deg))
     total = np.zeros(n)
     sides = np.zeros(n)
@@ -338,23 +358,49 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
         # The pad on side s closes towards -s along the closing axis: the face it meets has its
         # outward normal towards +s.
         keep = inside & (s * local[:, 1] > 0) & (s * nl[:, 1] >= cone)
+        face = keep & ~edge
         count = np.bincount(owner[keep], minlength=n)
+        on_face = np.bincount(owner[face], minlength=n)
         mean = np.zeros((n, 3))
-        np.add.at(mean, owner[keep], nl[keep])
-        ok = count > 0
-        norm = np.linalg.norm(mean[ok], axis=1)
-        theta = np.arccos(np.clip(s * mean[ok, 1] / np.maximum(norm, 1e-12), -1.0, 1.0))
+        np.add.at(mean, owner[face], nl[face])
+        theta = np.arccos(np.clip(s * mean[:, 1] / np.maximum(np.linalg.norm(mean, axis=1), 1e-12), -1.0, 1.0))
         # The face's plane through the points themselves (the normal of least spread): a second
-        # measure, independent of how the normals were estimated. Where a side's points span a
-        # patch (not a line), the two are averaged.
-        fit = _plane_normals(owner[keep], local[keep], n)
-        plane_ok = np.isfinite(fit[ok, 0])
-        theta_fit = np.arccos(np.clip(np.abs(fit[ok, 1]), 0.0, 1.0))
-        theta = np.where(plane_ok, (theta + theta_fit) / 2, theta)
-        total[ok] += count[ok] * theta
+        # measure, independent of how the normals were estimated. Where a side's face points span
+        # a patch (not a line), the two are averaged.
+        fit = _plane_normals(owner[face], local[face], n)
+        theta_fit = np.arccos(np.clip(np.abs(fit[:, 1]), 0.0, 1.0))
+        theta = np.where(np.isfinite(fit[:, 0]), (theta + theta_fit) / 2, theta)
+        # A side with edge points only presses the edge: its points' own angles, averaged (their
+        # mean normal would cancel where the edge's faces lie on either side of the closing axis).
+        rim = keep & edge
+        own = np.bincount(owner[rim], weights=np.arccos(np.clip(s * nl[rim, 1], -1.0, 1.0)), minlength=n)
+        theta = np.where(on_face > 0, theta, own / np.maximum(count - on_face, 1))
+        ok = count > 0
+        total[ok] += count[ok] * theta[ok]
         sides += count
     seen = sides >= max(config.seat_min_points, 1)
     out[seen] = total[seen] / sides[seen]
+    return out
+
+
+def edge_points(points: np.ndarray, normals: np.ndarray, *, radius: float, turn_deg: float) -> np.ndarray:
+    """(M,) whether each of an object's points (M, 3) lies at an edge: a point within ``radius``
+    metres has a unit normal (of ``normals`` (M, 3)) turned from its own by more than ``turn_deg``
+    (and less than ``180 - turn_deg``: the other face of a part thinner than ``radius``, a thin
+    wall's or a fork's, faces the other way without an edge between). Such a point's normal was
+    estimated over the edge and blends its faces'."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    out = np.zeros(len(pts), dtype=bool)
+    if len(pts) < 2 or radius <= 0:
+        return out
+    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
+    if not len(pairs):
+        return out
+    c = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]])
+    limit = np.cos(np.radians(turn_deg))
+    turned = pairs[(c < limit) & (c > -limit)]
+    out[turned.ravel()] = True
     return out
 
 
