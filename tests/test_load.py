@@ -316,3 +316,71 @@ def test_a_face_turned_from_the_pads_is_measured_and_its_grasp_ranked_down():
     assert f[1] == pytest.approx(1 - cfg.seat_weight) and f[0] > 0.95
     assert choose_single(above, everything, scores=load_scores(above, {0: noisy_points},
                                                                 normals={0: noisy_normals})) == 0
+
+
+def _flared_wall(tilt_deg: float):
+    """A thin wall (6 mm, 12 x 6 cm) standing on the table along y, its top leaning towards +x by
+    ``tilt_deg`` from the vertical (a flared bowl's wall, a tray's rim), sampled at 1 mm and
+    averaged into 5 mm voxels as the fusion averages its pixels' normals: the voxels over the rim
+    hold both the rim's top and a face, and their normals blend the two. Returns the points, their
+    unit normals and the middle of the rim's top (3,)."""
+    from dualgrasp.geometry.pointcloud import voxel_average
+    from dualgrasp.geometry.primitives import sample_surface
+
+    t = np.radians(tilt_deg)
+    R = np.array([[np.cos(t), 0.0, np.sin(t)], [0.0, 1.0, 0.0], [-np.sin(t), 0.0, np.cos(t)]])
+    height = 0.06
+    centre = np.array([0.5, 0.0, 0.0]) + R @ [0.0, 0.0, height / 2]
+    wall = Box(make_transform(R, centre), np.array([0.006, 0.12, height]))
+    p, n = sample_surface(wall, 0.001)
+    above = p[:, 2] > 0.0005  # not the face on the table
+    grid, means = voxel_average(np.c_[p[above], n[above]].astype(np.float32), 0.005)
+    normals = means.astype(float) / np.linalg.norm(means, axis=1, keepdims=True)
+    return grid.points, normals, centre + R @ [0.0, 0.0, height / 2]
+
+
+def _across_rim(top, depths):
+    """Grasps from above closing along x (horizontally, across the wall), their fingertips
+    ``depths`` (K,) below the rim's top."""
+    from dualgrasp.grasps.graspset import GraspSet
+
+    depths = np.asarray(depths, dtype=float)
+    k = len(depths)
+    a, b = np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])
+    R = np.tile(np.stack([a, b, np.cross(a, b)], axis=-1), (k, 1, 1))
+    # At translation t the fingertips reach ``depth`` past t along the approach: t on the rim's top.
+    t = np.tile(np.asarray(top, dtype=float), (k, 1))
+    return GraspSet(scores=np.ones(k), widths=np.full(k, 0.03), heights=np.full(k, 0.018), depths=depths,
+                    rotations=R, translations=t, object_ids=np.zeros(k, int))
+
+
+def test_a_flared_wall_taken_across_its_rim_reads_its_true_angle():
+    """A bowl's flared 6 mm wall, taken from above and closing horizontally across it, is turned
+    from the pads by its flare (27 deg here: beyond the friction angle, 26.6 deg at mu 0.5; in
+    physics such grasps tilted the bowl 38-42 deg or slipped, docs/planning.md "Pads that seat").
+    Its fused normals blend the rim's top with the faces over a voxel from the rim (the points are
+    voxel-averaged as the fusion does), and on the outer face the blend turns through the closing
+    axis: the mean normal under that pad read the pad nearly square (20-21 deg over both pads
+    before this rule). Points with a neighbour's normal turned more than 40 deg from their own are
+    edge points, and a side's face is measured away from them: the angle reads the flare. A
+    vertical wall still reads square."""
+    from dualgrasp.grasps.load import seat_angles, seat_quality
+
+    cfg = LoadConfig()
+    points, normals, top = _flared_wall(27.0)
+    grasps = _across_rim(top, [0.008, 0.014])  # the fingertips 8 and 14 mm down the wall
+    theta = np.degrees(seat_angles(grasps, points, normals))
+    assert np.allclose(theta, 27.0, atol=3.0), theta
+    assert np.all(seat_quality(np.radians(theta), cfg) < 0.05)  # at the friction limit, not 0.25-0.3
+
+    from dualgrasp.grasps.load import edge_points
+
+    edge = edge_points(points, normals, radius=cfg.seat_edge_radius, turn_deg=cfg.seat_edge_turn_deg)
+    # The rim's voxels are edge points; the faces' voxels away from the rim and the wall's ends are not.
+    middle = np.abs(points[:, 1]) < 0.05
+    assert edge[middle & (points[:, 2] > top[2] - 0.003)].mean() > 0.9
+    assert not edge[middle & (points[:, 2] > 0.015) & (points[:, 2] < top[2] - 0.015)].any()
+
+    square_points, square_normals, square_top = _flared_wall(0.0)
+    square = np.degrees(seat_angles(_across_rim(square_top, [0.008, 0.014]), square_points, square_normals))
+    assert np.all(square < 2.0), square

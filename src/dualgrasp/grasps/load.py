@@ -46,7 +46,9 @@ closing on a flat face turned from it by ``theta`` touches it on an edge, and th
 the object in the fingers by about ``theta`` until the face lies on the pad (beyond the friction
 cone the pads slide). The angle is measured from the points under each pad and their normals, and
 ranks the grasps as the antipodal quality does (``1 - tan(theta) / mu``), over the pad's patch
-instead of at one sampled contact.
+instead of at one sampled contact. Normals blended over an edge (:func:`edge_points`) do not
+measure a face: a side's face is measured from its points away from edges, and a side on an edge
+alone from its points' own angles.
 """
 
 from __future__ import annotations
@@ -350,7 +352,10 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     owner, idx, local, inside = near
     nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
     nl = np.einsum("mij,mi->mj", grasps.rotations[owner], nrm[idx])  # the normals in the grasp frame
-    edge = edge_points(points, nrm, radius=config.seat_edge_radius, turn_deg=config.seat_edge_turn_deg)[idx]
+    # Only the points under some pad need to be tested (a tray's 13 000 points: 50-90 ms for all).
+    under, back = np.unique(idx, return_inverse=True)
+    edge = edge_points(points, nrm, radius=config.seat_edge_radius, turn_deg=config.seat_edge_turn_deg,
+                       at=under)[back.ravel()]
     cone = np.cos(np.radians(config.seat_cone_deg))
     total = np.zeros(n)
     sides = np.zeros(n)
@@ -383,24 +388,27 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     return out
 
 
-def edge_points(points: np.ndarray, normals: np.ndarray, *, radius: float, turn_deg: float) -> np.ndarray:
-    """(M,) whether each of an object's points (M, 3) lies at an edge: a point within ``radius``
-    metres has a unit normal (of ``normals`` (M, 3)) turned from its own by more than ``turn_deg``
-    (and less than ``180 - turn_deg``: the other face of a part thinner than ``radius``, a thin
-    wall's or a fork's, faces the other way without an edge between). Such a point's normal was
-    estimated over the edge and blends its faces'."""
+def edge_points(points: np.ndarray, normals: np.ndarray, *, radius: float, turn_deg: float,
+                at: np.ndarray | None = None) -> np.ndarray:
+    """Whether an object's points (M, 3) lie at an edge: a point within ``radius`` metres has a unit
+    normal (of ``normals`` (M, 3)) turned from its own by more than ``turn_deg`` (and less than
+    ``180 - turn_deg``: the other face of a part thinner than ``radius``, a thin wall's or a fork's,
+    faces the other way without an edge between). Such a point's normal was estimated over the
+    edge and blends its faces'. (M,) for every point, or (K,) for the indices ``at`` (K,) only."""
     pts = np.asarray(points, dtype=float).reshape(-1, 3)
     nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
-    out = np.zeros(len(pts), dtype=bool)
-    if len(pts) < 2 or radius <= 0:
+    at = np.arange(len(pts)) if at is None else np.asarray(at, dtype=np.int64)
+    out = np.zeros(len(at), dtype=bool)
+    if len(pts) < 2 or not len(at) or radius <= 0:
         return out
-    pairs = cKDTree(pts).query_pairs(radius, output_type="ndarray")
-    if not len(pairs):
-        return out
-    c = np.einsum("ij,ij->i", nrm[pairs[:, 0]], nrm[pairs[:, 1]])
+    lists = cKDTree(pts).query_ball_point(pts[at], radius)
+    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(at))
+    owner = np.repeat(np.arange(len(at)), sizes)
+    other = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(sizes.sum()))
+    c = np.einsum("ij,ij->i", nrm[at[owner]], nrm[other])
     limit = np.cos(np.radians(turn_deg))
-    turned = pairs[(c < limit) & (c > -limit)]
-    out[turned.ravel()] = True
+    turned = (c < limit) & (c > -limit)
+    out[np.unique(owner[turned])] = True
     return out
 
 
