@@ -46,7 +46,9 @@ closing on a flat face turned from it by ``theta`` touches it on an edge, and th
 the object in the fingers by about ``theta`` until the face lies on the pad (beyond the friction
 cone the pads slide). The angle is measured from the points under each pad and their normals, and
 ranks the grasps as the antipodal quality does (``1 - tan(theta) / mu``), over the pad's patch
-instead of at one sampled contact.
+instead of at one sampled contact. Normals blended over an edge (:func:`edge_points`) do not
+measure a face: a side's face is measured from its points away from edges, and a side on an edge
+alone from its points' own angles.
 """
 
 from __future__ import annotations
@@ -62,7 +64,8 @@ from dualgrasp.grasps.graspset import GraspSet
 from dualgrasp.grasps.gripper import PANDA, PandaHand
 
 __all__ = ["LoadConfig", "ObjectLoad", "estimate_load", "patch_radii", "load_ratios", "load_quality",
-           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors"]
+           "ranking_factor", "load_scores", "pair_load_quality", "seat_angles", "seat_quality", "seat_factors",
+           "edge_points"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +104,14 @@ class LoadConfig:
             measured (a pad-sized patch of a face seen whole holds about 13 points of the 5 mm
             fused cloud); with fewer, nothing measured under its pads says it seats, and it
             ranks as a face at the friction limit does (seating quality 0).
+        seat_edge_radius: A measured point is an *edge point* when a point of the object within
+            this distance, metres, has a normal turned from its own by more than
+            ``seat_edge_turn_deg`` (one voxel of the 5 mm fused cloud: the voxel averaging and the
+            pixel normals' differences blend a face's normals with the next face's over about a
+            voxel from their edge).
+        seat_edge_turn_deg: The turn between neighbouring normals that marks an edge (a face's
+            normals agree within the sensor's noise; the two faces of an edge are 60-90 deg apart,
+            and a blended normal lies between them).
     """
 
     weight: float = 0.8
@@ -114,6 +125,8 @@ class LoadConfig:
     seat_weight: float = 0.8
     seat_cone_deg: float = 60.0
     seat_min_points: int = 4
+    seat_edge_radius: float = 0.005
+    seat_edge_turn_deg: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -322,7 +335,15 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     little area). One point's normal (the generator's antipodal test) is noisy on depth-camera
     data; the mean over the pad's patch is what the pad meets. Where a side's points span a
     patch, the angle is the average of that of their mean normal and that of the plane fitted
-    to them."""
+    to them.
+
+    Normals blended over an edge are not trusted (:func:`edge_points`): where the faces of an
+    edge lie on either side of the closing axis (a bowl's flared wall and its rim's top, a
+    handle's end and its top), the blended normals turn through the closing direction and
+    their mean reads the pad nearly square to a face turned 26-40 deg from it. So a side's
+    face is measured from its points away from any edge; a side whose points are all edge
+    points presses an edge, and its angle is the mean of its points' own angles (what the
+    faces meeting there are turned by, which no longer cancel across the axis)."""
     n = len(grasps)
     out = np.full(n, np.nan)
     near = _between_pads(grasps, points, hand, config)
@@ -331,6 +352,10 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
     owner, idx, local, inside = near
     nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
     nl = np.einsum("mij,mi->mj", grasps.rotations[owner], nrm[idx])  # the normals in the grasp frame
+    # Only the points under some pad need to be tested (a tray's 13 000 points: 50-90 ms for all).
+    under, back = np.unique(idx, return_inverse=True)
+    edge = edge_points(points, nrm, radius=config.seat_edge_radius, turn_deg=config.seat_edge_turn_deg,
+                       at=under)[back.ravel()]
     cone = np.cos(np.radians(config.seat_cone_deg))
     total = np.zeros(n)
     sides = np.zeros(n)
@@ -338,23 +363,52 @@ def seat_angles(grasps: GraspSet, points: np.ndarray, normals: np.ndarray, *, ha
         # The pad on side s closes towards -s along the closing axis: the face it meets has its
         # outward normal towards +s.
         keep = inside & (s * local[:, 1] > 0) & (s * nl[:, 1] >= cone)
+        face = keep & ~edge
         count = np.bincount(owner[keep], minlength=n)
+        on_face = np.bincount(owner[face], minlength=n)
         mean = np.zeros((n, 3))
-        np.add.at(mean, owner[keep], nl[keep])
-        ok = count > 0
-        norm = np.linalg.norm(mean[ok], axis=1)
-        theta = np.arccos(np.clip(s * mean[ok, 1] / np.maximum(norm, 1e-12), -1.0, 1.0))
+        np.add.at(mean, owner[face], nl[face])
+        theta = np.arccos(np.clip(s * mean[:, 1] / np.maximum(np.linalg.norm(mean, axis=1), 1e-12), -1.0, 1.0))
         # The face's plane through the points themselves (the normal of least spread): a second
-        # measure, independent of how the normals were estimated. Where a side's points span a
-        # patch (not a line), the two are averaged.
-        fit = _plane_normals(owner[keep], local[keep], n)
-        plane_ok = np.isfinite(fit[ok, 0])
-        theta_fit = np.arccos(np.clip(np.abs(fit[ok, 1]), 0.0, 1.0))
-        theta = np.where(plane_ok, (theta + theta_fit) / 2, theta)
-        total[ok] += count[ok] * theta
+        # measure, independent of how the normals were estimated. Where a side's face points span
+        # a patch (not a line), the two are averaged.
+        fit = _plane_normals(owner[face], local[face], n)
+        theta_fit = np.arccos(np.clip(np.abs(fit[:, 1]), 0.0, 1.0))
+        theta = np.where(np.isfinite(fit[:, 0]), (theta + theta_fit) / 2, theta)
+        # A side with edge points only presses the edge: its points' own angles, averaged (their
+        # mean normal would cancel where the edge's faces lie on either side of the closing axis).
+        rim = keep & edge
+        own = np.bincount(owner[rim], weights=np.arccos(np.clip(s * nl[rim, 1], -1.0, 1.0)), minlength=n)
+        theta = np.where(on_face > 0, theta, own / np.maximum(count - on_face, 1))
+        ok = count > 0
+        total[ok] += count[ok] * theta[ok]
         sides += count
     seen = sides >= max(config.seat_min_points, 1)
     out[seen] = total[seen] / sides[seen]
+    return out
+
+
+def edge_points(points: np.ndarray, normals: np.ndarray, *, radius: float, turn_deg: float,
+                at: np.ndarray | None = None) -> np.ndarray:
+    """Whether an object's points (M, 3) lie at an edge: a point within ``radius`` metres has a unit
+    normal (of ``normals`` (M, 3)) turned from its own by more than ``turn_deg`` (and less than
+    ``180 - turn_deg``: the other face of a part thinner than ``radius``, a thin wall's or a fork's,
+    faces the other way without an edge between). Such a point's normal was estimated over the
+    edge and blends its faces'. (M,) for every point, or (K,) for the indices ``at`` (K,) only."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(normals, dtype=float).reshape(-1, 3)
+    at = np.arange(len(pts)) if at is None else np.asarray(at, dtype=np.int64)
+    out = np.zeros(len(at), dtype=bool)
+    if len(pts) < 2 or not len(at) or radius <= 0:
+        return out
+    lists = cKDTree(pts).query_ball_point(pts[at], radius)
+    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(at))
+    owner = np.repeat(np.arange(len(at)), sizes)
+    other = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(sizes.sum()))
+    c = np.einsum("ij,ij->i", nrm[at[owner]], nrm[other])
+    limit = np.cos(np.radians(turn_deg))
+    turned = (c < limit) & (c > -limit)
+    out[np.unique(owner[turned])] = True
     return out
 
 
