@@ -496,6 +496,29 @@ def test_cells_fork_handle_end(camera, yaw, cell):
         assert parts[right]["tines"] <= 0.15 * sum(parts[right].values())  # coarse cells mix a little
 
 
+@pytest.mark.parametrize("flip", [False, True])
+def test_cells_fork_handle_end_beside_a_merged_neighbour(flip):
+    """Issue 14 (development stir 51): the fork's proposal held the side of a cup standing by its
+    tines (end tops 6.1 cm against 2.1), so that end read the higher one, the handle's by the
+    flat-head rule, and the hand took the cup's handle. Cells taller than any fork (its size
+    prior's height, 3.5 cm) are a neighbour's, not the fork's: its handle end is found among the
+    others. A fork lying along y, its handle at one end (1.8 cm high, 1.2 cm thick), its flat tines
+    at the other (0.6-0.8 cm high, 2.5 cm across), a cup's side (6.1 cm high) beyond the tines."""
+    fork = summary("fork", extent=(0.18, 0.05, 0.061))
+    cols = [dict(n=150, top=0.018, bottom=0.002, thick=0.012)] * 3 \
+        + [dict(n=200, top=0.008, bottom=0.0, thick=0.025), dict(n=220, top=0.006, bottom=0.0, thick=0.027),
+           dict(n=180, top=0.061, bottom=0.0, thick=0.035)]  # the last: the cup's side
+    if flip:
+        cols = cols[::-1]
+    spec = {(0, c): dict(cols[c], y=-0.075 + 0.03 * c, radial=abs(-0.075 + 0.03 * c)) for c in range(6)}
+    req = hand_request("Stir the vegetables in the bowl with the fork", "right", fork, 1, 6, spec)
+    r = RulesReasoner()
+    (right,) = select(req, r).cell_robot_right
+    handle = {"5", "6"} if flip else {"1", "2"}
+    assert right in handle, (right, r.transcript.entries[-1]["response"])
+    assert "tool handle end" in r.transcript.entries[-1]["response"]
+
+
 @pytest.mark.parametrize("cell", [0.045, 0.08])
 @pytest.mark.parametrize("yaw", [0, 180, 90, -135])
 @pytest.mark.parametrize("camera", BOTH)

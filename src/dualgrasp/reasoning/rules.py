@@ -1018,8 +1018,15 @@ def _seat_band(cs: _Cells) -> tuple[np.ndarray, float]:
 
 
 def _rule_tool_end(cs: _Cells, kind: Kind) -> _Choice:
-    """The handle end of a tool lying on the table (fork, broom...)."""
+    """The handle end of a tool lying on the table (fork, broom...). Cells that stand taller than
+    the tallest object of the kind (its size prior's height) hold a neighbour merged into the
+    proposal, not the tool, and do not count in its ends (issue 14, development stir 51: a cup's
+    side, 6 cm high, at one end of a fork's proposal made that end the "higher" one, the handle's,
+    and the hand took the cup's handle)."""
     solid = cs.solid
+    own = solid & (cs.top <= kind.prior[2][1])
+    if own.sum() >= 2:
+        solid = own
     if solid.sum() < 2:
         ch = _rule_centre(cs)
         return _Choice(ch.score, ch.allowed, "one cell on the tool: " + ch.rule)
