@@ -352,3 +352,85 @@ def test_a_handle_touching_two_objects_hangs_on_the_one_of_its_colour():
     out = _merge_held(points, seg, plane, 0.0, 0.005, 0.01, chroma=chroma, chroma_apart=15.0)
     assert np.all(out[seg == 1] == out[seg == 0][0])
     assert np.all(out[seg == 2] != out[seg == 0][0])
+
+
+def _drill_and_cup_shapes():
+    """A drill-like object (a body over a grip over a battery, the body overhanging forward; each
+    part its own colour in :func:`synthetic.render`) and a cup standing against its battery,
+    under the edge of the body's overhang."""
+    body = Box(synthetic.yaw(0, [0.54, 0.0, 0.164]), np.array([0.18, 0.05, 0.06]))
+    grip = Box(synthetic.yaw(0, [0.49, 0.0, 0.084]), np.array([0.04, 0.03, 0.10]))
+    battery = Box(synthetic.yaw(0, [0.50, 0.0, 0.017]), np.array([0.08, 0.06, 0.034]))
+    cup = Cylinder(synthetic.yaw(0, [0.52, 0.062, 0.05]), 0.03, 0.10)
+    return [body, grip, battery, cup]
+
+
+def test_a_drill_of_three_colours_is_one_proposal_and_the_cup_against_it_another():
+    """Exact depth, three parts of three colours (colour edges between them) and a depth jump
+    under the body's overhang: before, the body was a proposal of its own and the grip and
+    battery one with the cup (the body, hanging, touches the cup beside it more than the grip it
+    hides). The body hangs on what lies under it, the grip and battery: one drill, one cup."""
+    shapes = _drill_and_cup_shapes()
+    props = _proposals([Plane()] + shapes, SPLIT)
+    counts = []
+    for o in props.objects:
+        d = np.stack([np.abs(s.sdf(o.points.astype(np.float64))) for s in shapes])
+        counts.append(np.bincount(d.argmin(axis=0), minlength=4))
+    counts = np.array(counts)  # (proposals, 4): body, grip, battery, cup points
+    drill = counts[:, :3].sum(axis=1)
+    k = int(np.argmax(drill))
+    assert drill[k] >= 0.95 * drill.sum(), counts  # the drill is one proposal...
+    assert counts[k, 3] <= 0.05 * counts[:, 3].sum(), counts  # ...without the cup
+    assert counts[:, 3].max() >= 0.95 * counts[:, 3].sum(), counts  # and the cup is one
+
+
+def _drill_and_cup():
+    """:func:`_drill_and_cup_shapes` rendered exactly, coloured as a real drill (an orange body,
+    a black grip and battery) and a white cup. Returns the points above the table, each point's shape
+    (0 body, 1 grip, 2 battery, 3 cup), CIE Lab per point, and the ``free`` test of the views."""
+    from dualgrasp.geometry.segmentation import _filled_depth, _seen_free
+
+    shapes = _drill_and_cup_shapes()
+    obs = synthetic.render([Plane()] + shapes)
+    p = fuse(obs).points.astype(np.float64)
+    p = p[p[:, 2] > 0.01]
+    part = np.argmin(np.stack([np.abs(s.sdf(p)) for s in shapes]), axis=0)
+    orange, black, white = [66.0, 20.0, 67.0], [11.0, 0.0, 0.0], [90.0, 0.0, 2.0]
+    lab = np.array([orange, black, black, white])[part] + np.random.default_rng(0).normal(0, 1.5, (len(p), 3))
+    depths = [_filled_depth(v.depth) for v in obs.views]
+
+    def free(q, margin):
+        return _seen_free(q, obs.views, depths, 0.01 if margin is None else margin)
+
+    return p, part, lab, free
+
+
+def test_a_regionless_grip_stays_with_its_drill_not_the_cup_against_it():
+    """Under noisy depth a drill's grip and battery lie in no region in either view (both sides
+    of a thin part are depth jumps); only the body and the cup are regions. Point by point the
+    nearest region split the grip and battery between body and cup, and the body, hanging,
+    then joined the cup: drill and cup were one proposal. The regionless points that stand on
+    the table and share a colour are a segment of their own; the body hangs on that segment,
+    which lies under it, not on the cup beside it: one drill, one cup."""
+    from dualgrasp.geometry.segmentation import _merge_held, _regionless
+
+    p, part, lab, free = _drill_and_cup()
+    seg = np.where(part == 0, 0, np.where(part == 3, 1, -1))  # body and cup are regions
+    plane = np.array([0.0, 0.0, 1.0])
+    heights = p[:, 2]
+
+    def split(**new):
+        s, _ = _regionless(p, seg, 0.01, 50, heights, **({"stand": 0.02, "lab": lab, "link": 10.0, "same": 15.0}
+                                                          if new else {}))
+        return _merge_held(p, s, plane, 0.0, 0.005, 0.01, free=free, chroma=lab[:, 1:], chroma_apart=15.0,
+                           held_share=0.3 if new else 0.0)
+
+    old = split()
+    assert len(np.unique(old)) == 1, "before: the drill and the cup were one segment"
+    out = split(new=True)
+    drill = part < 3
+    ids, n = np.unique(out[drill], return_counts=True)
+    assert n.max() >= 0.95 * drill.sum(), dict(zip(ids, n))  # the drill is one segment...
+    main = ids[np.argmax(n)]
+    assert np.mean(out[part == 3] != main) >= 0.95  # ...and the cup another
+    assert np.mean(out[part == 3] == out[part == 3][0]) >= 0.95
