@@ -434,3 +434,29 @@ def test_a_regionless_grip_stays_with_its_drill_not_the_cup_against_it():
     main = ids[np.argmax(n)]
     assert np.mean(out[part == 3] != main) >= 0.95  # ...and the cup another
     assert np.mean(out[part == 3] == out[part == 3][0]) >= 0.95
+
+
+def test_a_floating_cluster_is_split_with_the_cluster_beneath_it():
+    """A body 3 cm above its grip (the occlusion under it left no points between them) is a
+    cluster that floats: it is split together with the cluster most of which lies beneath it (the
+    grip), not with the cup that reaches under the edge of its overhang; what stands stays; a
+    floating cluster at the workspace box's top (held by something outside it) is left alone."""
+    from dualgrasp.geometry.segmentation import _join_floating
+    from dualgrasp.scene import Workspace
+
+    rng = np.random.default_rng(0)
+
+    def block(n, lo, hi):
+        return rng.uniform(lo, hi, (n, 3))
+
+    grip = block(400, [0.47, -0.015, 0.011], [0.51, 0.015, 0.10])
+    body = block(1000, [0.45, -0.025, 0.13], [0.63, 0.025, 0.19])
+    cup = block(600, [0.55, 0.02, 0.011], [0.61, 0.08, 0.10])  # under the body's edge for 5 of its 60 mm
+    points = np.r_[grip, body, cup]
+    labels = np.r_[np.zeros(400, int), np.ones(1000, int), np.full(600, 2)]
+    up = np.array([0.0, 0.0, 1.0])
+    out = _join_floating(points, labels, points[:, 2], up, 0.005, 0.02, 50)
+    assert np.all(out[400:1400] == 0) and np.all(out[:400] == 0) and np.all(out[1400:] == 2)
+    top = Workspace(np.array([0.0, -0.5, -0.05]), np.array([1.0, 0.5, 0.195]))
+    out = _join_floating(points, labels, points[:, 2], up, 0.005, 0.02, 50, workspace=top)
+    assert np.array_equal(out, labels)
