@@ -420,7 +420,7 @@ def test_a_regionless_grip_stays_with_its_drill_not_the_cup_against_it():
     heights = p[:, 2]
 
     def split(**new):
-        s, _ = _regionless(p, seg, 0.01, 50, heights, **({"stand": 0.02, "lab": lab, "link": 10.0, "same": 15.0}
+        s, _ = _regionless(p, seg, 0.01, 50, heights, **({"stand": 0.02, "lab": lab, "link": 10.0, "same": 15.0, "lightness": 30.0}
                                                           if new else {}))
         return _merge_held(p, s, plane, 0.0, 0.005, 0.01, free=free, chroma=lab[:, 1:], chroma_apart=15.0,
                            held_share=0.3 if new else 0.0)

@@ -89,8 +89,10 @@ class SegmentationConfig:
             under noisy depth) are grouped within the fused tolerance where neighbouring points'
             colours differ by at most this (CIE76, full Lab), and each group is a segment
             (:func:`_regionless`); 0 disables (they join the nearest region point by point).
-        regionless_same: Such a group joins the touching segment whose median colour lies
-            within this (CIE76) of its own; else it stays a segment of its own.
+        regionless_same: Such a group joins the touching segment whose median chroma (CIE
+            a*b*) lies within this of its own and whose median lightness lies within
+            ``regionless_lightness`` of its own; else it stays a segment of its own.
+        regionless_lightness: See ``regionless_same``.
         held_share: A large hanging segment hangs on the segment with the largest share of
             its points beneath it, when that share is at least this (:func:`_held_from_below`),
             and a floating cluster is split together with the cluster beneath it
@@ -108,6 +110,7 @@ class SegmentationConfig:
     chroma_apart: float = 15.0
     regionless_link: float = 10.0
     regionless_same: float = 15.0
+    regionless_lightness: float = 30.0
     held_share: float = 0.3
 
 
@@ -400,7 +403,7 @@ FLAT_HEIGHT = 0.03
 
 def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int,
                 heights: np.ndarray | None, *, stand: float | None = None, lab: np.ndarray | None = None,
-                link: float = 0.0, same: float = 0.0) -> tuple[np.ndarray, set[int]]:
+                link: float = 0.0, same: float = 0.0, lightness: float = 0.0) -> tuple[np.ndarray, set[int]]:
     """Give the points of a cluster that no view's region holds (``seg`` -1) a segment.
 
     Most are edge pixels on an object's outline, or a small part whose regions were too small to
@@ -420,8 +423,8 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
     own pixel) differ by more than ``link`` (CIE76; one material's neighbouring pixels differ
     little, two objects' meet at a step), and each piece of at least ``min_points`` whose
     lowest points (2nd percentile) reach ``stand`` stands on the table: it is a segment, which
-    joins the touching segment (within ``tol``) of its colour (median Lab within ``same``) when
-    there is one, since no region speaks for it and the regions of one object, seen in another
+    joins the touching segment (within ``tol``) of its colour (median chroma, CIE a*b*, within
+    ``same`` and median lightness within ``lightness``; the nearest in chroma) when there is one, since no region speaks for it and the regions of one object, seen in another
     view or in another part of it, are the best evidence left; else it stays apart (and its
     object's hanging parts join it later: :func:`_merge_held`).
 
@@ -468,9 +471,14 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
         touching = np.unique(seg[others[j[np.isfinite(d)]]])
         if len(touching):
             mc = np.median(lab[mine], axis=0)
-            gap = [float(np.linalg.norm(np.median(lab[seg == t], axis=0) - mc)) for t in touching]
-            if min(gap) <= same:
-                seg[mine] = touching[int(np.argmin(gap))]
+            med = np.array([np.median(lab[seg == t], axis=0) for t in touching])
+            # Chroma and lightness apart: one material under different light differs mostly in
+            # lightness (a bowl's lit and shaded wall), and black, grey and white differ in
+            # nothing else (a black grip against a white cup).
+            gap = np.linalg.norm(med[:, 1:] - mc[1:], axis=1)
+            ok = (gap <= same) & (np.abs(med[:, 0] - mc[0]) <= lightness)
+            if ok.any():
+                seg[mine] = touching[ok][int(np.argmin(gap[ok]))]
                 continue
         new.add(k)
     return seg, new
@@ -997,7 +1005,8 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
         s, loose = _regionless(points[members], s, tol, min_points,
                                None if plane_normal is None else points[members] @ plane_normal + plane_offset,
                                stand=None if config.regionless_link <= 0 else min_height + 0.01,
-                               lab=lab[members], link=config.regionless_link, same=config.regionless_same)
+                               lab=lab[members], link=config.regionless_link, same=config.regionless_same,
+                               lightness=config.regionless_lightness)
         s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol, keep=loose,
                                chroma=chroma[members], chroma_apart=config.chroma_apart)
         s = _merge_inner(points[members], s, plane_normal, voxel)
