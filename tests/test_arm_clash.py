@@ -10,7 +10,7 @@ from dualgrasp.geometry.proposals import ProposalConfig
 from dualgrasp.perception import PerceptionConfig
 from dualgrasp.planning.plan import PlanConfig, plan_task, prepare
 from dualgrasp.reasoning.base import CellGeometry, CellRequest, ObjectSummary
-from dualgrasp.reasoning.rules import RulesReasoner, _feedback_cells
+from dualgrasp.reasoning.rules import RulesReasoner, _feedback_cells, _optional_hands, _weak_hands
 from dualgrasp.robot.collision import ArmPairChecker
 from dualgrasp.sim.sensor import sensor_model
 from dualgrasp.sim.world import CameraRig, WorldConfig, simulate
@@ -50,16 +50,34 @@ def test_crossing_arms_get_cells_whose_grasps_clear_each_other(crossed):
         assert checker.clear(left.pre_joints, right.pre_joints)
 
 
-def test_the_rules_reasoner_reads_the_clash_feedback():
-    """The feedback excludes the hand's present cells and offers the ones that clear the other arm."""
-    feedback = ("the left hand's grasps in cell(s) ['2'] leave the two arms no pair clear of each other (the "
-                "arms would meet); choose other cells; reachable grasps exist in cell(s) ['12', '6'] for the "
-                "left hand that clear the other arm")
+def _bowl_cell_request(feedback: str) -> CellRequest:
+    """A left-hand cell request on a 4 x 5 grid over a bowl, with the planner's ``feedback``."""
     cells = tuple(CellGeometry(str(i * 5 + j + 1), i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan)
                   for i in range(4) for j in range(5))
-    req = CellRequest(task="stir", obj=ObjectSummary("bowl", 0, np.zeros(3), np.full(3, 0.18)), arm="left",
-                      image=np.zeros((4, 4, 3), np.uint8), rows=4, cols=5, cells=cells,
-                      image_right_in_rig=np.array([0.0, -1.0, 0.0]), feedback=feedback)
+    return CellRequest(task="stir", obj=ObjectSummary("bowl", 0, np.zeros(3), np.full(3, 0.18)), arm="left",
+                       image=np.zeros((4, 4, 3), np.uint8), rows=4, cols=5, cells=cells,
+                       image_right_in_rig=np.array([0.0, -1.0, 0.0]), feedback=feedback)
+
+
+def test_the_rules_reasoner_reads_the_clash_feedback():
+    """The feedback excludes the hand's present cells and offers the ones that clear the other arm."""
+    req = _bowl_cell_request("the left hand's grasps in cell(s) ['2'] leave the two arms no pair clear of each other "
+                             "(the arms would meet); choose other cells; reachable grasps exist in cell(s) ['12', '6'] "
+                             "for the left hand that clear the other arm")
     excluded, offered = _feedback_cells(req)
     assert "2" in excluded["left"] and offered["left"] == {"12", "6"}
     assert "12" not in excluded["left"] and not offered["right"] and not excluded["right"]
+
+
+def test_the_rules_reasoner_reads_the_feedback_for_grasps_that_hold_and_clear_the_other_arm():
+    """The feedback of the holding re-ask (docs/planning.md, "Arms that clash at the grasps that
+    hold") excludes the hand's present cells, offers the named ones and asks to move only if the task
+    allows (it must not read as "do not hold", the re-ask for a region whose grasps all fail)."""
+    req = _bowl_cell_request("the left hand's grasps in cell(s) ['18'] leave the two arms no pair clear of each other "
+                             "in which both grasps hold their objects (the arms would meet); choose other cells if the "
+                             "task allows; reachable grasps exist in cell(s) ['3', '6'] for the left hand that hold the "
+                             "bowl and clear the other arm")
+    excluded, offered = _feedback_cells(req)
+    assert excluded["left"] == {"18"} and offered["left"] == {"3", "6"}
+    assert not offered["right"] and not excluded["right"] and not _weak_hands(req)
+    assert "left" in _optional_hands(req)

@@ -932,28 +932,6 @@ def test_a_hand_offered_only_cells_its_rule_does_not_allow_keeps_its_cell():
     assert (score["right"]["object"], score["right"]["part"]) == ("bottle", "body"), score
 
 
-def test_the_rules_reasoner_reads_the_feedback_for_grasps_that_hold_and_clear_the_other_arm():
-    """The feedback of that re-ask excludes the hand's present cells, offers the named ones and asks
-    to move only if the task allows (it must not read as "do not hold", the re-ask for a region
-    whose grasps all fail)."""
-    from dualgrasp.reasoning.base import CellGeometry, CellRequest, ObjectSummary
-    from dualgrasp.reasoning.rules import _feedback_cells, _optional_hands, _weak_hands
-
-    feedback = ("the left hand's grasps in cell(s) ['18'] leave the two arms no pair clear of each other in which "
-                "both grasps hold their objects (the arms would meet); choose other cells if the task allows; "
-                "reachable grasps exist in cell(s) ['3', '6'] for the left hand that hold the bowl and clear the "
-                "other arm")
-    cells = tuple(CellGeometry(str(i * 5 + j + 1), i, j, 0, np.full(3, np.nan), np.nan, np.nan, np.nan, np.nan)
-                  for i in range(4) for j in range(5))
-    req = CellRequest(task="stir", obj=ObjectSummary("bowl", 0, np.zeros(3), np.full(3, 0.18)), arm="left",
-                      image=np.zeros((4, 4, 3), np.uint8), rows=4, cols=5, cells=cells,
-                      image_right_in_rig=np.array([0.0, -1.0, 0.0]), feedback=feedback)
-    excluded, offered = _feedback_cells(req)
-    assert excluded["left"] == {"18"} and offered["left"] == {"3", "6"}
-    assert not offered["right"] and not excluded["right"] and not _weak_hands(req)
-    assert "left" in _optional_hands(req)
-
-
 @pytest.mark.parametrize("seed", [17, 19])
 def test_a_pot_held_under_its_lid_moves_off_a_side_cell_that_does_not_hold(seed):
     """Open the pot, development seeds 17 and 19, as the benchmark plans them: no handle is seen
