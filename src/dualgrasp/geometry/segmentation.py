@@ -35,13 +35,6 @@ Steps (see docs/fusion.md, "Separating touching objects"):
    touches most (:func:`_merge_held`); a segment whose lowest points look like a foot but under
    which cameras saw free space (:func:`_foot_seen_free`: noisy depth reads a handle's lower edge
    low) hangs too.
-5. **Parts in no region** (seventeenth session): points in no region that stand on the table
-   and share a colour (a drill's grip and battery, all edges under noisy depth) are a segment,
-   joined to a touching segment of their colour if any (:func:`_regionless`), instead of being
-   shared point by point between their object and what touches it. A large hanging segment
-   hangs on what lies beneath it (:func:`_held_from_below`), not on what it touches most beside
-   it; a cluster that floats (a drill's body, cut from its grip by the occlusion under it) is
-   split together with the cluster beneath it (:func:`_join_floating`).
 """
 
 from __future__ import annotations
@@ -50,7 +43,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -85,18 +77,6 @@ class SegmentationConfig:
             chroma (the CIE a*b* plane, CIE76 units, lightness left out: the sides of one object
             under different light differ mostly in lightness) are different objects even where
             no view sees both (step 5's "no view tells them apart" join); 0 disables.
-        regionless_link: Points in no region that stand on the table (a thin part, all edges
-            under noisy depth) are grouped within the fused tolerance where neighbouring points'
-            colours differ by at most this (CIE76, full Lab), and each group is a segment
-            (:func:`_regionless`); 0 disables (they join the nearest region point by point).
-        regionless_same: Such a group joins the touching segment whose median chroma (CIE
-            a*b*) lies within this of its own and whose median lightness lies within
-            ``regionless_lightness`` of its own; else it stays a segment of its own.
-        regionless_lightness: See ``regionless_same``.
-        held_share: A large hanging segment hangs on the segment with the largest share of
-            its points beneath it, when that share is at least this (:func:`_held_from_below`),
-            and a floating cluster is split together with the cluster beneath it
-            (:func:`_join_floating`); 0 disables both.
     """
 
     depth_jump: float = 0.02
@@ -108,10 +88,6 @@ class SegmentationConfig:
     fold_angle_deg: float = 10.0
     fold_share: float = 0.1
     chroma_apart: float = 15.0
-    regionless_link: float = 10.0
-    regionless_same: float = 15.0
-    regionless_lightness: float = 30.0
-    held_share: float = 0.3
 
 
 def _camera_xyz(depth: np.ndarray, view: CameraView, u0: int = 0, v0: int = 0
@@ -402,8 +378,7 @@ FLAT_HEIGHT = 0.03
 
 
 def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int,
-                heights: np.ndarray | None, *, stand: float | None = None, lab: np.ndarray | None = None,
-                link: float = 0.0, same: float = 0.0, lightness: float = 0.0) -> tuple[np.ndarray, set[int]]:
+                heights: np.ndarray | None) -> tuple[np.ndarray, set[int]]:
     """Give the points of a cluster that no view's region holds (``seg`` -1) a segment.
 
     Most are edge pixels on an object's outline, or a small part whose regions were too small to
@@ -414,19 +389,6 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
     connected within ``tol``, at least ``min_points`` of them and lying flat (95 % of them within
     :data:`FLAT_HEIGHT` of the plane, ``heights``; None: no plane, no such segment), become a
     segment of their own; the others then join the nearest segment, these new ones included.
-
-    A thin standing part is often in no region either (a drill's grip and battery under the
-    noisy depth: both sides of it are depth jumps, and its short-baseline normals crease inside
-    it), and point by point the nearest segment splits it between its own object's body and
-    whatever touches it. With ``stand`` (a height above the plane), the other far components
-    are cut again where neighbouring points' colours (``lab``, (M, 3) CIE Lab of each point's
-    own pixel) differ by more than ``link`` (CIE76; one material's neighbouring pixels differ
-    little, two objects' meet at a step), and each piece of at least ``min_points`` whose
-    lowest points (2nd percentile) reach ``stand`` stands on the table: it is a segment, which
-    joins the touching segment (within ``tol``) of its colour (median chroma, CIE a*b*, within
-    ``same`` and median lightness within ``lightness``; the nearest in chroma) when there is one, since no region speaks for it and the regions of one object, seen in another
-    view or in another part of it, are the best evidence left; else it stays apart (and its
-    object's hanging parts join it later: :func:`_merge_held`).
 
     Returns:
         ``(seg, new)``: every point's segment, and the ids of the new segments (no view's regions
@@ -441,58 +403,19 @@ def _regionless(points: np.ndarray, seg: np.ndarray, tol: float, min_points: int
     d, _ = cKDTree(points[~free]).query(points[free])
     far = np.flatnonzero(free)[d > 1.5 * tol]
     new: set[int] = set()
-    standing: list[int] = []
     if len(far) >= min_points and heights is not None:
         comp = radius_components(points[far], tol)
         next_id = int(seg.max()) + 1
         for c, n in zip(*np.unique(comp, return_counts=True)):
-            if n < min_points:
-                continue
-            if np.percentile(heights[far[comp == c]], 95) <= FLAT_HEIGHT:
+            if n >= min_points and np.percentile(heights[far[comp == c]], 95) <= FLAT_HEIGHT:
                 seg[far[comp == c]] = next_id
                 new.add(next_id)
                 next_id += 1
-            elif stand is not None and lab is not None:
-                idx = far[comp == c]
-                pieces = _colour_components(points[idx], lab[idx], tol, link)
-                for q, m in zip(*np.unique(pieces, return_counts=True)):
-                    if m >= min_points and np.percentile(heights[idx[pieces == q]], 2) <= stand:
-                        seg[idx[pieces == q]] = next_id
-                        standing.append(next_id)
-                        next_id += 1
     rest = seg < 0
     if rest.any():
         _, j = cKDTree(points[~rest]).query(points[rest])
         seg[rest] = seg[~rest][j]
-    for k in standing:
-        mine = seg == k
-        others = np.flatnonzero(~mine)
-        d, j = cKDTree(points[others]).query(points[mine], distance_upper_bound=tol)
-        touching = np.unique(seg[others[j[np.isfinite(d)]]])
-        if len(touching):
-            mc = np.median(lab[mine], axis=0)
-            med = np.array([np.median(lab[seg == t], axis=0) for t in touching])
-            # Chroma and lightness apart: one material under different light differs mostly in
-            # lightness (a bowl's lit and shaded wall), and black, grey and white differ in
-            # nothing else (a black grip against a white cup).
-            gap = np.linalg.norm(med[:, 1:] - mc[1:], axis=1)
-            ok = (gap <= same) & (np.abs(med[:, 0] - mc[0]) <= lightness)
-            if ok.any():
-                seg[mine] = touching[ok][int(np.argmin(gap[ok]))]
-                continue
-        new.add(k)
     return seg, new
-
-
-def _colour_components(points: np.ndarray, lab: np.ndarray, radius: float, link: float) -> np.ndarray:
-    """(N,) components of points (N, 3) joined within ``radius`` where their colours (``lab``,
-    (N, 3) CIE Lab) differ by at most ``link`` (CIE76)."""
-    n = len(points)
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    if len(pairs):
-        pairs = pairs[np.linalg.norm(lab[pairs[:, 0]] - lab[pairs[:, 1]], axis=1) <= link]
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(graph, directed=False)[1]
 
 
 def _merge_unseparated(points: np.ndarray, seg: np.ndarray, seen: np.ndarray, contact: float,
@@ -631,96 +554,10 @@ def _foot_seen_free(points: np.ndarray, height: np.ndarray, cells: np.ndarray, u
     return bool(free(q, margin).mean() > share)
 
 
-def _beneath(key: np.ndarray, height: np.ndarray, mine: np.ndarray, group: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What lies under the points ``mine``: per other group, its points in a plane cell of
-    ``mine`` and lower than the lowest point of ``mine`` in that cell.
-
-    Args:
-        key: (N,) plane cell of each point (an integer key); height: (N,) above the plane;
-            mine: (N,) bool; group: (N,) segment or cluster of each point.
-
-    Returns:
-        ``(ids, n, share)`` over the other groups: their ids, their points beneath ``mine``, and
-        that count over their size.
-    """
-    low = np.full(int(key.max()) + 1, np.inf)  # the lowest point of ``mine`` per cell (inf: none)
-    np.minimum.at(low, key[mine], height[mine])
-    under = ~mine & np.isfinite(low[key]) & (height < low[key])
-    ids, total = np.unique(group[~mine], return_counts=True)
-    n = np.array([np.count_nonzero(under & (group == t)) for t in ids], dtype=np.int64)
-    return ids, n, n / np.maximum(total, 1)
-
-
-def _held_from_below(cells: np.ndarray, shape: tuple[int, int], height: np.ndarray, mine: np.ndarray,
-                     seg: np.ndarray, share: float) -> int | None:
-    """The segment under a hanging one: the one with the largest share of its points beneath it
-    (:func:`_beneath`: in its plane cells, below its lowest point there), when that share is at
-    least ``share``; or None. What holds a part from below lies mostly beneath it (a drill's grip
-    and battery under its body); an object beside it reaches under its overhang with an edge.
-
-    Args:
-        cells: (N, 2) plane cells of a cluster's points (grid ``shape``); height: (N,) above the
-            plane; mine: (N,) bool, the hanging segment; seg: (N,) every point's segment.
-    """
-    key = cells[:, 1].astype(np.int64) * shape[1] + cells[:, 0]
-    ids, _, frac = _beneath(key, height, mine, seg)
-    if not len(ids):
-        return None
-    best = int(np.argmax(frac))
-    return int(ids[best]) if frac[best] >= share else None
-
-
-def _join_floating(points: np.ndarray, labels: np.ndarray, height: np.ndarray, up: np.ndarray, cell: float,
-                   stand: float, min_points: int, *, workspace=None, contact: float = 0.01) -> np.ndarray:
-    """Labels (N,) with each cluster that floats joined to the cluster under it.
-
-    A cluster whose lowest points (2nd percentile of ``height``) are above ``stand`` neither
-    stands on the table nor touches anything: something the cameras did not see connected to
-    it holds it. A drill's body hides the top of its grip from every camera, and the fusion
-    drops the depth edge along the body's lower outline, so body and grip can be two clusters
-    a few centimetres apart. Of the clusters with at least ``min_points`` points beneath it
-    (:func:`_beneath`, plane cells ``2 * cell`` wide), the one with the largest share of its
-    points there (what holds it lies mostly beneath it; an object beside it reaches under its
-    overhang with an edge) and it become one cluster for the split, whose rules
-    (:func:`_merge_held`) still decide whether the floating part hangs on the other or stays a
-    proposal of its own. A cluster within ``contact`` of a side or the top of the ``workspace``
-    box is not joined (what holds it may lie outside, as in :func:`_merge_held`).
-
-    Args:
-        points: (N, 3) base-frame points; labels: (N,) their clusters (-1: none).
-        height: (N,) above the plane whose normal is ``up``.
-    """
-    labels = labels.copy()
-    ids = [k for k in np.unique(labels) if k >= 0]
-    if len(ids) < 2:
-        return labels
-    inside = labels >= 0
-    p = points[inside].astype(np.float64)
-    cells, shape = _plane_grid(p, np.asarray(up, dtype=np.float64), 2.0 * cell)
-    key = cells[:, 1].astype(np.int64) * shape[1] + cells[:, 0]
-    lab, h = labels[inside], height[inside]
-    for k in ids:
-        mine = lab == k
-        if mine.sum() < 3 or np.percentile(h[mine], 2) <= stand:
-            continue
-        if workspace is not None:
-            lo, hi = np.asarray(workspace.min, dtype=np.float64), np.asarray(workspace.max, dtype=np.float64)
-            q = p[mine]
-            if (np.any(q[:, :2] < lo[:2] + contact, axis=1) | np.any(q > hi - contact, axis=1)).any():
-                continue  # it leaves the workspace: what holds it (a shelf, a wall) may lie outside
-        t, n, share = _beneath(key, h, mine, lab)
-        ok = n >= min_points
-        if ok.any():
-            lab[mine] = t[ok][int(np.argmax(share[ok]))]
-    labels[inside] = lab
-    return labels
-
-
 def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset: float, cell: float,
                 min_height: float, *, workspace=None, free=None, part: float = 0.25, reach: float = 0.01,
                 rest: float = 0.85, cap: float = 0.35, contact: float = 0.01, noise: float = 0.005,
-                chroma: np.ndarray | None = None, chroma_apart: float = 0.0, held_share: float = 0.0) -> np.ndarray:
+                chroma: np.ndarray | None = None, chroma_apart: float = 0.0) -> np.ndarray:
     """Join each segment that nothing supports to the segment of its cluster it touches most.
 
     A thing on a table stands on the table or lies on another thing; a part that does neither
@@ -800,17 +637,9 @@ def _merge_held(points: np.ndarray, seg: np.ndarray, normal: np.ndarray, offset:
             # Its points' nearest other point within ``contact``: the segments it touches.
             d, j = cKDTree(p[others]).query(p[mine], distance_upper_bound=contact)
             touching = seg[others][j[np.isfinite(d)]]
-            below = None if held_share <= 0 else _held_from_below(cells, shape, height, mine, seg, held_share)
-            if below is not None and any(mine.sum() <= part * (seg == c).sum() for c in np.unique(touching)):
-                below = None  # a small part (a handle) hangs on the side of the one it touches
-            if below is not None or len(touching):
+            if len(touching):
                 t, n = np.unique(touching, return_counts=True)
-                if below is not None:
-                    # A large part hangs on what lies under it (a drill's body over its grip,
-                    # whose top the body hides from every camera, so that the two barely touch
-                    # in the cloud), not on what it touches beside it.
-                    t, n = np.array([below]), np.array([1])
-                elif chroma is not None and chroma_apart > 0 and len(t) > 1:
+                if chroma is not None and chroma_apart > 0 and len(t) > 1:
                     # Touching several: the parts of one object are of one material (a tray's
                     # handle against a bowl beside it hangs on the tray), when one is.
                     mc = np.median(chroma[mine], axis=0)
@@ -959,14 +788,13 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
         mine = view_ids[sel] == vi  # a point's own pixel is authoritative in its own view
         seen[vi, mine] = reg[pixels[sel[mine], 1], pixels[sel[mine], 0]]
     # Each point's colour (CIE a*, b*) in its own view, for the chroma test of step 5.
-    lab = np.zeros((n, 3), dtype=np.float32)
-    if config.chroma_apart > 0 or config.regionless_link > 0:
+    chroma = np.zeros((n, 2), dtype=np.float32)
+    if config.chroma_apart > 0:
         for vi, view in enumerate(obs.views):
             mine = sel[view_ids[sel] == vi]
             if len(mine):
                 rgb = view.color[pixels[mine, 1], pixels[mine, 0]].astype(np.float32) * np.float32(1 / 255.0)
-                lab[mine] = cv2.cvtColor(rgb[None], cv2.COLOR_RGB2Lab)[0]
-    chroma = lab[:, 1:]
+                chroma[mine] = cv2.cvtColor(rgb[None], cv2.COLOR_RGB2Lab)[0, :, 1:]
     groups = _Groups(counts)
     ambiguous = _merge_views(seen, groups, counts, config) if V > 1 else np.zeros(int(groups.offsets[-1]), bool)
     # Each point takes its own view's region unless that one is ambiguous, else the next view's.
@@ -984,9 +812,6 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
     roots = np.array([groups.find(i) for i in range(int(groups.offsets[-1]))], dtype=np.int64)
     seg[sel[has]] = roots[chosen[has]]
 
-    if plane_normal is not None and config.held_share > 0:
-        labels = _join_floating(points, labels, points @ plane_normal + plane_offset, plane_normal, voxel,
-                                min_height + 0.01, min_points, workspace=obs.workspace)
     row_of = np.full(n, -1, dtype=np.int64)
     row_of[sel] = np.arange(len(sel))
     next_id = 0
@@ -1003,10 +828,7 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             next_id += 1
             continue
         s, loose = _regionless(points[members], s, tol, min_points,
-                               None if plane_normal is None else points[members] @ plane_normal + plane_offset,
-                               stand=None if config.regionless_link <= 0 else min_height + 0.01,
-                               lab=lab[members], link=config.regionless_link, same=config.regionless_same,
-                               lightness=config.regionless_lightness)
+                               None if plane_normal is None else points[members] @ plane_normal + plane_offset)
         s = _merge_unseparated(points[members], s, seen[:, row_of[members]], tol, keep=loose,
                                chroma=chroma[members], chroma_apart=config.chroma_apart)
         s = _merge_inner(points[members], s, plane_normal, voxel)
@@ -1014,7 +836,7 @@ def split_clusters(points: np.ndarray, view_ids: np.ndarray, pixels: np.ndarray,
             s = _merge_held(points[members], s, plane_normal, plane_offset, voxel, min_height,
                             workspace=obs.workspace,
                             free=lambda q, margin: _seen_free(q, obs.views, depths, tol if margin is None else margin),
-                            chroma=chroma[members], chroma_apart=config.chroma_apart, held_share=config.held_share)
+                            chroma=chroma[members], chroma_apart=config.chroma_apart)
         ids, inv = np.unique(s, return_inverse=True)
         out[members] = next_id + inv
         next_id += len(ids)
