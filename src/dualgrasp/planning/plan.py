@@ -900,15 +900,15 @@ def plan_task(obs: Observation | None, task: str, *, reasoner: Reasoner, objects
             # then finds a pair with more grasps that hold, else the first pair stays.
             held = _pool_holds(candidates, pools, by_hand, plans, holds)
             weak = [h for h, i in zip(HANDS, pair) if not held[i] and (pools[by_hand[h], h] & held).any()]
+            first_held = int(held[list(pair)].sum())
+
+            def holds_more(p: tuple[int, int]) -> bool:
+                return int(_pool_holds(candidates, pools, by_hand, plans, holds)[list(p)].sum()) > first_held
+
             for hand in HANDS if weak else ():
                 other = "right" if hand == "left" else "left"
                 obj = plans[by_hand[hand]]
                 theirs = pools[by_hand[other], other]
-                first_held = int(held[list(pair)].sum())
-
-                def holds_more(p: tuple[int, int]) -> bool:
-                    return int(_pool_holds(candidates, pools, by_hand, plans, holds)[list(p)].sum()) > first_held
-
                 again = ask_again(hand, _clash_feedback(candidates, obj, hand,
                                                         theirs & held if (theirs & held).any() else theirs,
                                                         ranking, compatible, config, reach,
@@ -969,9 +969,9 @@ def _clash_feedback(candidates: GraspSet, obj: ObjectPlan, hand: str, theirs: np
                     max_tests: int = 36, per_cell: int = 3, partners: int = 3, among: np.ndarray | None = None,
                     holding: bool = False) -> str | None:
     """The feedback for re-asking ``hand``'s cells on ``obj`` when no pair of the two hands' grasps
-    (each hand on its own object) has the arms clear of each other: the cells outside its present ones where a reachable grasp of
-    this hand clears the other arm at one of its ``partners`` best grasps (``theirs``, (N,) the
-    other hand's pool), or None when there is no such cell. At most ``max_tests`` grasps are tried,
+    (each hand on its own object) has the arms clear of each other: the cells outside its present
+    ones where a reachable grasp of this hand clears the other arm at one of its ``partners`` best
+    grasps (``theirs``, (N,) the other hand's pool), or None when there is no such cell. At most ``max_tests`` grasps are tried,
     the best first and ``per_cell`` per cell (each try solves the arm's inverse kinematics and
     checks the two arms against each other: costly). ``among`` (N,): only these of the hand's grasps
     are tried (e.g. those whose pads hold the object); ``holding``: the feedback says the pair the

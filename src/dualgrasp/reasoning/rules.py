@@ -1144,32 +1144,34 @@ def _optional_hands(req: CellRequest) -> set[str]:
     return out
 
 
+def _pick_offered(cs: _Cells, choice: _Choice, allowed: np.ndarray, score: np.ndarray, exclude: set[str],
+                  prefer: set[str]) -> tuple[int, bool]:
+    """``(index, moved)``: the best of the ``allowed`` cells by ``score`` (and ``choice.required``
+    when set), among the offered ones when the feedback offers some, never an excluded one; else
+    the rule's own choice without the feedback (``moved`` False)."""
+    mask = allowed & np.array([lab not in exclude and (not prefer or lab in prefer) for lab in cs.labels])
+    if choice.required is not None:
+        mask &= choice.required
+    for k in np.lexsort((np.arange(cs.count), -cs.n, -score)):
+        if mask[k]:
+            return int(k), True
+    return _pick(cs, choice, set()), False
+
+
 def _pick_allowed(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str]) -> tuple[int, bool]:
     """``(index, moved)``: the best offered cell the rule itself allows (``choice.allowed``, and
     ``choice.required`` when set), never an excluded one; else the rule's own choice without the
     feedback (``moved`` False: no offered cell is the part the task needs)."""
-    mask = choice.allowed & np.array([lab not in exclude and (not prefer or lab in prefer) for lab in cs.labels])
-    if choice.required is not None:
-        mask &= choice.required
-    for k in np.lexsort((np.arange(cs.count), -cs.n, -choice.score)):
-        if mask[k]:
-            return int(k), True
-    return _pick(cs, choice, set()), False
+    return _pick_offered(cs, choice, choice.allowed, choice.score, exclude, prefer)
 
 
 def _pick_alternative(cs: _Cells, choice: _Choice, exclude: set[str], prefer: set[str]) -> tuple[int, bool]:
     """``(index, moved)``: the best cell the rule accepts instead of its own (``choice.alternative``),
     among the offered cells when the feedback offers some, never an excluded one; else the rule's own
     choice without the feedback (``moved`` False: nothing better for the task)."""
-    if choice.alternative is not None:
-        allowed, score = choice.alternative
-        mask = allowed & np.array([lab not in exclude and (not prefer or lab in prefer) for lab in cs.labels])
-        if choice.required is not None:
-            mask &= choice.required
-        for k in np.lexsort((np.arange(cs.count), -cs.n, -score)):
-            if mask[k]:
-                return int(k), True
-    return _pick(cs, choice, set()), False
+    if choice.alternative is None:
+        return _pick(cs, choice, set()), False
+    return _pick_offered(cs, choice, *choice.alternative, exclude, prefer)
 
 
 def _excluded(req: CellRequest) -> dict[str, set[str]]:
